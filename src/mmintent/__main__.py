@@ -1,0 +1,5 @@
+import sys
+
+from mmintent.cli import main
+
+sys.exit(main())

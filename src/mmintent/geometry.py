@@ -1,0 +1,150 @@
+"""Scene geometry and the label rules of the assistive agent, shared by the dataset builder
+and by prediction on a live scene (DATASET.md, "Physical constraints", "Scene state",
+"Labels").
+
+Everything is in ALFRED's horizontal plane: positions are (x, z) in metres, headings in
+degrees about the vertical axis, 0 facing +z and 90 facing +x, so the heading unit vector at
+rotation r is (sin r, cos r) and a positive turn is clockwise seen from above.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from mmintent.intents import GO_TO, PICK_UP, PUT, ROTATE
+
+REACH_M = 0.5  # an object farther than this needs a GoToLocation first
+FIELD_OF_ACTION_DEG = 60.0  # an object within reach but at a larger bearing needs a RotateAgent
+
+Point = tuple[float, float]  # (x, z) in metres
+
+# The ten contiguous runs of the four ALFRED segments, and H, the high-level task.
+SEGMENTS: tuple[str, ...] = ("G1", "P", "G2", "U")
+COMMANDS: tuple[str, ...] = (
+    "H", "G1", "P", "G2", "U", "G1P", "PG2", "G2U", "G1PG2", "PG2U", "G1PG2U",
+)
+
+
+def heading_vector(heading_deg: float) -> Point:
+    """The unit vector the agent faces at ALFRED rotation ``heading_deg``."""
+    rad = math.radians(heading_deg)
+    return (math.sin(rad), math.cos(rad))
+
+
+def distance_m(a: Point, b: Point) -> float:
+    """Euclidean distance between two (x, z) points."""
+    return math.hypot(b[0] - a[0], b[1] - a[1])
+
+
+def direction_deg(origin: Point, point: Point) -> float:
+    """The ALFRED heading in [0, 360) that faces ``point`` from ``origin`` (0 if they coincide)."""
+    dx, dz = point[0] - origin[0], point[1] - origin[1]
+    if dx == 0.0 and dz == 0.0:
+        return 0.0
+    return math.degrees(math.atan2(dx, dz)) % 360.0
+
+
+def signed_turn_deg(agent: Point, heading_deg: float, point: Point) -> float:
+    """The turn in (-180, 180] that makes the agent face ``point``; positive is clockwise
+    (towards larger ALFRED rotation), 0 if the point is at the agent's position."""
+    if agent[0] == point[0] and agent[1] == point[1]:
+        return 0.0
+    turn = (direction_deg(agent, point) - heading_deg) % 360.0
+    return turn - 360.0 if turn > 180.0 else turn
+
+
+def bearing_deg(agent: Point, heading_deg: float, point: Point) -> float:
+    """The angle in [0, 180] between the agent's heading and the direction to ``point``;
+    0 for a point at the agent's position."""
+    dx, dz = point[0] - agent[0], point[1] - agent[1]
+    norm = math.hypot(dx, dz)
+    if norm == 0.0:
+        return 0.0
+    hx, hz = heading_vector(heading_deg)
+    cosine = (hx * dx + hz * dz) / norm
+    return math.degrees(math.acos(max(-1.0, min(1.0, cosine))))
+
+
+def scene_features(
+    agent: Point, heading_deg: float, target: Point, receptacle: Point, holding: bool
+) -> tuple[float, float, float, float]:
+    """The 4-d scene features [d(agent, target), d(agent, receptacle), d(target, receptacle),
+    bearing to the next object]; the next object is the receptacle when holding, else the
+    target. A held target is at the agent's position, whatever ``target`` says."""
+    if holding:
+        target = agent
+    next_object = receptacle if holding else target
+    return (
+        distance_m(agent, target),
+        distance_m(agent, receptacle),
+        distance_m(target, receptacle),
+        bearing_deg(agent, heading_deg, next_object),
+    )
+
+
+def pre_actions(next_distance_m: float, next_bearing_deg: float) -> tuple[str, ...]:
+    """What must come before acting on the next object: GoToLocation if it is out of reach,
+    RotateAgent if it is within reach but outside the field of action, nothing otherwise."""
+    if next_distance_m > REACH_M:
+        return (GO_TO,)
+    if next_bearing_deg > FIELD_OF_ACTION_DEG:
+        return (ROTATE,)
+    return ()
+
+
+def carry_actions(target_receptacle_m: float) -> tuple[str, ...]:
+    """What must come between picking up the target and putting it on the receptacle."""
+    return () if target_receptacle_m <= REACH_M else (GO_TO,)
+
+
+def command_holding(command: str) -> bool:
+    """Whether a command is given with the agent holding the target (it starts with G2 or U)."""
+    _check_command(command)
+    return command.startswith(("G2", "U"))
+
+
+def command_segments(command: str) -> tuple[str, ...]:
+    """The segments of a command in order, e.g. ``PG2U`` -> (P, G2, U); H is its own segment."""
+    _check_command(command)
+    if command == "H":
+        return ("H",)
+    segments, rest = [], command
+    while rest:
+        segment = next(s for s in SEGMENTS if rest.startswith(s))
+        segments.append(segment)
+        rest = rest[len(segment):]
+    return tuple(segments)
+
+
+def command_actions(command: str, features: Sequence[float]) -> tuple[str, ...]:
+    """The label rule of DATASET.md: the actions that ``command`` asks for in the scene that
+    ``features`` describes (as returned by ``scene_features`` for the command's holding state)."""
+    if len(features) != 4:
+        raise ValueError(f"scene features must have 4 values, got {len(features)}")
+    agent_target_m, agent_receptacle_m, target_receptacle_m, next_bearing = features
+    if command == "H":
+        return (
+            *pre_actions(agent_target_m, next_bearing),
+            PICK_UP,
+            *carry_actions(target_receptacle_m),
+            PUT,
+        )
+    actions: list[str] = []
+    for position, segment in enumerate(command_segments(command)):
+        if segment in ("G1", "G2"):
+            actions.append(GO_TO)
+        elif segment == "P":
+            if position == 0:
+                actions.extend(pre_actions(agent_target_m, next_bearing))
+            actions.append(PICK_UP)
+        else:  # U
+            if position == 0:
+                actions.extend(pre_actions(agent_receptacle_m, next_bearing))
+            actions.append(PUT)
+    return tuple(actions)
+
+
+def _check_command(command: str) -> None:
+    if command not in COMMANDS:
+        raise ValueError(f"unknown command {command!r}: expected one of {', '.join(COMMANDS)}")
