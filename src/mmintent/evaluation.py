@@ -1,0 +1,325 @@
+"""Evaluate a trained classifier on a Parquet file of the dataset's rows.
+
+Any Parquet file with the columns ``text``, ``features`` (4 finite numbers per row) and
+``intent`` (one of the 16) works, not only the files ``prepare`` writes; ``multi_intent``
+(bool) is optional and, without it, the multi-intent figures are reported as not available.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from collections.abc import Sequence
+from typing import Any, Protocol
+
+import numpy as np
+import pandas as pd
+
+from mmintent import metrics
+from mmintent.errors import DataError
+from mmintent.intents import INTENTS
+
+CHUNK_ROWS = 2048  # rows per predict_batch call: bounds memory on large files
+REQUIRED_COLUMNS = ("text", "features", "intent")
+OPTIONAL_CONTEXT = ("id", "command", "condition")  # copied into errors.csv when present
+
+
+class BatchPredictor(Protocol):
+    """What evaluation needs of a classifier (mmintent.classifier.IntentClassifier)."""
+
+    name: str
+
+    def predict_batch(self, texts: Sequence[str], features: np.ndarray) -> list: ...
+
+
+@dataclass(frozen=True)
+class EvaluationData:
+    """The validated rows of one data file."""
+
+    data_file: Path  # the Parquet file they came from
+    texts: list[str]  # N commands
+    features: np.ndarray  # (N, 4) float64 scene features
+    intents: list[str]  # N true intent names
+    multi_intent: np.ndarray | None  # (N,) bool, or None when the file has no such column
+    context: pd.DataFrame  # N rows of the optional columns id / command / condition
+
+
+@dataclass
+class EvaluationReport:
+    """Metrics of one model on one data file, with the files written for it."""
+
+    model_name: str  # the classifier's name, e.g. "diet-m"
+    data_file: Path  # the evaluated Parquet file
+    metrics: dict[str, Any]  # what metrics.json holds
+    confusion: np.ndarray  # (16, 16) counts, rows true, columns predicted, Table 5 order
+    errors: pd.DataFrame  # the misclassified rows (text, true, predicted, confidence, ...)
+    out_dir: Path | None = None  # where the files went, if anywhere
+    files: list[Path] = field(default_factory=list)  # the files written
+
+    def summary(self) -> str:
+        """A readable table of the overall, multi-intent and per-intent figures."""
+        m = self.metrics
+        lines = [
+            f"model {self.model_name} on {self.data_file} ({m['n_rows']} rows)",
+            "",
+            f"{'':24}{'accuracy':>10}{'precision':>11}{'recall':>9}{'f1':>9}{'rows':>8}",
+            f"{'all rows':24}{m['accuracy']:>10.4f}{m['precision']:>11.4f}"
+            f"{m['recall']:>9.4f}{m['f1']:>9.4f}{m['n_rows']:>8}",
+        ]
+        if m["multi_intent_available"]:
+            lines.append(
+                f"{'multi-intent rows':24}{m['multi_intent_accuracy']:>10.4f}"
+                f"{m['multi_intent_precision']:>11.4f}{m['multi_intent_recall']:>9.4f}"
+                f"{m['multi_intent_f1']:>9.4f}{m['multi_intent_n_rows']:>8}"
+            )
+        else:
+            lines.append(f"{'multi-intent rows':24}not available: {m['multi_intent_note']}")
+        own = m["majority_class"]
+        lines.append(
+            f"{'majority class, own':24}{'':>10}{own['precision']:>11.4f}{own['recall']:>9.4f}"
+            f"{own['f1']:>9.4f}   ({own['intent']}, {own['share']:.1%} of rows)"
+        )
+        lines += ["", f"{'intent':49}{'precision':>10}{'recall':>9}{'f1':>9}{'support':>9}"]
+        for intent, s in m["per_intent"].items():
+            lines.append(
+                f"{intent:49}{s['precision']:>10.4f}{s['recall']:>9.4f}{s['f1']:>9.4f}"
+                f"{s['support']:>9}"
+            )
+        lines.append("")
+        lines.append(f"{m['n_errors']} misclassified rows; "
+                     f"prediction took {m['predict_seconds']:.1f} s")
+        if self.out_dir is not None:
+            lines.append(f"files written to {self.out_dir}: "
+                         + ", ".join(path.name for path in self.files))
+        return "\n".join(lines)
+
+
+def _row_name(frame: pd.DataFrame, position: int) -> str:
+    """'row 12 (id abc)' for error messages."""
+    if "id" in frame.columns:
+        return f"row {position} (id {frame['id'].iloc[position]!r})"
+    return f"row {position}"
+
+
+def _features_matrix(frame: pd.DataFrame, data_file: Path) -> np.ndarray:
+    """The ``features`` column as an (N, 4) float64 array; DataError naming the first bad row."""
+    out = np.empty((len(frame), 4), dtype=np.float64)
+    for position, value in enumerate(frame["features"].to_numpy()):
+        try:
+            vector = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            vector = None
+        if vector is None or vector.shape != (4,):
+            raise DataError(
+                f"{data_file}: column 'features', {_row_name(frame, position)}: expected a "
+                f"list of 4 numbers, got {value!r}"
+            )
+        if not np.all(np.isfinite(vector)):
+            raise DataError(
+                f"{data_file}: column 'features', {_row_name(frame, position)}: expected 4 "
+                f"finite numbers, got {vector.tolist()!r}"
+            )
+        out[position] = vector
+    return out
+
+
+def load_evaluation_data(data_file: Path) -> EvaluationData:
+    """Read and validate ``data_file``; every problem is a DataError naming the file and the
+    column (and row) at fault."""
+    data_file = Path(data_file)
+    if not data_file.is_file():
+        raise DataError(f"{data_file}: no such file (expected a Parquet file of dataset rows)")
+    try:
+        frame = pd.read_parquet(data_file)
+    except Exception as error:  # pyarrow raises several types for damaged files
+        raise DataError(f"{data_file}: not a readable Parquet file ({error})") from None
+    missing = [column for column in REQUIRED_COLUMNS if column not in frame.columns]
+    if missing:
+        raise DataError(
+            f"{data_file}: missing column(s) {', '.join(missing)}; expected at least "
+            f"{', '.join(REQUIRED_COLUMNS)} (and optionally multi_intent)"
+        )
+    if len(frame) == 0:
+        raise DataError(f"{data_file}: holds no rows")
+    frame = frame.reset_index(drop=True)
+    texts = frame["text"].to_numpy()
+    for position, text in enumerate(texts):
+        if not isinstance(text, str):
+            raise DataError(f"{data_file}: column 'text', {_row_name(frame, position)}: "
+                            f"expected a string, got {text!r}")
+    known = set(INTENTS)
+    intents = frame["intent"].to_numpy()
+    for position, intent in enumerate(intents):
+        if intent not in known:
+            raise DataError(
+                f"{data_file}: column 'intent', {_row_name(frame, position)}: {intent!r} is "
+                f"not one of the 16 intents (e.g. {INTENTS[0]!r}, {INTENTS[3]!r})"
+            )
+    multi = None
+    if "multi_intent" in frame.columns:
+        values = frame["multi_intent"].to_numpy()
+        for position, value in enumerate(values):
+            if not isinstance(value, (bool, np.bool_)):
+                raise DataError(f"{data_file}: column 'multi_intent', "
+                                f"{_row_name(frame, position)}: expected true or false, "
+                                f"got {value!r}")
+        multi = values.astype(bool)
+    context = frame[[c for c in OPTIONAL_CONTEXT if c in frame.columns]].copy()
+    return EvaluationData(data_file, list(texts), _features_matrix(frame, data_file),
+                          list(intents), multi, context)
+
+
+def predict_intents(
+    classifier: BatchPredictor, data: EvaluationData, chunk_rows: int = CHUNK_ROWS,
+    progress: bool = False,
+) -> tuple[list[str], np.ndarray]:
+    """Predicted intents (N names) and confidences (N,) in chunks of ``chunk_rows``."""
+    from tqdm import tqdm
+
+    predicted: list[str] = []
+    confidence = np.empty(len(data.texts), dtype=np.float64)
+    starts = range(0, len(data.texts), chunk_rows)
+    for start in tqdm(starts, desc="evaluate", unit="chunk", disable=not progress):
+        stop = min(start + chunk_rows, len(data.texts))
+        batch = classifier.predict_batch(data.texts[start:stop], data.features[start:stop])
+        if len(batch) != stop - start:
+            raise RuntimeError(f"predict_batch returned {len(batch)} predictions for "
+                               f"{stop - start} rows")
+        predicted.extend(p.intent for p in batch)
+        confidence[start:stop] = [p.confidence for p in batch]
+    return predicted, confidence
+
+
+def _multi_intent_metrics(data: EvaluationData, predicted: list[str]) -> dict[str, Any]:
+    keys = ("accuracy", "precision", "recall", "f1")
+    if data.multi_intent is None:
+        note = "the data file has no multi_intent column"
+        return {"multi_intent_available": False, "multi_intent_note": note,
+                "multi_intent_n_rows": None, **{f"multi_intent_{k}": None for k in keys}}
+    rows = np.flatnonzero(data.multi_intent)
+    if len(rows) == 0:
+        note = "the data file has no multi-intent rows"
+        return {"multi_intent_available": False, "multi_intent_note": note,
+                "multi_intent_n_rows": 0, **{f"multi_intent_{k}": None for k in keys}}
+    summary = metrics.classification_summary([data.intents[i] for i in rows],
+                                             [predicted[i] for i in rows])
+    return {"multi_intent_available": True, "multi_intent_note": "",
+            "multi_intent_n_rows": int(len(rows)),
+            **{f"multi_intent_{k}": summary[k] for k in keys},
+            "multi_intent_averaged_over": summary["averaged_over"]}
+
+
+def compute_metrics(data: EvaluationData, predicted: list[str]) -> dict[str, Any]:
+    """The metrics.json content (without model and timing fields) for true vs predicted."""
+    overall = metrics.classification_summary(data.intents, predicted)
+    counts = pd.Series(data.intents).value_counts()
+    majority = str(counts.index[0])  # most frequent true intent (ties: first seen)
+    own = metrics.intent_scores(data.intents, predicted, majority)
+    per_intent = {
+        s.intent: {"precision": s.precision, "recall": s.recall, "f1": s.f1,
+                   "support": s.support, "predicted": s.predicted}
+        for s in metrics.per_intent_scores(data.intents, predicted)
+    }
+    return {
+        **overall,
+        **_multi_intent_metrics(data, predicted),
+        "majority_class": {"intent": majority, "share": float(counts.iloc[0] / len(predicted)),
+                           "precision": own.precision, "recall": own.recall, "f1": own.f1,
+                           "note": "the most frequent true intent's own precision/recall/F1, "
+                                   "as the paper's Majority row reports them"},
+        "per_intent": per_intent,
+        "n_errors": int(sum(t != p for t, p in zip(data.intents, predicted))),
+    }
+
+
+def _errors_frame(data: EvaluationData, predicted: list[str], confidence: np.ndarray):
+    wrong = np.flatnonzero(np.asarray(data.intents, dtype=object)
+                           != np.asarray(predicted, dtype=object))
+    frame = pd.DataFrame({
+        "row": wrong,
+        "text": [data.texts[i] for i in wrong],
+        "true": [data.intents[i] for i in wrong],
+        "predicted": [predicted[i] for i in wrong],
+        "confidence": confidence[wrong],
+    })
+    for column in data.context.columns:
+        frame[column] = data.context[column].to_numpy()[wrong]
+    frame["features"] = [json.dumps([round(x, 4) for x in data.features[i]]) for i in wrong]
+    return frame
+
+
+def write_outputs(report: EvaluationReport, out_dir: Path) -> list[Path]:
+    """metrics.json, per_intent.csv, confusion_matrix.csv/.png and errors.csv in ``out_dir``."""
+    from mmintent.plots import plot_confusion
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {name: out_dir / name for name in ("metrics.json", "per_intent.csv",
+                                               "confusion_matrix.csv", "confusion_matrix.png",
+                                               "errors.csv")}
+    paths["metrics.json"].write_text(json.dumps(report.metrics, indent=2, allow_nan=False) + "\n")
+    per_intent = pd.DataFrame.from_dict(report.metrics["per_intent"], orient="index")
+    per_intent.index.name = "intent"
+    per_intent.to_csv(paths["per_intent.csv"], float_format="%.6f")
+    confusion = pd.DataFrame(report.confusion, index=list(INTENTS), columns=list(INTENTS))
+    confusion.index.name = "true \\ predicted"
+    confusion.to_csv(paths["confusion_matrix.csv"])
+    m = report.metrics
+    plot_confusion(report.confusion, paths["confusion_matrix.png"],
+                   f"{report.model_name} on {report.data_file.name}: accuracy "
+                   f"{m['accuracy']:.4f}, macro F1 {m['f1']:.4f} ({m['n_rows']} rows)")
+    report.errors.to_csv(paths["errors.csv"], index=False, float_format="%.6f")
+    return list(paths.values())
+
+
+def evaluate_classifier(
+    classifier: BatchPredictor, data: EvaluationData | Path, out_dir: Path | None = None,
+    model_dir: Path | None = None, chunk_rows: int = CHUNK_ROWS, progress: bool = False,
+) -> EvaluationReport:
+    """Evaluate an already loaded classifier on a data file or its loaded rows (see
+    ``evaluate``)."""
+    if not isinstance(data, EvaluationData):
+        data = load_evaluation_data(Path(data))
+    started = time.perf_counter()
+    predicted, confidence = predict_intents(classifier, data, chunk_rows, progress)
+    seconds = time.perf_counter() - started
+    unknown = sorted(set(predicted).difference(INTENTS))
+    if unknown:
+        raise RuntimeError(f"classifier {classifier.name} predicted non-intents {unknown}")
+    values = compute_metrics(data, predicted)
+    values = {
+        "model": classifier.name,
+        "model_dir": None if model_dir is None else str(model_dir),
+        "data_file": str(data.data_file),
+        **values,
+        "predict_seconds": seconds,
+        "rows_per_second": len(predicted) / seconds if seconds > 0 else math.inf,
+    }
+    if not math.isfinite(values["rows_per_second"]):
+        values["rows_per_second"] = None
+    report = EvaluationReport(
+        model_name=classifier.name, data_file=data.data_file, metrics=values,
+        confusion=metrics.confusion_matrix(data.intents, predicted),
+        errors=_errors_frame(data, predicted, confidence),
+    )
+    if out_dir is not None:
+        report.out_dir = Path(out_dir)
+        report.files = write_outputs(report, report.out_dir)
+    return report
+
+
+def evaluate(
+    model_dir: Path, data_file: Path, out_dir: Path | None = None,
+    chunk_rows: int = CHUNK_ROWS, progress: bool = False,
+) -> EvaluationReport:
+    """Load the model in ``model_dir``, predict every row of ``data_file`` and compute the
+    metrics; with ``out_dir``, write metrics.json, per_intent.csv, confusion_matrix.csv,
+    confusion_matrix.png and errors.csv there. A missing or damaged model raises ModelError,
+    a bad data file DataError."""
+    from mmintent.classifier import IntentClassifier
+
+    data = load_evaluation_data(Path(data_file))  # fail on bad data before loading a model
+    classifier = IntentClassifier.load(model_dir)
+    return evaluate_classifier(classifier, data, out_dir, Path(model_dir), chunk_rows, progress)
