@@ -93,6 +93,26 @@ def pre_actions(next_distance_m: float, next_bearing_deg: float) -> tuple[str, .
     return ()
 
 
+# The conditions of DATASET.md, "Conditions": where the next object is relative to the agent,
+# and where the target is relative to its receptacle.
+NEAR_FACING, NEAR_ANGLED, FAR = "near_facing", "near_angled", "far"
+RECEP_NEAR, RECEP_FAR = "recep_near", "recep_far"
+
+
+def reach_condition(next_distance_m: float, next_bearing_deg: float) -> str:
+    """The condition of the next object: ``far`` (out of reach), ``near_angled`` (within
+    reach, outside the field of action) or ``near_facing``; the cases of ``pre_actions``."""
+    if next_distance_m > REACH_M:
+        return FAR
+    return NEAR_ANGLED if next_bearing_deg > FIELD_OF_ACTION_DEG else NEAR_FACING
+
+
+def receptacle_condition(target_receptacle_m: float) -> str:
+    """``recep_near`` if the target is within reach of its receptacle, else ``recep_far``;
+    the cases of ``carry_actions``."""
+    return RECEP_NEAR if target_receptacle_m <= REACH_M else RECEP_FAR
+
+
 def carry_actions(target_receptacle_m: float) -> tuple[str, ...]:
     """What must come between picking up the target and putting it on the receptacle."""
     return () if target_receptacle_m <= REACH_M else (GO_TO,)
