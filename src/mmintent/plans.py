@@ -1,0 +1,203 @@
+"""From an intent and the scene to the concrete plan a robot executes.
+
+An intent names the actions (``RotateAgent+PickUpObject``); a plan gives each its arguments:
+
+| action | arguments | text |
+|---|---|---|
+| RotateAgent | ``toward`` (object type), ``degrees`` (int) | ``RotateAgent(toward=Book, degrees=95)`` |
+| GoToLocation | ``destination`` (object type) | ``GoToLocation(Shelf)`` |
+| PickUpObject | ``object`` (target type) | ``PickUpObject(Book)`` |
+| PutObject | ``object``, ``receptacle`` (types) | ``PutObject(Book, Shelf)`` |
+
+Conventions:
+- ``degrees`` is ``geometry.signed_turn_deg`` rounded to a whole degree, in (-180, 180]:
+  positive turns clockwise seen from above (towards a larger ALFRED rotation, i.e. to the
+  right), negative counter-clockwise (to the left); turning by it makes the agent face the
+  object.
+- The object of a RotateAgent or GoToLocation is the object of the manipulation that follows
+  it: the target before PickUpObject, the receptacle before PutObject. A GoToLocation that
+  ends the plan goes to the next object of the agent's state at that point: the receptacle
+  when it holds the target (as after PickUpObject), else the target. So in
+  ``GoToLocation+PickUpObject+GoToLocation+PutObject`` the first goes to the target, the
+  second to the receptacle.
+- The agent's state starts from the scene's ``holding``; PickUpObject makes it hold the
+  target, PutObject empties its hands. A step the state makes odd (PickUpObject while already
+  holding, PutObject with empty hands) stays in the plan, which follows the predicted intent,
+  and gets a note.
+- With only the 4 features there are no types and no positions: the arguments are the roles
+  ``target`` and ``receptacle``, RotateAgent's ``degrees`` is ``None`` (unknown: the turn's
+  sign needs positions) and ``bearing_deg`` gives its size when the features' bearing is to
+  the same object; the agent is taken to hold the target when d(agent, target) is 0, as
+  ``geometry.scene_features`` makes it for a held target. ``Plan.grounded`` is False then.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from mmintent.errors import ModelError
+from mmintent.geometry import signed_turn_deg
+from mmintent.intents import GO_TO, PICK_UP, PUT, ROTATE, intent_actions
+from mmintent.scene import Scene
+
+TARGET_ROLE = "target"  # the generic argument for the target when only features are known
+RECEPTACLE_ROLE = "receptacle"  # ... and for the receptacle
+
+
+@dataclass(frozen=True)
+class PlanAction:
+    """One step of a plan: an action name and its arguments."""
+
+    action: str  # one of intents.ACTIONS
+    args: dict[str, Any]  # see the module docstring for each action's arguments
+
+    def text(self) -> str:
+        """The step as text, e.g. ``RotateAgent(toward=Book, degrees=95)``."""
+        if self.action == ROTATE:
+            degrees = self.args["degrees"]
+            shown = "unknown" if degrees is None else str(degrees)
+            extra = ""
+            if degrees is None and self.args.get("bearing_deg") is not None:
+                extra = f", bearing_deg={self.args['bearing_deg']}"
+            return f"{ROTATE}(toward={self.args['toward']}, degrees={shown}{extra})"
+        if self.action == GO_TO:
+            return f"{GO_TO}({self.args['destination']})"
+        if self.action == PICK_UP:
+            return f"{PICK_UP}({self.args['object']})"
+        return f"{PUT}({self.args['object']}, {self.args['receptacle']})"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"action": self.action, "args": dict(self.args), "text": self.text()}
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The concrete steps of an intent in a scene."""
+
+    intent: str  # the intent the plan executes, e.g. "RotateAgent+PickUpObject"
+    actions: tuple[PlanAction, ...]  # the steps, in order
+    grounded: bool  # True when built from a scene (types, positions), False from features
+    notes: tuple[str, ...] = field(default=())  # what the plan could not know or found odd
+
+    def text(self) -> str:
+        """All steps, e.g. ``GoToLocation(Book), PickUpObject(Book)``."""
+        return ", ".join(step.text() for step in self.actions)
+
+
+@dataclass
+class _State:
+    holding: bool
+
+
+def _intent_steps(intent: str) -> tuple[str, ...]:
+    try:
+        return intent_actions(intent)
+    except ValueError as error:
+        raise ModelError(f"the model predicted {error}") from None
+
+
+def _object_role(steps: Sequence[str], index: int, holding: bool) -> str:
+    """Which object the RotateAgent or GoToLocation at ``index`` is for."""
+    for later in steps[index + 1:]:
+        if later == PICK_UP:
+            return TARGET_ROLE
+        if later == PUT:
+            return RECEPTACLE_ROLE
+    return RECEPTACLE_ROLE if holding else TARGET_ROLE
+
+
+def _walk(
+    intent: str, holding: bool, target: str, receptacle: str, rotate_args
+) -> tuple[list[PlanAction], list[str]]:
+    """The steps of ``intent`` from the given holding state; ``rotate_args(role)`` gives a
+    RotateAgent's arguments besides ``toward``."""
+    steps = _intent_steps(intent)
+    names = {TARGET_ROLE: target, RECEPTACLE_ROLE: receptacle}
+    state = _State(holding=holding)
+    actions: list[PlanAction] = []
+    notes: list[str] = []
+    for index, step in enumerate(steps):
+        if step == ROTATE:
+            role = _object_role(steps, index, state.holding)
+            actions.append(PlanAction(ROTATE, {"toward": names[role], **rotate_args(role)}))
+        elif step == GO_TO:
+            role = _object_role(steps, index, state.holding)
+            actions.append(PlanAction(GO_TO, {"destination": names[role]}))
+        elif step == PICK_UP:
+            if state.holding:
+                notes.append(f"{PICK_UP}({target}) comes while the agent already holds the "
+                             f"{target}")
+            actions.append(PlanAction(PICK_UP, {"object": target}))
+            state.holding = True
+        else:
+            if not state.holding:
+                notes.append(f"{PUT}({target}, {receptacle}) comes while the agent does not "
+                             f"hold the {target}")
+            actions.append(PlanAction(PUT, {"object": target, "receptacle": receptacle}))
+            state.holding = False
+    return actions, notes
+
+
+def _whole_degrees(turn_deg: float) -> int:
+    """A signed turn rounded to a whole degree, kept in (-180, 180]."""
+    degrees = int(round(turn_deg))
+    return 180 if degrees == -180 else degrees
+
+
+def plan_for_scene(intent: str, scene: Scene) -> Plan:
+    """The plan of ``intent`` in ``scene``: object types as arguments and RotateAgent's
+    signed degrees from the positions."""
+    agent = scene.agent.position
+    # a held target is at the agent's position, as geometry.scene_features has it
+    target_at = agent if scene.holding else scene.target.position
+    positions = {TARGET_ROLE: target_at, RECEPTACLE_ROLE: scene.receptacle.position}
+
+    def rotate_args(role: str) -> dict[str, Any]:
+        turn = signed_turn_deg(agent, scene.agent.heading_deg, positions[role])
+        return {"degrees": _whole_degrees(turn)}
+
+    actions, notes = _walk(
+        intent, scene.holding, scene.target.type, scene.receptacle.type, rotate_args
+    )
+    return Plan(intent=intent, actions=tuple(actions), grounded=True, notes=tuple(notes))
+
+
+def features_holding(features: Sequence[float]) -> bool:
+    """Whether 4 scene features describe an agent holding the target: then d(agent, target)
+    is exactly 0 (``geometry.scene_features`` puts a held target at the agent)."""
+    return features[0] == 0.0
+
+
+def plan_for_features(intent: str, features: Sequence[float]) -> Plan:
+    """The plan of ``intent`` when only the 4 scene features are known: generic arguments,
+    and RotateAgent's degrees unknown (its size is the bearing when it is to that object)."""
+    holding = features_holding(features)
+    bearing_role = RECEPTACLE_ROLE if holding else TARGET_ROLE
+
+    def rotate_args(role: str) -> dict[str, Any]:
+        bearing = int(round(features[3])) if role == bearing_role else None
+        return {"degrees": None, "bearing_deg": bearing}
+
+    actions, notes = _walk(intent, holding, TARGET_ROLE, RECEPTACLE_ROLE, rotate_args)
+    notes.insert(0, (
+        "built from scene features only: object types and positions are unknown, so the "
+        f"arguments are the roles '{TARGET_ROLE}' and '{RECEPTACLE_ROLE}'"
+        + (", and the sign of RotateAgent's turn is unknown (degrees=None; bearing_deg is "
+           "its size)" if ROTATE in _intent_steps(intent) else "")
+        + f"; the agent is taken {'to hold' if holding else 'not to hold'} the target"
+        + " (d(agent, target) " + ("= 0)" if holding else "> 0)")
+    ))
+    return Plan(intent=intent, actions=tuple(actions), grounded=False, notes=tuple(notes))
+
+
+def build_plan(
+    intent: str, scene: Scene | None = None, features: Sequence[float] | None = None
+) -> Plan:
+    """The plan of ``intent`` from a scene when there is one, else from the features."""
+    if scene is not None:
+        return plan_for_scene(intent, scene)
+    if features is None:
+        raise ValueError("build_plan needs a scene or the 4 scene features")
+    return plan_for_features(intent, features)

@@ -1,0 +1,202 @@
+import json
+import math
+import re
+from pathlib import Path
+
+import jsonschema
+import pytest
+
+from mmintent import geometry
+from mmintent.errors import DataError
+from mmintent.scene import (
+    SCHEMA_FILE,
+    Scene,
+    describe_errors,
+    field_path,
+    load_scene,
+    parse_features,
+    parse_features_text,
+    parse_scene,
+    scene_json_schema,
+    schema_text,
+)
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "scene-format.md"
+
+
+def scene_dict(**changes):
+    scene = {
+        "agent": {"x": 1.0, "z": 2.0, "heading_deg": 90.0},
+        "holding": False,
+        "target": {"type": "Book", "x": 1.3, "z": 2.4},
+        "receptacle": {"type": "Shelf", "x": -1.0, "z": 4.0},
+    }
+    for path, value in changes.items():
+        node = scene
+        *parents, last = path.split("__")
+        for part in parents:
+            node = node[part]
+        if value is KeyError:
+            del node[last]
+        else:
+            node[last] = value
+    return scene
+
+
+def test_features_come_from_geometry():
+    scene = parse_scene(scene_dict())
+    assert scene.features() == geometry.scene_features((1.0, 2.0), 90.0, (1.3, 2.4),
+                                                       (-1.0, 4.0), False)
+    assert scene.features()[0] == pytest.approx(0.5)
+
+
+def test_holding_puts_the_target_at_the_agent():
+    features = parse_scene(scene_dict(holding=True)).features()
+    assert features[0] == 0.0
+    assert features[1] == pytest.approx(math.hypot(2.0, 2.0))
+    assert features[1] == features[2]
+
+
+def test_integers_are_numbers():
+    scene = parse_scene(scene_dict(agent={"x": 1, "z": 2, "heading_deg": 90}))
+    assert scene.agent.x == 1.0
+
+
+@pytest.mark.parametrize(
+    ("change", "field", "expected"),
+    [
+        ({"agent__x": KeyError}, "agent.x", "field required"),
+        ({"holding": KeyError}, "holding", "field required"),
+        ({"target": KeyError}, "target", "field required"),
+        ({"agent__heading_deg": "90"}, "agent.heading_deg", "expected a number"),
+        ({"agent__z": float("nan")}, "agent.z", "finite"),
+        ({"receptacle__x": float("inf")}, "receptacle.x", "finite"),
+        ({"target__z": True}, "target.z", "expected a number"),
+        ({"holding": 1}, "holding", "true or false"),
+        ({"holding": "yes"}, "holding", "true or false"),
+        ({"target__type": ""}, "target.type", "at least 1 character"),
+        ({"target__type": " Book"}, "target.type", "ALFRED object type"),
+        ({"target__type": 7}, "target.type", "expected a string"),
+        ({"receptacle__colour": "red"}, "receptacle.colour", "unknown field"),
+        ({"agent": [1, 2, 3]}, "agent", "JSON object"),
+    ],
+)
+def test_bad_fields_are_named(change, field, expected):
+    with pytest.raises(DataError) as caught:
+        parse_scene(scene_dict(**change), source="scene.json")
+    message = str(caught.value)
+    assert message.startswith("scene.json: ")
+    assert f"{field}: " in message
+    assert expected in message
+
+
+def test_not_an_object():
+    with pytest.raises(DataError, match="expected a JSON object"):
+        parse_scene([1, 2])
+
+
+def test_load_scene_file(tmp_path):
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(scene_dict()))
+    assert load_scene(path) == parse_scene(scene_dict())
+
+
+def test_load_scene_errors_name_the_file_and_field(tmp_path):
+    missing = tmp_path / "nope.json"
+    with pytest.raises(DataError, match=r"nope.json does not exist"):
+        load_scene(missing)
+    with pytest.raises(DataError, match="is a directory"):
+        load_scene(tmp_path)
+    broken = tmp_path / "broken.json"
+    broken.write_text('{"agent": {"x": 1,\n  "z": }}')
+    with pytest.raises(DataError, match=r"broken.json is not valid JSON: .* line 2 column 8"):
+        load_scene(broken)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(scene_dict(agent__x="far")))
+    with pytest.raises(DataError, match=r"scene file .*bad.json: agent.x: expected a number"):
+        load_scene(bad)
+    nan = tmp_path / "nan.json"
+    nan.write_text(json.dumps(scene_dict()).replace('"x": 1.0', '"x": NaN'))
+    with pytest.raises(DataError, match=r"nan.json: agent.x: expected a finite number"):
+        load_scene(nan)
+
+
+def test_parse_features():
+    assert parse_features([0.3, 2, 2.0, 95]) == (0.3, 2.0, 2.0, 95.0)
+    with pytest.raises(DataError, match=r"features: expected exactly 4 numbers.*got 3"):
+        parse_features([1, 2, 3])
+    with pytest.raises(DataError, match=r"features: expected exactly 4 numbers.*got 5"):
+        parse_features([1, 2, 3, 4, 5])
+    with pytest.raises(DataError, match=r"features\[2\]: expected a finite number"):
+        parse_features([1, 2, float("inf"), 4])
+    with pytest.raises(DataError, match=r"features\[3\]: expected a number"):
+        parse_features([1, 2, 3, "4"])
+    with pytest.raises(DataError, match="agent_receptacle_m is a distance"):
+        parse_features([1, -2, 3, 4])
+    with pytest.raises(DataError, match=r"bearing_deg must be in \[0, 180\]"):
+        parse_features([1, 2, 3, 181])
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("1,2,3", "expected 4 comma-separated numbers"),
+        ("1,2,3,4,5", "expected 4 comma-separated numbers"),
+        ("1,2,far,4", "target_receptacle_m must be a number, got 'far'"),
+        ("1,2,3,nan", "bearing_deg must be a finite number"),
+        ("1,inf,3,4", "agent_receptacle_m must be a finite number"),
+        ("1,2,3,200", "bearing_deg must be in"),
+        (",,,", "agent_target_m must be a number"),
+    ],
+)
+def test_parse_features_text_errors(text, expected):
+    with pytest.raises(DataError) as caught:
+        parse_features_text(text)
+    assert str(caught.value).startswith("--features")
+    assert expected in str(caught.value)
+
+
+def test_parse_features_text():
+    assert parse_features_text(" 0.3, 2 ,2.0,95") == (0.3, 2.0, 2.0, 95.0)
+
+
+def test_field_path_and_described_errors():
+    assert field_path(("body", "items", 2, "scene", "agent", "x")) == "body.items[2].scene.agent.x"
+    described = describe_errors([{"type": "missing", "loc": ("body", "text"), "msg": "x"}],
+                                skip_prefix=1)
+    assert described == [{"field": "text", "message": "field required", "type": "missing"}]
+
+
+def test_shipped_schema_is_generated_from_the_model():
+    assert SCHEMA_FILE.read_text(encoding="utf-8") == schema_text(), (
+        "schemas/scene.schema.json is out of date: run python -m mmintent.scene")
+
+
+def test_schema_agrees_with_the_model():
+    schema = scene_json_schema()
+    jsonschema.Draft202012Validator.check_schema(schema)
+    validator = jsonschema.Draft202012Validator(schema)
+    good = scene_dict()
+    assert not list(validator.iter_errors(good))
+    for change in ({"agent__x": "1"}, {"holding": KeyError}, {"target__type": "a b"},
+                   {"receptacle__extra": 1}):
+        bad = scene_dict(**change)
+        assert list(validator.iter_errors(bad)), change
+        with pytest.raises(DataError):
+            parse_scene(bad)
+
+
+def _doc_json_blocks():
+    text = DOC.read_text(encoding="utf-8")
+    return [json.loads(block) for block in re.findall(r"```json\n(.*?)```", text, re.S)]
+
+
+def test_documented_examples_are_valid():
+    blocks = _doc_json_blocks()
+    scenes = [b for b in blocks if isinstance(b, dict) and "agent" in b]
+    assert len(scenes) >= 3
+    for block in scenes:
+        Scene.model_validate(block)
+    for block in blocks:
+        if isinstance(block, dict) and "scene" in block:
+            Scene.model_validate(block["scene"])
