@@ -1,0 +1,254 @@
+"""A trained intent classifier: prediction, and the model folder it lives in.
+
+A model folder holds
+- ``config.json``: format and version, the model's name, the intents, and the resolved
+  settings (features, model, training);
+- ``vocabulary.json``: the word and character n-gram vocabularies;
+- ``scene_stats.json``: mean and std of the train scene features;
+- ``model.safetensors``: the weights (and the fixed connection masks).
+Nothing is pickled and loading never runs code from the folder; anything missing, damaged or
+foreign raises ``ModelError`` naming the file and what is wrong.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mmintent import __version__
+from mmintent.errors import DataError, ModelError
+from mmintent.features import FeatureConfig, SceneScaler, TextFeaturizer, check_scene
+from mmintent.intents import INTENTS
+from mmintent.models import MODELS
+from mmintent.models.inputs import EncodedRows, collate, encode_rows
+
+FORMAT = "mmintent-model"
+FORMAT_VERSION = 1
+CONFIG_FILE = "config.json"
+VOCABULARY_FILE = "vocabulary.json"
+SCENE_STATS_FILE = "scene_stats.json"
+WEIGHTS_FILE = "model.safetensors"
+RANKING_LENGTH = 10  # intents listed in a prediction's ranking [Rasa ranking_length 10]
+CONFIG_KEYS = ("format", "format_version", "mmintent_version", "model", "intents", "features",
+               "model_config", "training")
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """The predicted intent of one command in its scene."""
+
+    intent: str  # e.g. "RotateAgent+PickUpObject"
+    confidence: float  # in [0, 1]
+    ranking: list[tuple[str, float]]  # (intent, confidence), best first, top 10
+
+
+class IntentClassifier:
+    """A trained model with its featurizer and scene statistics.
+
+    ``IntentClassifier.load(model_dir).predict(text, features)`` -> ``Prediction``.
+    """
+
+    def __init__(self, name: str, config: dict[str, Any], featurizer: TextFeaturizer,
+                 scaler: SceneScaler, model: torch.nn.Module) -> None:
+        self.name = name
+        self.config = config
+        self.featurizer = featurizer
+        self.scaler = scaler
+        self.model = model.eval()
+        self.uses_scene = MODELS[name].uses_scene
+        self.intents: tuple[str, ...] = tuple(config["intents"])
+
+    # -- prediction ----------------------------------------------------------------------------
+    def encode(self, texts: Sequence[str], features: np.ndarray,
+               labels: np.ndarray | None = None) -> EncodedRows:
+        """Rows -> model input (the same path for training, evaluation and prediction)."""
+        return encode_rows(self.featurizer, self.scaler, texts, features, labels)
+
+    def probabilities(self, rows: EncodedRows, batch_size: int = 512) -> np.ndarray:
+        """(N, K) confidences of every intent for every row, in batches of similar length."""
+        order = np.argsort(rows.row_lengths(), kind="stable")
+        result = np.empty((len(rows), len(self.intents)), dtype=np.float32)
+        was_training = self.model.training
+        self.model.eval()
+        with torch.inference_mode():
+            for start in range(0, len(order), batch_size):
+                chunk = order[start:start + batch_size]
+                scores, _ = self.model(collate(rows, chunk))
+                result[chunk] = torch.softmax(scores, dim=-1).numpy()
+        self.model.train(was_training)
+        return result
+
+    def predict_batch(self, texts: Sequence[str], features: np.ndarray) -> list[Prediction]:
+        """Predictions for ``texts`` (N,) in scenes ``features`` (N, 4)."""
+        rows = self.encode(_check_texts(texts), _check_features(features, len(texts)))
+        return [self._prediction(p) for p in self.probabilities(rows)]
+
+    def predict(self, text: str, features: Sequence[float]) -> Prediction:
+        """The prediction for one command ``text`` in the scene ``features`` (4 values)."""
+        rows = self.encode(_check_texts([text]), _check_features([features], 1))
+        with torch.inference_mode():
+            scores, _ = self.model(collate(rows))
+            probabilities = torch.softmax(scores[0], dim=-1).numpy()
+        return self._prediction(probabilities)
+
+    def _prediction(self, probabilities: np.ndarray) -> Prediction:
+        top = np.argsort(-probabilities, kind="stable")[:RANKING_LENGTH]
+        ranking = [(self.intents[i], float(probabilities[i])) for i in top]
+        return Prediction(ranking[0][0], ranking[0][1], ranking)
+
+    # -- the model folder ----------------------------------------------------------------------
+    def save(self, model_dir: str | Path) -> None:
+        """Write the model folder (created if needed; files are overwritten)."""
+        from safetensors.torch import save_file
+
+        folder = Path(model_dir)
+        folder.mkdir(parents=True, exist_ok=True)
+        _write_json(folder / CONFIG_FILE, self.config)
+        _write_json(folder / VOCABULARY_FILE, self.featurizer.state())
+        _write_json(folder / SCENE_STATS_FILE, self.scaler.state())
+        tensors = {k: v.detach().contiguous() for k, v in self.model.state_dict().items()}
+        save_file(tensors, str(folder / WEIGHTS_FILE), metadata={"format": FORMAT})
+
+    @classmethod
+    def load(cls, model_dir: str | Path) -> IntentClassifier:
+        """Load a model folder written by ``save``; ModelError if it is missing or damaged."""
+        folder = Path(model_dir)
+        if not folder.is_dir():
+            raise ModelError(f"{folder}: no such model folder (train one with 'mmintent train')")
+        config = _read_json(folder / CONFIG_FILE)
+        name = check_config(config, str(folder / CONFIG_FILE))
+        featurizer = TextFeaturizer.from_state(_read_json(folder / VOCABULARY_FILE),
+                                               str(folder / VOCABULARY_FILE))
+        if featurizer.config != FeatureConfig(**config["features"]):
+            raise ModelError(f"{folder / VOCABULARY_FILE}: its feature settings differ from "
+                             f"those in {CONFIG_FILE}")
+        scaler = SceneScaler.from_state(_read_json(folder / SCENE_STATS_FILE),
+                                        str(folder / SCENE_STATS_FILE))
+        model = build_model(name, config["model_config"])
+        _load_weights(model, folder / WEIGHTS_FILE, featurizer)
+        return cls(name, config, featurizer, scaler, model)
+
+
+def build_model(name: str, model_config: dict[str, Any]) -> torch.nn.Module:
+    """The untrained module of model ``name`` with settings ``model_config``."""
+    spec = MODELS[name]
+    return spec.module_class(spec.config_class(**model_config))
+
+
+def resolved_config(name: str, features: FeatureConfig, model_config: Any,
+                    training: dict[str, Any]) -> dict[str, Any]:
+    """The JSON-ready ``config.json`` content of a model."""
+    from dataclasses import asdict
+
+    return {"format": FORMAT, "format_version": FORMAT_VERSION, "mmintent_version": __version__,
+            "model": name, "intents": list(INTENTS), "features": asdict(features),
+            "model_config": asdict(model_config), "training": training}
+
+
+def check_config(config: Any, source: str) -> str:
+    """Validate ``config.json`` content; returns the model's name or raises ModelError."""
+    if not isinstance(config, dict):
+        raise ModelError(f"{source}: expected a JSON object")
+    if config.get("format") != FORMAT:
+        raise ModelError(f"{source}: not an mmintent model (format {config.get('format')!r}, "
+                         f"expected {FORMAT!r})")
+    if config.get("format_version") != FORMAT_VERSION:
+        raise ModelError(f"{source}: format_version {config.get('format_version')!r} is not "
+                         f"supported (expected {FORMAT_VERSION})")
+    _check_keys(config, CONFIG_KEYS, source, "")
+    name = config["model"]
+    if name not in MODELS:
+        raise ModelError(f"{source}: unknown model {name!r}: expected one of "
+                         f"{', '.join(MODELS)}")
+    if list(config["intents"]) != list(INTENTS):
+        raise ModelError(f"{source}: 'intents' differ from the 16 intents of this version")
+    _check_keys(config["features"], [f.name for f in fields(FeatureConfig)], source,
+                "features.")
+    _check_keys(config["model_config"], [f.name for f in fields(MODELS[name].config_class)],
+                source, "model_config.")
+    for key, value in MODELS[name].fixed.items():
+        if config["model_config"][key] != value:
+            raise ModelError(f"{source}: model {name!r} needs model_config.{key} = "
+                             f"{json.dumps(value)}, not {json.dumps(config['model_config'][key])}")
+    if not isinstance(config["training"], dict):
+        raise ModelError(f"{source}: 'training' must be a JSON object")
+    return name
+
+
+def _check_keys(section: Any, expected: Sequence[str], source: str, prefix: str) -> None:
+    if not isinstance(section, dict):
+        raise ModelError(f"{source}: '{prefix.rstrip('.')}' must be a JSON object")
+    missing = [k for k in expected if k not in section]
+    unknown = [k for k in section if k not in expected]
+    if missing:
+        raise ModelError(f"{source}: missing key(s) {', '.join(prefix + k for k in missing)}")
+    if unknown:
+        raise ModelError(f"{source}: unknown key(s) {', '.join(prefix + k for k in unknown)}")
+
+
+def _load_weights(model: torch.nn.Module, path: Path, featurizer: TextFeaturizer) -> None:
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    if not path.is_file():
+        raise ModelError(f"{path}: missing (expected the weights of the model)")
+    try:
+        tensors = load_file(str(path))
+    except (SafetensorError, OSError, ValueError, RuntimeError) as error:
+        raise ModelError(f"{path}: not a readable safetensors file ({error})") from None
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(tensors))
+    unknown = sorted(set(tensors) - set(expected))
+    if missing or unknown:
+        raise ModelError(f"{path}: weights do not match config.json (missing: "
+                         f"{', '.join(missing) or '-'}; unexpected: {', '.join(unknown) or '-'})")
+    for key, tensor in tensors.items():
+        if tensor.shape != expected[key].shape or tensor.dtype != expected[key].dtype:
+            raise ModelError(f"{path}: tensor {key!r} has shape {tuple(tensor.shape)} "
+                             f"{tensor.dtype}, config.json implies {tuple(expected[key].shape)} "
+                             f"{expected[key].dtype}")
+        if not torch.isfinite(tensor).all():
+            raise ModelError(f"{path}: tensor {key!r} contains NaN or infinite values")
+    num_features = getattr(getattr(model, "config", None), "num_features", None)
+    if num_features is not None and num_features != featurizer.num_features:
+        raise ModelError(f"{path.parent / VOCABULARY_FILE}: {featurizer.num_features} features "
+                         f"but config.json says num_features {num_features}")
+    model.load_state_dict(tensors, strict=True)
+
+
+def _read_json(path: Path) -> Any:
+    if not path.is_file():
+        raise ModelError(f"{path}: missing (expected a model folder written by mmintent train)")
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise ModelError(f"{path}: not UTF-8 text") from None
+    except json.JSONDecodeError as error:
+        raise ModelError(f"{path}: not valid JSON ({error})") from None
+
+
+def _write_json(path: Path, content: Any) -> None:
+    path.write_text(json.dumps(content, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
+
+
+def _check_texts(texts: Sequence[str]) -> Sequence[str]:
+    for i, text in enumerate(texts):
+        if not isinstance(text, str):
+            raise DataError(f"text {i}: expected a string, got {type(text).__name__}")
+    return texts
+
+
+def _check_features(features: Any, count: int) -> np.ndarray:
+    try:
+        array = check_scene(features)
+    except (ValueError, TypeError) as error:
+        raise DataError(f"scene features: {error}") from None
+    if len(array) != count:
+        raise DataError(f"scene features: {len(array)} rows for {count} texts")
+    return array

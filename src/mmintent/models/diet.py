@@ -1,0 +1,226 @@
+"""DIET (intent part) and DIET-M, the paper's multi-modal extension (MODELS.md).
+
+Per text: sparse token features -> randomly connected sparse layer (128) with sparse input
+dropout; concatenated with the dense tok2vec vectors when present; a sentence token carrying the
+sentence-level features (sum of the sparse features through its own layer, mean of the dense
+vectors) is appended after the last token; a pre-norm transformer encoder (2 layers, 256,
+4 heads, sinusoidal positions, randomly connected linear layers) reads the sequence; its output at
+the sentence token is the text's representation.
+
+DIET: that representation -> linear embedding (20); DIET-M: [representation, scene] -> dropout
+0.1 -> 256 ReLU -> 128 ReLU -> 40. Every intent has a learned embedding of the same width; the
+score of an intent is the dot product, the loss the softmax cross-entropy over the true intent
+and all others (with 16 intents, Rasa's 20 sampled negatives are all of them); confidences are
+the softmax over all intents. Defaults in brackets are Rasa 3.x ``DIETClassifier``'s.
+
+The text encoder runs once per unique text in a batch; rows of the same text (several scenes)
+share its output, and so in training also its dropout masks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from mmintent.features import SCENE_DIM
+from mmintent.models.inputs import Batch
+
+
+@dataclass
+class DIETConfig:
+    """Settings of DIET and DIET-M."""
+
+    num_features: int = 0  # size of the sparse feature space (from the vocabularies)
+    dense_dim: int = 0  # width of the dense token vectors (0: none)
+    num_intents: int = 16  # size of the label space
+    scene: bool = False  # DIET-M: join the scene features after the transformer
+    dense_dimension: int = 128  # width of the sparse -> dense layers [128]
+    connection_density: float = 0.2  # share of weights kept by the fixed random masks [0.2]
+    drop_rate: float = 0.2  # dropout in the transformer and on sparse inputs [0.2]
+    dense_input_dropout: float = 0.2  # dropout on the dense token vectors [0.2]
+    attention_dropout: float = 0.0  # dropout on attention weights [0.0]
+    transformer_layers: int = 2  # encoder layers [2]
+    transformer_size: int = 256  # encoder width [256]
+    num_heads: int = 4  # attention heads [4]
+    ffn_multiplier: int = 4  # feed-forward width = this x transformer_size [4]
+    embedding_dimension: int = 20  # width of text and intent embeddings [20]; DIET-M 40
+    scene_dropout: float = 0.1  # DIET-M: dropout on [representation, scene]
+    scene_hidden: list[int] = field(default_factory=lambda: [256, 128])  # DIET-M ReLU layers
+    regularization_constant: float = 0.002  # L2 on input, embedding and head kernels [0.002]
+    mask_seed: int = 0  # seed of the fixed connection masks (set from the training seed)
+
+
+class RandomlyConnectedLinear(nn.Module):
+    """A linear layer whose weight is multiplied by a fixed random 0/1 mask.
+
+    The mask keeps about ``density`` of the weights, plus a tiled identity so that every input
+    and every output keeps at least one connection (as Rasa's ``RandomlyConnectedDense``).
+    """
+
+    def __init__(self, in_features: int, out_features: int, density: float,
+                 generator: torch.Generator, bias: bool = True) -> None:
+        super().__init__()
+        self.linear = nn.Linear(in_features, out_features, bias=bias)
+        self.register_buffer("mask", connection_mask(out_features, in_features, density,
+                                                     generator))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.linear(x, self.linear.weight * self.mask, self.linear.bias)
+
+
+def connection_mask(rows: int, cols: int, density: float,
+                    generator: torch.Generator) -> torch.Tensor:
+    """(rows, cols) float 0/1: random entries below ``density`` or on the tiled identity."""
+    random_part = torch.rand(rows, cols, generator=generator) < density
+    index = torch.arange(max(rows, cols))
+    random_part[index % rows, index % cols] = True
+    return random_part.float()
+
+
+class SparseLinear(nn.Module):
+    """Sparse count features -> dense: a masked (num_features, out) table summed per bag."""
+
+    def __init__(self, num_features: int, out_features: int, density: float,
+                 generator: torch.Generator) -> None:
+        super().__init__()
+        rows = max(num_features, 1)
+        self.weight = nn.Parameter(nn.init.xavier_uniform_(torch.empty(rows, out_features)))
+        self.bias = nn.Parameter(torch.zeros(out_features))
+        self.register_buffer("mask", connection_mask(rows, out_features, density, generator))
+
+    def forward(self, ids: torch.Tensor, counts: torch.Tensor,
+                offsets: torch.Tensor) -> torch.Tensor:
+        """ids, counts (I,), offsets (G,) -> (G, out): sum of count x masked row per bag."""
+        table = self.weight * self.mask
+        return F.embedding_bag(ids, table, offsets, mode="sum",
+                               per_sample_weights=counts) + self.bias
+
+
+class EncoderLayer(nn.Module):
+    """Pre-norm transformer layer: x + MHA(LN(x)), then x + FFN(LN(x)), GELU in the FFN."""
+
+    def __init__(self, config: DIETConfig, generator: torch.Generator) -> None:
+        super().__init__()
+        size, density = config.transformer_size, config.connection_density
+        self.heads = config.num_heads
+        self.attention_dropout = config.attention_dropout
+        self.norm_attention = nn.LayerNorm(size, eps=1e-6)
+        self.qkv = RandomlyConnectedLinear(size, 3 * size, density, generator)
+        self.attention_out = RandomlyConnectedLinear(size, size, density, generator)
+        self.norm_ffn = nn.LayerNorm(size, eps=1e-6)
+        self.ffn_in = RandomlyConnectedLinear(size, config.ffn_multiplier * size, density,
+                                              generator)
+        self.ffn_out = RandomlyConnectedLinear(config.ffn_multiplier * size, size, density,
+                                               generator)
+        self.dropout = nn.Dropout(config.drop_rate)
+
+    def forward(self, x: torch.Tensor, key_mask: torch.Tensor) -> torch.Tensor:
+        """x (U, L, C), key_mask (U, 1, 1, L) True where a key is a real position."""
+        batch, length, size = x.shape
+        q, k, v = self.qkv(self.norm_attention(x)).split(size, dim=-1)  # 3 x (U, L, C)
+        q, k, v = (t.view(batch, length, self.heads, size // self.heads).transpose(1, 2)
+                   for t in (q, k, v))  # (U, h, L, C/h)
+        attended = F.scaled_dot_product_attention(
+            q, k, v, attn_mask=key_mask,
+            dropout_p=self.attention_dropout if self.training else 0.0)  # (U, h, L, C/h)
+        attended = attended.transpose(1, 2).reshape(batch, length, size)  # (U, L, C)
+        x = x + self.dropout(self.attention_out(attended))
+        hidden = self.dropout(F.gelu(self.ffn_in(self.norm_ffn(x))))  # (U, L, 4C)
+        return x + self.dropout(self.ffn_out(hidden))  # (U, L, C)
+
+
+class DIET(nn.Module):
+    """DIET / DIET-M over a ``Batch``: scores (B, K) are text-intent similarities."""
+
+    def __init__(self, config: DIETConfig) -> None:
+        super().__init__()
+        self.config = config
+        generator = torch.Generator().manual_seed(config.mask_seed)
+        density, width = config.connection_density, config.dense_dimension
+        self.token_sparse = SparseLinear(config.num_features, width, density, generator)
+        self.sentence_sparse = SparseLinear(config.num_features, width, density, generator)
+        self.dense_dropout = nn.Dropout(config.dense_input_dropout)
+        size = config.transformer_size
+        self.input_projection = RandomlyConnectedLinear(width + config.dense_dim, size,
+                                                        density, generator)
+        self.input_dropout = nn.Dropout(config.drop_rate)
+        self.layers = nn.ModuleList(EncoderLayer(config, generator)
+                                    for _ in range(config.transformer_layers))
+        self.norm_out = nn.LayerNorm(size, eps=1e-6)
+        if config.scene:
+            sizes = [size + SCENE_DIM, *config.scene_hidden]
+            head: list[nn.Module] = [nn.Dropout(config.scene_dropout)]
+            for n_in, n_out in zip(sizes, sizes[1:]):
+                head += [nn.Linear(n_in, n_out), nn.ReLU()]
+            head.append(nn.Linear(sizes[-1], config.embedding_dimension))
+            self.text_embed = nn.Sequential(*head)
+        else:
+            self.text_embed = nn.Sequential(nn.Linear(size, config.embedding_dimension))
+        self.intent_embed = nn.Embedding(config.num_intents, config.embedding_dimension)
+
+    def encode_texts(self, batch: Batch) -> torch.Tensor:
+        """The transformer output at each unique text's sentence token: (U, C)."""
+        num_texts, lengths = batch.num_texts, batch.text_lengths
+        counts = batch.counts
+        if self.training and self.config.drop_rate > 0:  # sparse input dropout: drop entries
+            counts = counts * (torch.rand_like(counts) >= self.config.drop_rate)
+        tokens = self.token_sparse(batch.ids, counts, batch.token_offsets)  # (T, 128)
+        sentence = self.sentence_sparse(batch.ids, counts, batch.text_offsets)  # (U, 128)
+        if self.config.dense_dim:
+            dense = self.dense_dropout(batch.dense)  # (T, D)
+            dense_sum = torch.zeros(num_texts, dense.shape[1]).index_add_(0, batch.token_text,
+                                                                           dense)
+            dense_mean = dense_sum / lengths.clamp(min=1)[:, None].float()  # (U, D)
+            tokens = torch.cat([tokens, dense], dim=1)  # (T, 128 + D)
+            sentence = torch.cat([sentence, dense_mean], dim=1)  # (U, 128 + D)
+        max_len = int(lengths.max()) + 1 if num_texts else 1
+        sequence = tokens.new_zeros(num_texts, max_len, tokens.shape[1])  # (U, L, F)
+        sequence[batch.token_text, batch.token_pos] = tokens
+        sentence_pos = lengths  # the sentence token sits right after the last token
+        sequence[torch.arange(num_texts), sentence_pos] = sentence
+        positions = torch.arange(max_len)
+        key_mask = (positions[None, :] <= sentence_pos[:, None])[:, None, None, :]  # (U,1,1,L)
+        size = self.config.transformer_size
+        x = self.input_projection(sequence) * math.sqrt(size)  # (U, L, C)
+        x = self.input_dropout(x + sinusoidal_positions(max_len, size))
+        for layer in self.layers:
+            x = layer(x, key_mask)
+        x = self.norm_out(x)
+        return x[torch.arange(num_texts), sentence_pos]  # (U, C)
+
+    def forward(self, batch: Batch, targets: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """similarities (B, K); the loss (softmax cross-entropy + L2) only with targets (B,)."""
+        text = self.encode_texts(batch)[batch.text_index]  # (B, C)
+        if self.config.scene:
+            text = torch.cat([text, batch.scene], dim=1)  # (B, C + 4)
+        text_embedding = self.text_embed(text)  # (B, E)
+        scores = text_embedding @ self.intent_embed.weight.T  # (B, K)
+        loss = None
+        if targets is not None:
+            loss = F.cross_entropy(scores, targets) + self.config.regularization_constant * \
+                self.l2_penalty()
+        return scores, loss
+
+    def l2_penalty(self) -> torch.Tensor:
+        """Sum of squared kernels of the layers Rasa regularises (inputs, embeddings, head)."""
+        kernels = [self.token_sparse.weight * self.token_sparse.mask,
+                   self.sentence_sparse.weight * self.sentence_sparse.mask,
+                   self.input_projection.linear.weight * self.input_projection.mask]
+        kernels += [m.weight for m in self.text_embed if isinstance(m, nn.Linear)]
+        return sum(k.pow(2).sum() for k in kernels)
+
+
+def sinusoidal_positions(length: int, size: int) -> torch.Tensor:
+    """(L, C) sine on even, cosine on odd channels (the original transformer's encoding)."""
+    position = torch.arange(length, dtype=torch.float32)[:, None]  # (L, 1)
+    rates = 1.0 / torch.pow(10000.0, (2 * (torch.arange(size) // 2)).float() / size)  # (C,)
+    angles = position * rates  # (L, C)
+    encoding = torch.zeros(length, size)
+    encoding[:, 0::2] = torch.sin(angles[:, 0::2])
+    encoding[:, 1::2] = torch.cos(angles[:, 1::2])
+    return encoding

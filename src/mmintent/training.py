@@ -1,0 +1,373 @@
+"""Training: settings, the model-agnostic training loop, and ``train`` behind ``mmintent train``.
+
+The ``Trainer`` knows only that a model maps a ``Batch`` (and targets) to (scores, loss): it
+runs epochs of batches, evaluates validation accuracy after each, keeps the best state and stops
+early when validation accuracy has not improved for ``patience`` epochs. Batches follow Rasa:
+the batch size grows linearly from ``batch_size_start`` to ``batch_size_end`` over the epochs,
+and "balanced" batches mix all intents in every batch.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import time
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mmintent.errors import DataError, ModelError
+from mmintent.features import FeatureConfig, SceneScaler, TextFeaturizer
+from mmintent.intents import INTENTS
+from mmintent.models import MODELS
+from mmintent.models.inputs import EncodedRows, collate, encode_rows
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """How a model is trained."""
+
+    epochs: int = 30  # maximum number of epochs
+    patience: int = 5  # stop after this many epochs without a better validation accuracy
+    optimizer: str = "adam"  # "adam" (DIET) or "sgd" (plain SGD, the MLPs)
+    learning_rate: float = 0.001  # step size [Rasa 0.001]
+    batch_size_start: int = 64  # batch size of the first epoch [Rasa 64]
+    batch_size_end: int = 256  # batch size of the last epoch, linear in between [Rasa 256]
+    batch_strategy: str = "balanced"  # "balanced" (every batch mixes all intents) or "shuffled"
+    length_buckets: int = 16  # sort rows by text length within runs of this many batches
+    eval_batch_size: int = 1024  # rows per batch when computing validation accuracy
+    threads: int = 0  # torch threads while training (0: all cores)
+
+
+TRAIN_DEFAULTS: dict[str, TrainConfig] = {
+    "majority": TrainConfig(epochs=0, patience=0),
+    "mlp": TrainConfig(epochs=40, patience=6, optimizer="sgd", learning_rate=0.5,
+                       batch_strategy="shuffled"),
+    "mlp-m": TrainConfig(epochs=40, patience=6, optimizer="sgd", learning_rate=0.5,
+                         batch_strategy="shuffled"),
+    "diet": TrainConfig(epochs=8, patience=3),
+    "diet-m": TrainConfig(epochs=8, patience=3),
+}
+
+
+@dataclass
+class TrainResult:
+    """What ``train`` did."""
+
+    model_dir: Path
+    model: str
+    seed: int
+    epochs_run: int
+    best_epoch: int  # 1-based; 0 when the model has no epochs (majority)
+    best_valid_accuracy: float
+    train_seconds: float
+    seconds_to_best: float
+    history: list[dict[str, float]] = field(default_factory=list)  # epoch, loss, valid_accuracy, seconds
+
+    def summary(self) -> str:
+        lines = [f"model {self.model} (seed {self.seed}) saved to {self.model_dir}",
+                 f"best valid accuracy {self.best_valid_accuracy:.4f} at epoch {self.best_epoch} "
+                 f"of {self.epochs_run}; {self.train_seconds:.1f} s in all, "
+                 f"{self.seconds_to_best:.1f} s to the best epoch"]
+        for entry in self.history:
+            lines.append(f"  epoch {int(entry['epoch']):3d}  loss {entry['loss']:.4f}  "
+                         f"valid accuracy {entry['valid_accuracy']:.4f}  {entry['seconds']:.1f} s")
+        return "\n".join(lines)
+
+
+class Trainer:
+    """Epochs of batches, validation accuracy after each epoch, the best state kept."""
+
+    def __init__(self, config: TrainConfig, seed: int, progress: bool = True) -> None:
+        self.config = config
+        self.seed = seed
+        self.progress = progress
+
+    def fit(self, model: torch.nn.Module, train_rows: EncodedRows, valid_rows: EncodedRows
+            ) -> tuple[list[dict[str, float]], int, float, float]:
+        """Train ``model`` in place; it ends holding the best state.
+
+        Returns (history, best_epoch, best_valid_accuracy, seconds_to_best).
+        """
+        from tqdm.auto import tqdm
+
+        config, rng = self.config, np.random.default_rng(self.seed)
+        optimizer = _optimizer(model, config)
+        labels = torch.from_numpy(train_rows.labels)
+        lengths = train_rows.row_lengths()
+        history: list[dict[str, float]] = []
+        best_accuracy, best_epoch, best_state, seconds_to_best = -1.0, 0, None, 0.0
+        start = time.perf_counter()
+        for epoch in range(config.epochs):
+            batch_size = linear_batch_size(epoch, config)
+            batches = make_batches(train_rows.labels, lengths, batch_size, config, rng)
+            model.train()
+            total_loss, seen = 0.0, 0
+            bar = tqdm(batches, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch",
+                       disable=not self.progress, leave=False, dynamic_ncols=True)
+            for step, rows in enumerate(bar):
+                _, loss = model(collate(train_rows, rows), labels[rows])
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                total_loss += float(loss.detach()) * len(rows)
+                seen += len(rows)
+                if step % 10 == 0:
+                    bar.set_postfix(loss=f"{total_loss / seen:.4f}",
+                                    valid_acc=f"{max(best_accuracy, 0):.4f}")
+            bar.close()
+            accuracy = accuracy_of(model, valid_rows, config.eval_batch_size)
+            elapsed = time.perf_counter() - start
+            history.append({"epoch": epoch + 1, "loss": total_loss / max(seen, 1),
+                            "valid_accuracy": accuracy, "seconds": elapsed})
+            if self.progress:
+                tqdm.write(f"epoch {epoch + 1}/{config.epochs}: loss {total_loss / max(seen, 1):.4f}"
+                           f"  valid accuracy {accuracy:.4f}  ({elapsed:.0f} s)")
+            if accuracy > best_accuracy:
+                best_accuracy, best_epoch, seconds_to_best = accuracy, epoch + 1, elapsed
+                best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            elif epoch + 1 - best_epoch >= config.patience:
+                break
+        if best_state is not None:
+            model.load_state_dict(best_state)
+        model.eval()
+        return history, best_epoch, max(best_accuracy, 0.0), seconds_to_best
+
+
+def linear_batch_size(epoch: int, config: TrainConfig) -> int:
+    """Rasa's schedule: from batch_size_start at the first to batch_size_end at the last epoch."""
+    if config.epochs <= 1:
+        return config.batch_size_start
+    step = (config.batch_size_end - config.batch_size_start) / (config.epochs - 1)
+    return int(config.batch_size_start + epoch * step)
+
+
+def make_batches(labels: np.ndarray, lengths: np.ndarray, batch_size: int,
+                 config: TrainConfig, rng: np.random.Generator) -> list[np.ndarray]:
+    """One epoch's batches of row indices."""
+    if config.batch_strategy == "balanced":
+        order = balanced_order(labels, batch_size, rng)
+    else:
+        order = rng.permutation(len(labels))
+    if config.length_buckets > 1:  # fewer padded positions: similar lengths share a batch
+        run = batch_size * config.length_buckets
+        order = np.concatenate([chunk[np.argsort(lengths[chunk], kind="stable")]
+                                for chunk in np.split(order, range(run, len(order), run))])
+    batches = [order[i:i + batch_size] for i in range(0, len(order), batch_size)]
+    if config.length_buckets > 1:
+        batches = [batches[i] for i in rng.permutation(len(batches))]
+    return batches
+
+
+def balanced_order(labels: np.ndarray, batch_size: int, rng: np.random.Generator) -> np.ndarray:
+    """Rows reordered so that each stretch of ``batch_size`` holds every intent.
+
+    Each round takes from every intent about its share of a batch plus one, cycling through its
+    shuffled rows; an intent that has been used up once takes part only every other round.
+    The epoch ends when every intent has been used up at least once (as Rasa's balancing).
+    """
+    classes = np.unique(labels)
+    pools = [rng.permutation(np.flatnonzero(labels == c)) for c in classes]
+    takes = [int(len(p) / len(labels) * batch_size) + 1 for p in pools]
+    position, cycles, skipped = [0] * len(pools), [0] * len(pools), [False] * len(pools)
+    pieces: list[np.ndarray] = []
+    while min(cycles) == 0:
+        for i, pool in enumerate(pools):
+            if cycles[i] > 0 and not skipped[i]:
+                skipped[i] = True
+                continue
+            skipped[i] = False
+            piece = pool[position[i]:position[i] + takes[i]]
+            position[i] += takes[i]
+            if position[i] >= len(pool):
+                cycles[i] += 1
+                position[i] = 0
+                pool = rng.permutation(pool)
+                pools[i] = pool
+            pieces.append(piece)
+    return np.concatenate(pieces)
+
+
+def accuracy_of(model: torch.nn.Module, rows: EncodedRows, batch_size: int) -> float:
+    """Share of ``rows`` whose top-scoring intent is their label."""
+    order = np.argsort(rows.row_lengths(), kind="stable")
+    correct = 0
+    model.eval()
+    with torch.inference_mode():
+        for start in range(0, len(order), batch_size):
+            chunk = order[start:start + batch_size]
+            scores, _ = model(collate(rows, chunk))
+            correct += int((scores.argmax(dim=1).numpy() == rows.labels[chunk]).sum())
+    return correct / max(len(rows), 1)
+
+
+def _optimizer(model: torch.nn.Module, config: TrainConfig) -> torch.optim.Optimizer:
+    parameters = [p for p in model.parameters() if p.requires_grad]
+    if config.optimizer == "adam":
+        return torch.optim.Adam(parameters, lr=config.learning_rate)
+    if config.optimizer == "sgd":
+        return torch.optim.SGD(parameters, lr=config.learning_rate)
+    raise ModelError(f"training.optimizer: unknown optimizer {config.optimizer!r} "
+                     "(expected 'adam' or 'sgd')")
+
+
+# -- train: data in, model folder out ---------------------------------------------------------
+def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int | None = None,
+          config_file: Path | None = None, progress: bool = True,
+          overrides: dict | None = None) -> TrainResult:
+    """Train model ``model`` on ``data_dir``/{train,valid}.parquet and save it to ``out_dir``.
+
+    Settings: the model's defaults, then ``config_file`` (JSON with optional sections
+    "features", "model", "training"), then ``overrides`` (same shape), then ``epochs``.
+    """
+    from mmintent.classifier import IntentClassifier, resolved_config
+
+    if model not in MODELS:
+        raise ModelError(f"unknown model {model!r}: expected one of {', '.join(MODELS)}")
+    spec = MODELS[model]
+    features_config, model_updates, train_config = FeatureConfig(), dict(spec.defaults), \
+        TRAIN_DEFAULTS[model]
+    sources = [(str(config_file), _read_settings(config_file))] if config_file else []
+    sources.append(("overrides", overrides or {}))
+    for source, settings in sources:
+        features_config = _updated(features_config, settings.get("features", {}),
+                                   f"{source}: features")
+        model_updates.update(settings.get("model", {}))
+        train_config = _updated(train_config, settings.get("training", {}), f"{source}: training")
+    if epochs is not None:
+        train_config = replace(train_config, epochs=epochs)
+    _check_train_config(train_config)
+
+    _seed_everything(seed)
+    train_frame, valid_frame = _read_split(Path(data_dir), "train"), _read_split(Path(data_dir), "valid")
+    featurizer = TextFeaturizer(features_config).fit(train_frame["text"])
+    scaler = SceneScaler.fit(_scene(train_frame))
+    for key, value in spec.fixed.items():
+        if model_updates[key] != value:
+            raise ModelError(f"model.{key}: model {model!r} needs {key} = {value}")
+    model_updates.update(num_intents=len(INTENTS))
+    config_fields = {f.name for f in fields(spec.config_class)}
+    if "num_features" in config_fields:
+        model_updates.update(num_features=featurizer.num_features, dense_dim=featurizer.dense_dim)
+    if "mask_seed" in config_fields:
+        model_updates.setdefault("mask_seed", seed)
+    model_config = _updated(spec.config_class(), model_updates, "model")
+    module = spec.module_class(model_config)
+
+    train_rows = encode_rows(featurizer, scaler, list(train_frame["text"]), _scene(train_frame),
+                             _labels(train_frame, "train"))
+    valid_rows = encode_rows(featurizer, scaler, list(valid_frame["text"]), _scene(valid_frame),
+                             _labels(valid_frame, "valid"))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(train_config.threads or os.cpu_count() or 1)
+    start = time.perf_counter()
+    try:
+        if train_config.epochs == 0 or not any(p.requires_grad for p in module.parameters()):
+            module.fit(torch.from_numpy(train_rows.labels))  # type: ignore[operator]
+            accuracy = accuracy_of(module, valid_rows, train_config.eval_batch_size)
+            history, best_epoch, seconds_to_best = [], 0, time.perf_counter() - start
+        else:
+            trainer = Trainer(train_config, seed, progress)
+            history, best_epoch, accuracy, seconds_to_best = trainer.fit(module, train_rows,
+                                                                         valid_rows)
+    finally:
+        torch.set_num_threads(threads)
+    train_seconds = time.perf_counter() - start
+    training = {**asdict(train_config), "seed": seed, "best_epoch": best_epoch,
+                "best_valid_accuracy": accuracy}
+    config = resolved_config(model, features_config, model_config, training)
+    IntentClassifier(model, config, featurizer, scaler, module).save(out_dir)
+    return TrainResult(Path(out_dir), model, seed, len(history), best_epoch, accuracy,
+                       train_seconds, seconds_to_best, history)
+
+
+def _seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def _read_settings(path: Path) -> dict[str, Any]:
+    import json
+
+    try:
+        settings = json.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as error:
+        raise ModelError(f"{path}: cannot read the settings file ({error.strerror})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise ModelError(f"{path}: not valid JSON ({error})") from None
+    if not isinstance(settings, dict):
+        raise ModelError(f"{path}: expected a JSON object with sections features/model/training")
+    unknown = [k for k in settings if k not in ("features", "model", "training")]
+    if unknown:
+        raise ModelError(f"{path}: unknown section(s) {', '.join(unknown)} "
+                         "(expected features, model, training)")
+    return settings
+
+
+def _updated(settings: Any, updates: dict[str, Any], source: str) -> Any:
+    """``settings`` (a dataclass) with ``updates``; ModelError for unknown keys or wrong types."""
+    if not isinstance(updates, dict):
+        raise ModelError(f"{source}: expected a JSON object")
+    known = {f.name: getattr(settings, f.name) for f in fields(settings)}
+    for key, value in updates.items():
+        if key not in known:
+            raise ModelError(f"{source}: unknown setting {key!r} (known: {', '.join(known)})")
+        default = known[key]
+        ok = (isinstance(value, bool) if isinstance(default, bool)
+              else isinstance(value, int | float) and not isinstance(value, bool)
+              if isinstance(default, float)
+              else isinstance(value, int) and not isinstance(value, bool)
+              if isinstance(default, int) else isinstance(value, type(default)))
+        if not ok:
+            raise ModelError(f"{source}: setting {key!r} must be {type(default).__name__}, "
+                             f"got {value!r}")
+    return replace(settings, **updates)
+
+
+def _check_train_config(config: TrainConfig) -> None:
+    if config.epochs < 0 or config.patience < 0:
+        raise ModelError("training: epochs and patience must be >= 0")
+    if config.batch_strategy not in ("balanced", "shuffled"):
+        raise ModelError(f"training.batch_strategy: {config.batch_strategy!r} is not "
+                         "'balanced' or 'shuffled'")
+    if min(config.batch_size_start, config.batch_size_end, config.eval_batch_size) < 1:
+        raise ModelError("training: batch sizes must be >= 1")
+
+
+def _read_split(data_dir: Path, split: str):
+    import pandas as pd
+
+    path = data_dir / f"{split}.parquet"
+    if not path.is_file():
+        raise DataError(f"{path}: missing (run 'mmintent prepare' to build the dataset)")
+    try:
+        frame = pd.read_parquet(path, columns=["text", "features", "intent"])
+    except Exception as error:  # pyarrow raises several types for damaged or foreign files
+        raise DataError(f"{path}: not a dataset file with columns text, features, intent "
+                        f"({error})") from None
+    if len(frame) == 0:
+        raise DataError(f"{path}: has no rows")
+    return frame
+
+
+def _scene(frame) -> np.ndarray:
+    try:
+        scene = np.stack([np.asarray(v, dtype=np.float64) for v in frame["features"]])
+    except ValueError:
+        raise DataError("column 'features': every row must hold 4 numbers") from None
+    if scene.ndim != 2 or scene.shape[1] != 4 or not np.isfinite(scene).all():
+        raise DataError("column 'features': every row must hold 4 finite numbers")
+    return scene
+
+
+def _labels(frame, split: str) -> np.ndarray:
+    index = {name: i for i, name in enumerate(INTENTS)}
+    unknown = sorted(set(frame["intent"]) - set(index))
+    if unknown:
+        raise DataError(f"{split}.parquet, column 'intent': unknown intent(s) "
+                        f"{', '.join(map(str, unknown[:5]))}")
+    return frame["intent"].map(index).to_numpy(dtype=np.int64, copy=True)
