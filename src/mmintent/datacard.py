@@ -83,6 +83,7 @@ class DataCard:
 
     def to_dict(self) -> dict[str, Any]:
         data = asdict(self)
+        del data["out_dir"]  # the card lives in the folder it describes; it may be moved
         for stats, entry in zip(self.splits, data["splits"], strict=True):
             paper = stats.paper_shares_pct()
             entry["share_of_instances_pct"] = (

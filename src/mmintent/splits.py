@@ -47,15 +47,6 @@ def assign_scenes(
     return {scene: SPLIT_NAMES[int(split)] for scene, split in zip(scenes, best, strict=True)}
 
 
-def split_error(weights: np.ndarray, targets: np.ndarray, assignment: np.ndarray) -> float:
-    """Summed absolute distance of the splits' sizes from their targets (inf if one is empty)."""
-    totals = np.bincount(assignment, weights=weights, minlength=len(targets))
-    counts = np.bincount(assignment, minlength=len(targets))
-    if (counts == 0).any():
-        return math.inf
-    return float(np.abs(totals - targets).sum())
-
-
 def _greedy(weights: np.ndarray, targets: np.ndarray, order: np.ndarray) -> np.ndarray:
     assignment = np.zeros(len(weights), dtype=np.int64)
     totals = np.zeros(len(targets))
@@ -77,8 +68,15 @@ def _improve(weights: np.ndarray, targets: np.ndarray, assignment: np.ndarray) -
         totals[split] += size
         members[split] += 1
 
-    def error_after(changes: dict[int, float]) -> float:
-        return sum(abs(totals[s] + changes.get(s, 0.0) - goal[s]) for s in range(len(goal)))
+    empty_penalty = float(sum(sizes)) + 1.0  # an empty split is worse than any imbalance
+
+    def error_after(changes: dict[int, float], moved: dict[int, int] | None = None) -> float:
+        error = 0.0
+        for s in range(len(goal)):
+            error += abs(totals[s] + changes.get(s, 0.0) - goal[s])
+            if members[s] + (moved or {}).get(s, 0) == 0:
+                error += empty_penalty
+        return error
 
     error = error_after({})
     improved = True
@@ -91,7 +89,7 @@ def _improve(weights: np.ndarray, targets: np.ndarray, assignment: np.ndarray) -
             for split in range(len(goal)):
                 if split == old:
                     continue
-                new_error = error_after({old: -size, split: size})
+                new_error = error_after({old: -size, split: size}, {old: -1, split: 1})
                 if new_error < error - 1e-9:
                     totals[old] -= size
                     totals[split] += size
@@ -111,7 +109,7 @@ def _improve(weights: np.ndarray, targets: np.ndarray, assignment: np.ndarray) -
                     splits[first], splits[second] = b, a
                     error, improved = new_error, True
     assignment[:] = splits
-    return error
+    return error if min(members) > 0 else math.inf
 
 
 def choose_augmented(
