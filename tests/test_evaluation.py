@@ -63,15 +63,15 @@ def test_metrics_and_files_match_sklearn(tmp_path):
     y_true = frame["intent"].tolist()
     m = report.metrics
     assert m["accuracy"] == pytest.approx(skm.accuracy_score(y_true, predicted))
-    p, r, f, _ = skm.precision_recall_fscore_support(y_true, predicted, average="macro",
-                                                     zero_division=0)
+    p, r, f, _ = skm.precision_recall_fscore_support(
+        y_true, predicted, labels=sorted(set(y_true)), average="macro", zero_division=0)
     assert (m["precision"], m["recall"], m["f1"]) == pytest.approx((p, r, f))
     multi = frame["multi_intent"].to_numpy()
     mt = [t for t, k in zip(y_true, multi) if k]
     mp = [q for q, k in zip(predicted, multi) if k]
     assert m["multi_intent_accuracy"] == pytest.approx(skm.accuracy_score(mt, mp))
     assert m["multi_intent_f1"] == pytest.approx(
-        skm.f1_score(mt, mp, average="macro", zero_division=0))
+        skm.f1_score(mt, mp, labels=sorted(set(mt)), average="macro", zero_division=0))
     assert m["multi_intent_n_rows"] == int(multi.sum())
     assert m["n_rows"] == 40 and m["model"] == "stand-in" and m["data_file"] == str(path)
     assert list(m["per_intent"]) == list(INTENTS)

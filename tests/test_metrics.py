@@ -28,9 +28,12 @@ def test_accuracy_and_macro_scores_match_sklearn_fixed_case():
     assert metrics.accuracy(Y_TRUE, Y_PRED) == pytest.approx(0.5)
     p, r, f = metrics.macro_scores(Y_TRUE, Y_PRED)
     sp, sr, sf, _ = skm.precision_recall_fscore_support(
-        Y_TRUE, Y_PRED, average="macro", zero_division=0
+        Y_TRUE, Y_PRED, labels=sorted(set(Y_TRUE)), average="macro", zero_division=0
     )
     assert (p, r, f) == pytest.approx((sp, sr, sf))
+    # by hand: GO p 4/6 r 4/5, PICK p 1/3 r 1/2, PUT p 0 r 0 (never predicted)
+    assert p == pytest.approx((4 / 6 + 1 / 3 + 0) / 3)
+    assert r == pytest.approx((4 / 5 + 1 / 2 + 0) / 3)
     # over the fixed 16, intents that neither occur nor are predicted count as 0
     p16, r16, f16 = metrics.macro_scores(Y_TRUE, Y_PRED, labels=INTENTS)
     sp, sr, sf, _ = skm.precision_recall_fscore_support(
@@ -38,7 +41,7 @@ def test_accuracy_and_macro_scores_match_sklearn_fixed_case():
     )
     assert (p16, r16, f16) == pytest.approx((sp, sr, sf))
     assert p16 < p
-    assert metrics.averaged_intents(Y_TRUE, Y_PRED) == [GO, PICK, PUT, INTENTS[3]]
+    assert metrics.averaged_intents(Y_TRUE) == [GO, PICK, PUT]
 
 
 def test_per_intent_scores_match_sklearn_and_handle_zero_division():
@@ -66,9 +69,8 @@ def test_majority_class_own_scores_reproduce_paper_majority_row():
     assert own.recall == 1.0
     assert own.f1 == pytest.approx(skm.f1_score(y_true, y_pred, labels=[GO], average="macro"))
     p, r, f = metrics.macro_scores(y_true, y_pred)
-    assert p == pytest.approx(
-        skm.precision_score(y_true, y_pred, average="macro", zero_division=0)
-    )
+    assert p == pytest.approx(skm.precision_score(y_true, y_pred, average="macro",
+                                                  zero_division=0))
     assert p < own.precision and r < own.recall
 
 
@@ -100,9 +102,13 @@ def test_random_inputs_match_sklearn(data):
                                 max_size=len(y_true)))
     assert metrics.accuracy(y_true, y_pred) == pytest.approx(skm.accuracy_score(y_true, y_pred))
     sp, sr, sf, _ = skm.precision_recall_fscore_support(
-        y_true, y_pred, average="macro", zero_division=0
+        y_true, y_pred, labels=sorted(set(y_true)), average="macro", zero_division=0
     )
     assert metrics.macro_scores(y_true, y_pred) == pytest.approx((sp, sr, sf))
+    sp, sr, sf, _ = skm.precision_recall_fscore_support(
+        y_true, y_pred, labels=list(INTENTS), average="macro", zero_division=0
+    )
+    assert metrics.macro_scores(y_true, y_pred, labels=INTENTS) == pytest.approx((sp, sr, sf))
     np.testing.assert_array_equal(
         metrics.confusion_matrix(y_true, y_pred),
         skm.confusion_matrix(y_true, y_pred, labels=list(INTENTS)),

@@ -134,7 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "Reproduce the paper's Tables 3 and 4 and write report.md.")
     reproduce.add_argument("--alfred", type=Path, required=True, help="ALFRED json_2.1.0 folder")
     reproduce.add_argument("--out", type=Path, required=True, help="output folder")
-    reproduce.add_argument("--seeds", type=int, default=3, help="seeds per setting (default 3)")
+    reproduce.add_argument("--seeds", type=int, default=None,
+                           help="seeds per setting (default 3; 1 with --quick)")
     reproduce.add_argument("--quick", action="store_true",
                            help="a smaller version of the same report, in minutes")
     reproduce.add_argument("--quiet", action="store_true", help="no progress bars")

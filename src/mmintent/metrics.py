@@ -4,11 +4,13 @@ Accuracy is micro (the share of rows predicted right); precision, recall and F1 
 per intent and macro-averaged. Zero divisions count as 0 (an intent never predicted has
 precision 0; one that never occurs has recall 0), as scikit-learn's ``zero_division=0``.
 
-Macro averages run over the intents that occur in the true labels or the predictions, which
-is scikit-learn's default and, on a complete split, all 16 intents. A subset such as the
-multi-intent rows holds only some intents; averaging those with 0 for every intent that
-neither occurs nor is predicted would measure the subset's composition, not the model.
-Pass ``labels=INTENTS`` to average over the fixed 16 instead.
+Macro averages run over the intents that occur in the true labels: on a complete split all 16
+intents. A subset such as the multi-intent rows holds only some of them (8); averaging in a 0
+for every intent that does not occur would measure the subset's composition, not the model,
+and so would counting an intent that does not occur but is predicted once (its precision,
+recall and F1 are all 0). A wrong prediction still costs the true intent's recall and the
+accuracy. This equals scikit-learn's ``average="macro", labels=sorted(set(y_true))``; pass
+``labels=INTENTS`` to average over the fixed 16 instead.
 """
 
 from __future__ import annotations
@@ -104,12 +106,12 @@ def macro_scores(
 ) -> tuple[float, float, float]:
     """Macro-averaged (precision, recall, F1), F1 being the mean of per-intent F1s.
 
-    ``labels=None`` averages over the intents occurring in ``y_true`` or ``y_pred`` (all of
-    them must be among the 16); a sequence of names averages over exactly those.
+    ``labels=None`` averages over the intents occurring in ``y_true`` (all names in both must
+    be among the 16); a sequence of names averages over exactly those.
     """
     scores = per_intent_scores(y_true, y_pred, INTENTS)
     if labels is None:
-        chosen = [s for s in scores if s.support > 0 or s.predicted > 0]
+        chosen = [s for s in scores if s.support > 0]
     else:
         wanted = set(labels)
         unknown = wanted.difference(INTENTS)
@@ -125,9 +127,9 @@ def macro_scores(
     )
 
 
-def averaged_intents(y_true: Sequence[str], y_pred: Sequence[str]) -> list[str]:
+def averaged_intents(y_true: Sequence[str]) -> list[str]:
     """The intents that ``macro_scores(..., labels=None)`` averages over, in Table 5 order."""
-    present = set(y_true) | set(y_pred)
+    present = set(y_true)
     return [intent for intent in INTENTS if intent in present]
 
 
@@ -149,5 +151,5 @@ def classification_summary(y_true: Sequence[str], y_pred: Sequence[str]) -> dict
         "precision": precision,
         "recall": recall,
         "f1": f1,
-        "averaged_over": len(averaged_intents(y_true, y_pred)),
+        "averaged_over": len(averaged_intents(y_true)),
     }

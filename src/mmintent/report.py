@@ -1,0 +1,380 @@
+"""report.md of a reproduction sweep: Tables 3 and 4 beside the paper's numbers, the paper's
+findings checked one by one, the DIET-M confusion matrix and remaining errors, run times and
+the machine."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import platform
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pandas as pd
+
+from mmintent.intents import INTENTS
+from mmintent.plots import plot_augmentation, plot_confusion, short_intent
+
+if TYPE_CHECKING:
+    from mmintent.reproduce import ReproduceSettings, RunSpec
+
+METRICS = ("accuracy", "precision", "recall", "f1")
+SHORT = {"accuracy": "Ac", "precision": "Pr", "recall": "Re", "f1": "F1"}
+LABELS = {"majority": "Majority", "mlp": "MLP", "diet": "DIET", "mlp-m": "MLP-M",
+          "diet-m": "DIET-M"}
+TABLE3_ORDER = ("majority", "mlp", "diet", "mlp-m", "diet-m")  # the paper's row order
+FINDING_ORDER = ("diet-m", "mlp-m", "diet", "mlp", "majority")  # the claimed ranking
+TEXT_ONLY = ("mlp", "diet")
+TEXT_ONLY_CEILING = 0.500  # MODELS.md, "What text alone can reach here"
+
+# The paper's Table 3 (Ac, Pr, Re, F1); its Majority row is the class's own P/R/F1.
+PAPER_TABLE3 = {
+    "majority": (0.142, 0.142, 1.0, 0.248),
+    "mlp": (0.451, 0.379, 0.374, 0.333),
+    "diet": (0.591, 0.409, 0.508, 0.429),
+    "mlp-m": (0.929, 0.931, 0.929, 0.930),
+    "diet-m": (0.985, 0.982, 0.984, 0.983),
+}
+# The paper's Table 4: DIET-M by share of augmented train annotations, and the multi row.
+PAPER_TABLE4 = {
+    0.0: (0.630, 0.529, 0.607, 0.545),
+    10.0: (0.921, 0.927, 0.923, 0.925),
+    50.0: (0.952, 0.947, 0.944, 0.945),
+    100.0: (0.985, 0.982, 0.984, 0.983),
+}
+PAPER_TABLE4_MULTI = (0.981, 0.974, 0.976, 0.973)
+PAPER_DIET_M_ACCURACY = 0.985
+
+
+def machine_info() -> dict[str, str]:
+    """CPU model, cores, memory, OS, Python and library versions of this machine."""
+    import torch
+
+    cpu = platform.processor() or "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    memory = "unknown"
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal"):
+                memory = f"{int(line.split()[1]) / 1024 ** 2:.1f} GiB"
+                break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": str(os.cpu_count()),
+        "torch threads": str(torch.get_num_threads()),
+        "memory": memory,
+        "os": platform.platform(),
+        "python": sys.version.split()[0],
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "pandas": pd.__version__,
+    }
+
+
+def _cell(values: pd.Series) -> str:
+    """'0.987 ± 0.002' over seeds (sample std), '0.987' for a single seed, '-' for none."""
+    values = values.dropna()
+    if len(values) == 0:
+        return "-"
+    if len(values) == 1:
+        return f"{values.iloc[0]:.3f}"
+    return f"{values.mean():.3f} ± {values.std(ddof=1):.3f}"
+
+
+def _md_escape(text: str, limit: int = 160) -> str:
+    text = " ".join(str(text).split()).replace("|", "\\|")
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def _mean(results: pd.DataFrame, model: str, pct: float, column: str = "accuracy") -> float:
+    rows = results[(results["model"] == model) & (results["augment_pct"] == pct)]
+    return float(rows[column].mean()) if len(rows) else float("nan")
+
+
+def _std(results: pd.DataFrame, model: str, pct: float, column: str = "accuracy") -> float:
+    rows = results[(results["model"] == model) & (results["augment_pct"] == pct)]
+    return float(rows[column].std(ddof=1)) if len(rows) > 1 else 0.0
+
+
+def _paired_table(rows: list[tuple[str, pd.DataFrame, tuple[float, ...], str]],
+                  columns: Sequence[str] = METRICS) -> list[str]:
+    head = "| | " + " | ".join(f"{SHORT[c]} ours | {SHORT[c]} paper" for c in columns)
+    lines = [head + " | note |", "|---|" + "---|---|" * len(columns) + "---|"]
+    for label, runs, paper, note in rows:
+        cells = [f"{_cell(runs[c])} | {p:.3f}" for c, p in zip(columns, paper)]
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {note} |")
+    return lines
+
+
+def _table3(results: pd.DataFrame) -> list[str]:
+    full = results[results["augment_pct"] == 100.0]
+    rows = []
+    for model in TABLE3_ORDER:
+        runs = full[full["model"] == model]
+        note = ""
+        if model in TEXT_ONLY:
+            note = f"text only: ceiling {TEXT_ONLY_CEILING:.3f} on this data"
+        if model == "majority":
+            note = "ours macro over 16 intents; paper: the class's own P/R/F1 (below)"
+        rows.append((LABELS[model], runs, PAPER_TABLE3[model], note))
+    lines = _paired_table(rows)
+    majority = full[full["model"] == "majority"]
+    if len(majority):
+        own = (f"{_cell(majority['majority_precision'])} / {_cell(majority['majority_recall'])}"
+               f" / {_cell(majority['majority_f1'])}")
+        lines += ["", f"Majority, the majority class's own precision / recall / F1 as the paper "
+                      f"reports them: ours {own} (class {majority['majority_intent'].iloc[0]}), "
+                      f"paper 0.142 / 1.0 / 0.248."]
+    lines += ["", f"MLP and DIET see the text only. On this dataset the same words occur in "
+                  f"several scenes with different intents, so no text-only model can beat "
+                  f"{TEXT_ONLY_CEILING:.3f} on a complete split (MODELS.md); the paper's 0.451 "
+                  f"and 0.591 came from data that depended less on the scene, so compare these "
+                  f"rows with the ceiling, not with 0.591."]
+    return lines
+
+
+def _table4(results: pd.DataFrame) -> list[str]:
+    ablation = results[results["model"] == "diet-m"]
+    rows = []
+    for pct in sorted(PAPER_TABLE4):
+        runs = ablation[ablation["augment_pct"] == pct]
+        rows.append((f"{pct:g} %", runs, PAPER_TABLE4[pct], ""))
+    multi_runs = ablation[ablation["augment_pct"] == 100.0]
+    multi_frame = pd.DataFrame({c: multi_runs[f"multi_intent_{c}"] for c in METRICS})
+    rows.append(("100 %, multi-intent test rows", multi_frame, PAPER_TABLE4_MULTI,
+                 "macro over the intents present in those rows"))
+    return _paired_table(rows)
+
+
+def _verdict(better: str, worse: str, results: pd.DataFrame, quick: bool) -> str:
+    a, b = _mean(results, better, 100.0), _mean(results, worse, 100.0)
+    spread = max(_std(results, better, 100.0), _std(results, worse, 100.0))
+    text = f"{LABELS[better]} {a:.4f} vs {LABELS[worse]} {b:.4f} ({a - b:+.4f})"
+    if np.isnan(a) or np.isnan(b):
+        return f"{LABELS[better]} > {LABELS[worse]}: not measured (runs missing)"
+    if a > b and (a - b) > 2 * spread:
+        return f"{LABELS[better]} > {LABELS[worse]}: **holds**, {text}."
+    if a > b:
+        return (f"{LABELS[better]} > {LABELS[worse]}: holds on the means, {text}, but within "
+                f"twice the seed-to-seed spread ({spread:.4f}), so not a clear difference.")
+    reasons = []
+    if better in TEXT_ONLY and worse in TEXT_ONLY:
+        reasons.append(f"both text-only models sit at or near the text-only ceiling of "
+                       f"{TEXT_ONLY_CEILING:.3f}: the words of a command cannot tell its "
+                       f"intents apart in half of the rows, so a stronger text encoder has "
+                       f"nothing left to win; the paper's DIET lead came from data that "
+                       f"depended less on the scene")
+    if quick:
+        reasons.append("this is a quick run (fewer epochs, less data)")
+    why = "; ".join(reasons) if reasons else "see the per-run table and the errors below"
+    return f"{LABELS[better]} > {LABELS[worse]}: **does not hold**, {text}. Why: {why}."
+
+
+def _findings(results: pd.DataFrame, quick: bool) -> list[str]:
+    lines = []
+    dietm = results[(results["model"] == "diet-m") & (results["augment_pct"] == 100.0)]
+    if len(dietm):
+        mean = dietm["accuracy"].mean()
+        status = "**reached**" if mean >= PAPER_DIET_M_ACCURACY else "**not reached**"
+        lines.append(f"- DIET-M accuracy at least the paper's {PAPER_DIET_M_ACCURACY}: {status}, "
+                     f"mean {mean:.4f} over {len(dietm)} seed(s) (min {dietm['accuracy'].min():.4f}"
+                     f", max {dietm['accuracy'].max():.4f}).")
+    lines.append("- The ranking DIET-M > MLP-M > DIET > MLP > Majority, pair by pair (test "
+                 "accuracy, mean over seeds):")
+    for better, worse in zip(FINDING_ORDER, FINDING_ORDER[1:]):
+        lines.append(f"  - {_verdict(better, worse, results, quick)}")
+    for multimodal, text_only in (("mlp-m", "mlp"), ("diet-m", "diet")):
+        a, b = _mean(results, multimodal, 100.0), _mean(results, text_only, 100.0)
+        if not (np.isnan(a) or np.isnan(b)):
+            holds = "**holds**" if a > b else "**does not hold**"
+            lines.append(f"- Scene features help {LABELS[text_only]}: {holds}, "
+                         f"{LABELS[multimodal]} {a:.4f} vs {LABELS[text_only]} {b:.4f}.")
+    pcts = sorted(PAPER_TABLE4)
+    means = [_mean(results, "diet-m", pct) for pct in pcts]
+    if not any(np.isnan(means)):
+        steps = [f"{p:g} %: {m:.4f}" for p, m in zip(pcts, means)]
+        rising = all(b > a for a, b in zip(means, means[1:]))
+        if rising:
+            lines.append(f"- Accuracy rises with the augmentation ratio: **holds** "
+                         f"({', '.join(steps)}).")
+        else:
+            drops = [f"{p:g} % -> {q:g} %" for p, q, a, b in
+                     zip(pcts, pcts[1:], means, means[1:]) if b <= a]
+            lines.append(f"- Accuracy rises with the augmentation ratio: **does not hold** "
+                         f"at {', '.join(drops)} ({', '.join(steps)}). Why: every ratio keeps "
+                         f"the high-level and single-segment commands; the multi-intent test "
+                         f"commands are concatenations of single segments, which a model can "
+                         f"partly compose once it has seen enough of them, so more "
+                         f"augmentation gives diminishing returns that can fall within the "
+                         f"seed spread" + ("; and this is a quick run" if quick else "") + ".")
+    if len(dietm) and dietm["multi_intent_accuracy"].notna().all():
+        lines.append(f"- Multi-intent commands on par with all commands (paper 0.981 vs "
+                     f"0.985): ours {dietm['multi_intent_accuracy'].mean():.4f} vs "
+                     f"{dietm['accuracy'].mean():.4f}.")
+    return lines
+
+
+def _summed_confusion(folders: list[Path]) -> np.ndarray:
+    total = np.zeros((len(INTENTS), len(INTENTS)), dtype=np.int64)
+    for folder in folders:
+        frame = pd.read_csv(folder / "eval" / "confusion_matrix.csv", index_col=0)
+        total += frame.loc[list(INTENTS), list(INTENTS)].to_numpy(dtype=np.int64)
+    return total
+
+
+def _confusion_markdown(matrix: np.ndarray) -> list[str]:
+    names = [short_intent(i) for i in INTENTS]
+    lines = ["| true \\ predicted | " + " | ".join(names) + " |",
+             "|---|" + "---:|" * len(names)]
+    for name, row in zip(names, matrix):
+        lines.append(f"| {name} | " + " | ".join(str(v) if v else "·" for v in row) + " |")
+    return lines
+
+
+def _per_intent(folders: list[Path]) -> list[str]:
+    frames = [pd.read_csv(f / "eval" / "per_intent.csv", index_col=0) for f in folders]
+    mean = sum(frames) / len(frames)
+    lines = ["| intent | support | precision | recall | F1 |", "|---|---:|---:|---:|---:|"]
+    for intent, row in mean.loc[list(INTENTS)].iterrows():
+        lines.append(f"| {intent} | {row['support']:.0f} | {row['precision']:.4f} | "
+                     f"{row['recall']:.4f} | {row['f1']:.4f} |")
+    return lines
+
+
+def _error_pairs(folders: list[Path], examples: int = 3) -> list[str]:
+    frames = []
+    for folder in folders:
+        errors = pd.read_csv(folder / "eval" / "errors.csv")
+        errors["run"] = folder.name
+        frames.append(errors)
+    errors = pd.concat(frames, ignore_index=True)
+    if errors.empty:
+        return ["No DIET-M test row was misclassified in any seed."]
+    seeds = len(folders)
+    pairs = errors.groupby(["true", "predicted"]).size().sort_values(ascending=False)
+    lines = [f"{len(errors)} misclassified test rows over {seeds} seed(s) "
+             f"({len(errors) / seeds:.1f} per seed), by (true, predicted) intent:", "",
+             "| true | predicted | rows (all seeds) | per seed | examples (command, condition, "
+             "features [d_target, d_receptacle, d_target_receptacle, bearing], text) |",
+             "|---|---|---:|---:|---|"]
+    for (true, predicted), count in pairs.items():
+        rows = errors[(errors["true"] == true) & (errors["predicted"] == predicted)]
+        rows = rows.drop_duplicates(subset=["text", "features"]).head(examples)
+        shown = []
+        for _, row in rows.iterrows():
+            tag = ", ".join(str(row[c]) for c in ("command", "condition") if c in row and
+                            pd.notna(row[c]))
+            shown.append(f"[{tag}] {row['features']} “{_md_escape(row['text'], 120)}”")
+        lines.append(f"| {true} | {predicted} | {count} | {count / seeds:.1f} | "
+                     + "<br>".join(shown) + " |")
+    return lines
+
+
+def _runs_table(results: pd.DataFrame) -> list[str]:
+    lines = ["| run | test Ac | macro F1 | epochs run | best epoch | best valid Ac | "
+             "train s | s to best | predict s |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for _, r in results.iterrows():
+        lines.append(f"| {r['run_id']} | {r['accuracy']:.4f} | {r['f1']:.4f} | "
+                     f"{r['epochs_run']} | {r['best_epoch']} | {r['best_valid_accuracy']:.4f} | "
+                     f"{r['train_seconds']:.1f} | {r['seconds_to_best']:.1f} | "
+                     f"{r['predict_seconds']:.1f} |")
+    per_model = results.groupby(["model", "augment_pct"])["train_seconds"].mean()
+    lines += ["", "Mean train time per setting: " + "; ".join(
+        f"{LABELS[m]} {p:g} % {s:.0f} s" for (m, p), s in per_model.items()) + "."]
+    return lines
+
+
+def _data_table(folders: dict[float, Path]) -> list[str]:
+    lines = ["| augmented | train rows | train multi-intent rows | valid rows | test rows | "
+             "test multi-intent rows |", "|---|---:|---:|---:|---:|---:|"]
+    for pct in sorted(folders):
+        counts = {}
+        for split in ("train", "valid", "test"):
+            frame = pd.read_parquet(folders[pct] / f"{split}.parquet",
+                                    columns=["multi_intent"])
+            counts[split] = (len(frame), int(frame["multi_intent"].sum()))
+        lines.append(f"| {pct:g} % | {counts['train'][0]} | {counts['train'][1]} | "
+                     f"{counts['valid'][0]} | {counts['test'][0]} | {counts['test'][1]} |")
+    return lines
+
+
+def write_report(
+    out_dir: Path, results: pd.DataFrame, specs: Sequence[RunSpec], folders: dict[float, Path],
+    settings: ReproduceSettings, command: str, sweep_seconds: float,
+) -> Path:
+    """Write report.md, diet-m_confusion.png and augmentation.png into ``out_dir``."""
+    quick = settings.quick
+    runs_dir = out_dir / "runs"
+    missing = [s.run_id for s in specs if s.run_id not in set(results["run_id"])]
+    dietm_folders = [runs_dir / r for r in results[(results["model"] == "diet-m") &
+                                                    (results["augment_pct"] == 100.0)]["run_id"]]
+    title = "Reproduction of Tables 3 and 4" + (" (QUICK RUN)" if quick else "")
+    lines = [f"# {title}: multi-modal intent classification for assistive robots", ""]
+    if quick:
+        lines += [f"> **Quick run, not the paper's setting**: {settings.seeds} seed(s), "
+                  f"{settings.train_fraction:.0%} of the train annotations, "
+                  f"{settings.eval_fraction:.0%} of the valid and test annotations, at most "
+                  f"{settings.epochs} epochs per model. Numbers show the pipeline works; they "
+                  f"are not the reproduction. Run without `--quick` for that.", ""]
+    lines += [f"- Command: `{command}`",
+              f"- Written {_dt.datetime.now(_dt.UTC).strftime('%Y-%m-%d %H:%M UTC')}; the sweep "
+              f"took {sweep_seconds / 60:.1f} min here (runs reused from an earlier, interrupted "
+              f"sweep count as zero).",
+              f"- Seeds {', '.join(str(s) for s in range(settings.seeds))} (training); data seed "
+              f"{settings.data_seed} for every dataset (scene split, conditions, which "
+              f"annotations are augmented). Epochs: "
+              f"{settings.epochs if settings.epochs else 'each model default'}"
+              f"{'; overrides ' + json.dumps(settings.overrides) if settings.overrides else ''}.",
+              "- Mean ± sample standard deviation over seeds; test split environment-disjoint "
+              "(no scene of it is in train or valid). Precision, recall and F1 are macro "
+              "averages over the 16 intents.",
+              "- Every run: results.csv / results.json, and runs/<run>/ with settings.json, "
+              "model/, train.json and eval/ (metrics.json, per-intent table, confusion matrix, "
+              "errors.csv)."]
+    if missing:
+        lines.append(f"- **Unfinished runs, left out of the tables**: {', '.join(missing)}.")
+    lines += ["", "## Data", "", *_data_table(folders), "",
+              "Valid and test are the same rows at every ratio (checked); the ratio changes "
+              "only which train annotations contribute multi-intent commands.", "",
+              "## Table 3: models, trained on 100 % augmented data", "", *_table3(results), "",
+              "## Table 4: DIET-M by share of augmented train annotations", "",
+              *_table4(results), ""]
+    augmentation = [_mean(results, "diet-m", p) for p in sorted(PAPER_TABLE4)]
+    if not any(np.isnan(augmentation)):
+        plot_augmentation(sorted(PAPER_TABLE4), augmentation,
+                          [_std(results, "diet-m", p) for p in sorted(PAPER_TABLE4)],
+                          [PAPER_TABLE4[p][0] for p in sorted(PAPER_TABLE4)],
+                          out_dir / "augmentation.png",
+                          "DIET-M test accuracy by augmentation" + (" (quick run)" if quick
+                                                                    else ""))
+        lines += ["![DIET-M accuracy against the augmentation ratio](augmentation.png)", ""]
+    lines += ["## The paper's findings", "", *_findings(results, quick), ""]
+    if dietm_folders:
+        matrix = _summed_confusion(dietm_folders)
+        plot_confusion(matrix, out_dir / "diet-m_confusion.png",
+                       f"DIET-M, 100 % augmented, test split, summed over {len(dietm_folders)} "
+                       f"seed(s)" + (" (quick run)" if quick else ""))
+        lines += ["## DIET-M confusion matrix", "",
+                  f"Test split, summed over {len(dietm_folders)} seed(s); rows true, columns "
+                  f"predicted; Go = GoToLocation, Rot = RotateAgent, Pick = PickUpObject, "
+                  f"Put = PutObject.", "", "![DIET-M confusion matrix](diet-m_confusion.png)",
+                  "", *_confusion_markdown(matrix), "",
+                  "Per intent (mean over seeds):", "", *_per_intent(dietm_folders), "",
+                  "## Remaining DIET-M errors", "", *_error_pairs(dietm_folders), ""]
+    lines += ["## Runs", "", *_runs_table(results), "", "## Machine", ""]
+    lines += [f"- {key}: {value}" for key, value in machine_info().items()]
+    path = out_dir / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path

@@ -1,0 +1,327 @@
+"""Reproduce the paper's Tables 3 and 4: build the data, train every model over several seeds,
+evaluate each on the environment-disjoint test split and write ``report.md``.
+
+The sweep is three steps that could run on different machines:
+
+1. ``plan_runs(settings)`` lists the runs (model, augmentation ratio, seed);
+2. ``run_one(spec, data_dir, runs_dir)`` trains and evaluates one run into its own folder,
+   or reuses the folder if that run already finished with the same settings, so a killed
+   sweep continues where it stopped;
+3. ``collect_results(specs, runs_dir)`` gathers the finished runs into one table.
+
+``reproduce`` does all three on this machine after building the datasets with ``prepare``.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from mmintent.errors import DataError, MmintentError
+
+MODELS: tuple[str, ...] = ("majority", "mlp", "mlp-m", "diet", "diet-m")
+AUGMENT_PCTS: tuple[float, ...] = (100.0, 50.0, 10.0, 0.0)  # built in this order
+ABLATED_MODEL = "diet-m"  # the model of Table 4
+FULL_AUGMENT = 100.0  # the ratio every Table 3 model trains on
+SPLITS = ("train", "valid", "test")
+
+
+@dataclass(frozen=True)
+class ReproduceSettings:
+    """What the sweep does; ``quick_settings`` gives the small version."""
+
+    seeds: int = 3  # seeds per setting: 0 .. seeds-1 (training seed; the data seed is fixed)
+    quick: bool = False  # a small, labelled-quick version of the report
+    data_seed: int = 0  # seed of ``prepare`` (scene split, conditions, augmentation choice)
+    epochs: int | None = None  # maximum epochs of every learned model; None: the model's default
+    overrides: dict[str, dict[str, Any]] = field(default_factory=dict)  # model -> train overrides
+    train_fraction: float = 1.0  # share of train annotations kept (seeded, same for all ratios)
+    eval_fraction: float = 1.0  # share of valid/test annotations kept (seeded)
+
+
+def quick_settings(seeds: int = 1) -> ReproduceSettings:
+    """The ``--quick`` sweep: one seed unless asked, a quarter of the train annotations, a
+    fifth of valid and test, at most 4 epochs; it finishes in minutes on 2 cores."""
+    return ReproduceSettings(seeds=seeds, quick=True, epochs=4, train_fraction=0.25,
+                             eval_fraction=0.2)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One training run of the sweep."""
+
+    model: str  # "majority" | "mlp" | "mlp-m" | "diet" | "diet-m"
+    augment_pct: float  # share of train annotations with multi-intent commands
+    seed: int  # training seed
+    epochs: int | None = None  # maximum epochs; None: the model's default
+    overrides: dict[str, Any] = field(default_factory=dict)  # settings passed to train()
+
+    @property
+    def run_id(self) -> str:
+        return f"{self.model}-aug{self.augment_pct:g}-seed{self.seed}"
+
+    def to_json(self) -> dict[str, Any]:
+        return {**asdict(self), "run_id": self.run_id}
+
+
+def plan_runs(settings: ReproduceSettings) -> list[RunSpec]:
+    """Every run of the sweep: the five models at 100 % augmentation and DIET-M at the other
+    ratios, for seeds 0 .. settings.seeds-1, seed-major so that early stops still cover all
+    models."""
+    if settings.seeds < 1:
+        raise MmintentError(f"--seeds must be at least 1, got {settings.seeds}")
+    specs = []
+    for seed in range(settings.seeds):
+        settings_of = [(model, FULL_AUGMENT) for model in MODELS]
+        settings_of += [(ABLATED_MODEL, pct) for pct in AUGMENT_PCTS if pct != FULL_AUGMENT]
+        for model, pct in settings_of:
+            epochs = None if model == "majority" else settings.epochs
+            specs.append(RunSpec(model, pct, seed, epochs, dict(settings.overrides.get(model, {}))))
+    return specs
+
+
+def data_dir_for(data_root: Path, augment_pct: float) -> Path:
+    """Where the dataset of one augmentation ratio lives (train/valid/test.parquet)."""
+    return data_root / f"aug{augment_pct:g}"
+
+
+# ----------------------------------------------------------------------------- data
+
+
+def _annotation_keys(frame: pd.DataFrame) -> pd.Series:
+    return frame["trial_id"].astype(str) + "#" + frame["ann_idx"].astype(str)
+
+
+def subsample_annotations(frame: pd.DataFrame, fraction: float, seed: int) -> pd.DataFrame:
+    """The rows of a seeded ``fraction`` of the annotations (all commands of a kept annotation
+    stay together). The choice depends only on the annotation keys present, so the same
+    annotations are kept from every augmentation ratio's train split."""
+    if fraction >= 1.0:
+        return frame
+    keys = _annotation_keys(frame)
+    unique = np.array(sorted(keys.unique()))
+    count = max(1, int(round(fraction * len(unique))))
+    chosen = np.random.default_rng(seed).choice(unique, size=count, replace=False)
+    return frame[keys.isin(set(chosen))].reset_index(drop=True)
+
+
+def _data_ready(path: Path, wanted: dict[str, Any]) -> bool:
+    marker = path / "reproduce_data.json"
+    if not marker.is_file() or not all((path / f"{s}.parquet").is_file() for s in SPLITS):
+        return False
+    return json.loads(marker.read_text()) == wanted
+
+
+def build_datasets(
+    alfred_dir: Path, data_root: Path, settings: ReproduceSettings, progress: bool = True
+) -> dict[float, Path]:
+    """Build (or reuse) the dataset of every augmentation ratio with ``prepare`` and the fixed
+    data seed, subsampled when the settings ask for it; check that valid and test are the
+    same rows at every ratio. Returns ratio -> data folder."""
+    from mmintent.dataset import prepare
+
+    folders = {}
+    for pct in AUGMENT_PCTS:
+        folder = data_dir_for(data_root, pct)
+        wanted = {"alfred_dir": str(alfred_dir), "data_seed": settings.data_seed,
+                  "augment_pct": pct, "train_fraction": settings.train_fraction,
+                  "eval_fraction": settings.eval_fraction}
+        if not _data_ready(folder, wanted):
+            if folder.exists():
+                shutil.rmtree(folder)
+            _log(f"building the dataset at {pct:g} % augmentation into {folder}", progress)
+            prepared = folder / "prepared"
+            prepare(alfred_dir=Path(alfred_dir), out_dir=prepared, seed=settings.data_seed,
+                    augment_pct=pct, progress=progress)
+            for split in SPLITS:
+                fraction = settings.train_fraction if split == "train" else settings.eval_fraction
+                source, target = prepared / f"{split}.parquet", folder / f"{split}.parquet"
+                if fraction >= 1.0:
+                    shutil.copyfile(source, target)
+                    continue
+                sample = subsample_annotations(pd.read_parquet(source), fraction,
+                                               settings.data_seed)
+                sample.to_parquet(target, index=False)
+            (folder / "reproduce_data.json").write_text(json.dumps(wanted, indent=2) + "\n")
+        folders[pct] = folder
+    check_same_evaluation_splits(folders)
+    return folders
+
+
+def check_same_evaluation_splits(folders: dict[float, Path]) -> None:
+    """DataError unless valid.parquet and test.parquet hold the same rows at every ratio."""
+    for split in ("valid", "test"):
+        reference_pct, reference = None, None
+        for pct, folder in folders.items():
+            frame = pd.read_parquet(folder / f"{split}.parquet")
+            if reference is None:
+                reference_pct, reference = pct, frame
+            elif not frame.equals(reference):
+                raise DataError(
+                    f"{folder / f'{split}.parquet'}: differs from the {split} split at "
+                    f"{reference_pct:g} % augmentation; the augmentation ratio must only "
+                    f"change train"
+                )
+
+
+# ----------------------------------------------------------------------------- runs
+
+
+def _log(message: str, progress: bool) -> None:
+    if progress:
+        print(message, file=sys.stderr, flush=True)
+
+
+def _run_settings(spec: RunSpec, data_dir: Path) -> dict[str, Any]:
+    return {"spec": spec.to_json(), "data_dir": str(data_dir)}
+
+
+def _check_settings(spec: RunSpec, data_dir: Path, folder: Path) -> None:
+    saved = json.loads((folder / "settings.json").read_text())
+    if saved != _run_settings(spec, data_dir):
+        raise MmintentError(
+            f"{folder}: holds run {spec.run_id} made with other settings ({saved}); use "
+            f"another --out folder or delete that run"
+        )
+
+
+def run_state(spec: RunSpec, data_dir: Path, runs_dir: Path) -> str:
+    """"new" (nothing usable), "trained" (model and train.json, not evaluated) or "finished"
+    for ``spec`` in ``runs_dir``; MmintentError if the folder holds the run with other
+    settings."""
+    folder = runs_dir / spec.run_id
+    if not (folder / "settings.json").is_file():
+        return "new"
+    _check_settings(spec, data_dir, folder)
+    if not ((folder / "train.json").is_file() and (folder / "model").is_dir()):
+        return "new"
+    return "finished" if (folder / "eval" / "metrics.json").is_file() else "trained"
+
+
+def run_one(spec: RunSpec, data_dir: Path, runs_dir: Path, progress: bool = True) -> Path:
+    """Train ``spec`` on ``data_dir`` and evaluate it on ``data_dir/test.parquet``, into
+    ``runs_dir/<run_id>/`` (settings.json, model/, train.json, eval/); reuse a finished run.
+    Returns the run folder."""
+    from mmintent.evaluation import evaluate
+    from mmintent.training import train
+
+    folder = runs_dir / spec.run_id
+    state = run_state(spec, data_dir, runs_dir)
+    if state == "finished":
+        _log(f"{spec.run_id}: finished earlier, reused", progress)
+        return folder
+    if state == "new":
+        if folder.exists():  # a run killed while training: start it again
+            shutil.rmtree(folder)
+        folder.mkdir(parents=True)
+        (folder / "settings.json").write_text(
+            json.dumps(_run_settings(spec, data_dir), indent=2) + "\n")
+        _log(f"{spec.run_id}: training", progress)
+        result = train(spec.model, data_dir, folder / "model", seed=spec.seed,
+                       epochs=spec.epochs, progress=progress,
+                       overrides=dict(spec.overrides) or None)
+        trained = {
+            "model": result.model, "seed": result.seed, "epochs_run": result.epochs_run,
+            "best_epoch": result.best_epoch, "best_valid_accuracy": result.best_valid_accuracy,
+            "train_seconds": result.train_seconds, "seconds_to_best": result.seconds_to_best,
+            "history": result.history,
+        }
+        (folder / "train.json").write_text(json.dumps(trained, indent=2, default=float) + "\n")
+    else:
+        _log(f"{spec.run_id}: trained earlier, evaluating", progress)
+    _log(f"{spec.run_id}: evaluating on {data_dir / 'test.parquet'}", progress)
+    report = evaluate(folder / "model", data_dir / "test.parquet", folder / "eval")
+    _log(f"{spec.run_id}: test accuracy {report.metrics['accuracy']:.4f}", progress)
+    return folder
+
+
+RESULT_COLUMNS = (
+    "run_id", "model", "augment_pct", "seed", "accuracy", "precision", "recall", "f1",
+    "multi_intent_accuracy", "multi_intent_precision", "multi_intent_recall", "multi_intent_f1",
+    "majority_intent", "majority_precision", "majority_recall", "majority_f1", "n_test_rows",
+    "n_errors", "epochs_run", "best_epoch", "best_valid_accuracy", "train_seconds",
+    "seconds_to_best", "predict_seconds",
+)
+
+
+def collect_results(specs: Sequence[RunSpec], runs_dir: Path) -> pd.DataFrame:
+    """One row per finished run (columns RESULT_COLUMNS); runs not finished are left out."""
+    rows = []
+    for spec in specs:
+        folder = runs_dir / spec.run_id
+        metrics_file, train_file = folder / "eval" / "metrics.json", folder / "train.json"
+        if not (metrics_file.is_file() and train_file.is_file()):
+            continue
+        m = json.loads(metrics_file.read_text())
+        t = json.loads(train_file.read_text())
+        own = m["majority_class"]
+        rows.append({
+            "run_id": spec.run_id, "model": spec.model, "augment_pct": spec.augment_pct,
+            "seed": spec.seed,
+            **{k: m[k] for k in ("accuracy", "precision", "recall", "f1",
+                                 "multi_intent_accuracy", "multi_intent_precision",
+                                 "multi_intent_recall", "multi_intent_f1")},
+            "majority_intent": own["intent"], "majority_precision": own["precision"],
+            "majority_recall": own["recall"], "majority_f1": own["f1"],
+            "n_test_rows": m["n_rows"], "n_errors": m["n_errors"],
+            **{k: t[k] for k in ("epochs_run", "best_epoch", "best_valid_accuracy",
+                                 "train_seconds", "seconds_to_best")},
+            "predict_seconds": m["predict_seconds"],
+        })
+    return pd.DataFrame(rows, columns=list(RESULT_COLUMNS))
+
+
+def command_line(alfred_dir: Path, out_dir: Path, settings: ReproduceSettings) -> str:
+    """The command that reruns this sweep."""
+    quick = " --quick" if settings.quick else ""
+    return f"mmintent reproduce --alfred {alfred_dir} --out {out_dir} --seeds {settings.seeds}{quick}"
+
+
+def run_sweep(
+    alfred_dir: Path, out_dir: Path, settings: ReproduceSettings, progress: bool = True
+) -> Path:
+    """Build the data, execute every planned run (reusing finished ones), write results.csv,
+    results.json and report.md into ``out_dir``; returns the report's path."""
+    from mmintent.report import write_report
+
+    alfred_dir, out_dir = Path(alfred_dir), Path(out_dir)
+    if not alfred_dir.is_dir():
+        raise DataError(f"{alfred_dir}: no such folder (expected ALFRED's json_2.1.0)")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    folders = build_datasets(alfred_dir, out_dir / "data", settings, progress)
+    specs = plan_runs(settings)
+    runs_dir = out_dir / "runs"
+    for number, spec in enumerate(specs, start=1):
+        _log(f"[{number}/{len(specs)}] {spec.run_id}", progress)
+        run_one(spec, folders[spec.augment_pct], runs_dir, progress)
+    results = collect_results(specs, runs_dir)
+    results.to_csv(out_dir / "results.csv", index=False, float_format="%.6f")
+    (out_dir / "results.json").write_text(
+        json.dumps(results.to_dict(orient="records"), indent=2, default=float) + "\n")
+    sweep_seconds = time.perf_counter() - started
+    return write_report(out_dir, results, specs, folders, settings,
+                        command_line(alfred_dir, out_dir, settings), sweep_seconds)
+
+
+def reproduce(
+    alfred_dir: Path, out_dir: Path, seeds: int | None = None, quick: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Reproduce Tables 3 and 4 over ``seeds`` seeds (default 3; 1 with ``quick``, the small
+    version that runs in minutes); returns the path of report.md."""
+    if quick:
+        settings = quick_settings(1 if seeds is None else seeds)
+    else:
+        settings = ReproduceSettings(seeds=3 if seeds is None else seeds)
+    return run_sweep(alfred_dir, out_dir, settings, progress)
+

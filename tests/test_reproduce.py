@@ -1,0 +1,184 @@
+import json
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from mmintent import reproduce as rp
+from mmintent.errors import DataError, MmintentError
+from mmintent.evaluation import evaluate_classifier
+from mmintent.intents import INTENTS
+from mmintent.report import write_report
+
+from test_evaluation import FeatureIndexClassifier
+
+FIXTURE = Path(__file__).parent / "fixtures" / "alfred"
+
+
+def test_plan_lists_every_model_and_ratio_per_seed():
+    specs = rp.plan_runs(rp.ReproduceSettings(seeds=2, epochs=3))
+    assert len(specs) == 2 * (5 + 3)
+    ids = [s.run_id for s in specs]
+    assert len(set(ids)) == len(ids)
+    assert "diet-m-aug100-seed0" in ids and "diet-m-aug0-seed1" in ids
+    assert "mlp-aug10-seed0" not in ids
+    assert {s.model for s in specs if s.augment_pct == 100} == set(rp.MODELS)
+    assert {s.augment_pct for s in specs if s.model == "diet-m"} == {0, 10, 50, 100}
+    assert all(s.epochs == (None if s.model == "majority" else 3) for s in specs)
+    with pytest.raises(MmintentError, match="at least 1"):
+        rp.plan_runs(rp.ReproduceSettings(seeds=0))
+
+
+def _annotations_frame(n_annotations, rows_each=3, extra=0):
+    keys = [(f"trial_{i}", i % 3) for i in range(n_annotations)]
+    rows = [{"trial_id": t, "ann_idx": a, "text": f"{t}-{a}-{r}"}
+            for t, a in keys for r in range(rows_each + (extra if a == 0 else 0))]
+    return pd.DataFrame(rows)
+
+
+def test_subsample_keeps_whole_annotations_and_the_same_ones_across_ratios():
+    full = _annotations_frame(40)
+    fewer_rows = _annotations_frame(40, rows_each=1)  # as at a lower augmentation ratio
+    a = rp.subsample_annotations(full, 0.25, seed=0)
+    b = rp.subsample_annotations(fewer_rows, 0.25, seed=0)
+    keys_a = set(zip(a["trial_id"], a["ann_idx"]))
+    assert len(keys_a) == 10 and len(a) == 30
+    assert keys_a == set(zip(b["trial_id"], b["ann_idx"]))
+    assert rp.subsample_annotations(full, 0.25, seed=0).equals(a)
+    assert not rp.subsample_annotations(full, 0.25, seed=1).equals(a)
+    assert rp.subsample_annotations(full, 1.0, seed=0) is full
+
+
+def test_evaluation_splits_must_match_across_ratios(tmp_path):
+    frame = _annotations_frame(5)
+    folders = {}
+    for pct in (100.0, 0.0):
+        folder = tmp_path / f"aug{pct:g}"
+        folder.mkdir()
+        for split in ("valid", "test"):
+            frame.to_parquet(folder / f"{split}.parquet")
+        folders[pct] = folder
+    rp.check_same_evaluation_splits(folders)
+    frame.iloc[:-1].to_parquet(folders[0.0] / "test.parquet")
+    with pytest.raises(DataError, match="differs from the test split at 100 % augmentation"):
+        rp.check_same_evaluation_splits(folders)
+
+
+# Target test accuracy of each stand-in run, chosen so that the report must say DIET > MLP
+# does not hold and augmentation rises.
+ACCURACY = {("majority", 100): 0.14, ("mlp", 100): 0.50, ("diet", 100): 0.48,
+            ("mlp-m", 100): 0.93, ("diet-m", 100): 0.99, ("diet-m", 50): 0.96,
+            ("diet-m", 10): 0.93, ("diet-m", 0): 0.70}
+
+
+def _fake_sweep(tmp_path, seeds=2, n=400):
+    """Finished run folders as run_one leaves them, evaluated for real on a stand-in."""
+    true_idx = np.arange(n) % 16
+    test = pd.DataFrame({
+        "text": [f"command {i}" for i in range(n)], "intent": [INTENTS[i] for i in true_idx],
+        "command": "PG2U", "condition": "far", "multi_intent": true_idx % 2 == 1,
+        "features": [[0.0, 1.0, 2.0, 3.0]] * n,
+    })
+    data = tmp_path / "data"
+    folders = {}
+    for pct in rp.AUGMENT_PCTS:
+        folder = data / f"aug{pct:g}"
+        folder.mkdir(parents=True)
+        for split in ("train", "valid", "test"):
+            test.to_parquet(folder / f"{split}.parquet")
+        folders[pct] = folder
+    settings = rp.ReproduceSettings(seeds=seeds)
+    specs = rp.plan_runs(settings)
+    for spec in specs:
+        folder = tmp_path / "runs" / spec.run_id
+        (folder / "model").mkdir(parents=True)
+        target = ACCURACY[(spec.model, int(spec.augment_pct))] - 0.005 * spec.seed
+        wrong = (np.arange(n) * 7919 + spec.seed) % n >= round(target * n)
+        predicted = np.where(wrong, (true_idx + 1) % 16, true_idx)
+        frame = test.assign(features=[[float(p), 1.0, 2.0, 3.0] for p in predicted])
+        frame.to_parquet(folder / "test.parquet")
+        evaluate_classifier(FeatureIndexClassifier(), folder / "test.parquet", folder / "eval")
+        (folder / "train.json").write_text(json.dumps({
+            "epochs_run": 3, "best_epoch": 2, "best_valid_accuracy": 0.9, "train_seconds": 12.0,
+            "seconds_to_best": 8.0, "history": []}))
+        (folder / "settings.json").write_text(json.dumps(
+            rp._run_settings(spec, folders[spec.augment_pct])))
+    return settings, specs, folders
+
+
+def test_report_from_finished_runs(tmp_path):
+    settings, specs, folders = _fake_sweep(tmp_path)
+    results = rp.collect_results(specs, tmp_path / "runs")
+    assert len(results) == len(specs)
+    path = write_report(tmp_path, results, specs, folders, settings, "mmintent reproduce ...",
+                        60.0)
+    text = path.read_text()
+    assert "QUICK" not in text
+    for paper in ("0.985", "0.591", "0.248", "0.630", "0.981"):
+        assert paper in text
+    dietm = results[(results["model"] == "diet-m") & (results["augment_pct"] == 100)]
+    assert f"{dietm['accuracy'].mean():.3f} ± {dietm['accuracy'].std(ddof=1):.3f}" in text
+    assert "DIET > MLP: **does not hold**" in text and "text-only ceiling" in text
+    assert "DIET-M > MLP-M: **holds**" in text
+    assert "rises with the augmentation ratio: **holds**" in text
+    assert "majority class's own precision / recall / F1" in text
+    # every DIET-M error pair appears with its count and an example
+    errors = pd.concat(pd.read_csv(tmp_path / "runs" / r / "eval" / "errors.csv")
+                       for r in dietm["run_id"])
+    (true, predicted), count = next(iter(errors.groupby(["true", "predicted"]).size().items()))
+    assert re.search(rf"\| {re.escape(true)} \| {re.escape(predicted)} \| {count} \| "
+                     rf"[\d.]+ \| \[PG2U, far\]", text)
+    assert "Machine" in text and "torch" in text
+    for image in ("diet-m_confusion.png", "augmentation.png"):
+        assert (tmp_path / image).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_run_state_and_settings_mismatch(tmp_path):
+    settings, specs, folders = _fake_sweep(tmp_path, seeds=1, n=32)
+    spec = specs[0]
+    runs = tmp_path / "runs"
+    assert rp.run_state(spec, folders[spec.augment_pct], runs) == "finished"
+    (runs / spec.run_id / "eval" / "metrics.json").unlink()
+    assert rp.run_state(spec, folders[spec.augment_pct], runs) == "trained"
+    (runs / spec.run_id / "train.json").unlink()
+    assert rp.run_state(spec, folders[spec.augment_pct], runs) == "new"
+    other = rp.RunSpec(spec.model, spec.augment_pct, spec.seed, epochs=99)
+    with pytest.raises(MmintentError, match="made with other settings"):
+        rp.run_state(other, folders[spec.augment_pct], runs)
+
+
+def _real_pipeline_available():
+    try:
+        import mmintent.dataset  # noqa: F401
+        import mmintent.training  # noqa: F401
+    except ImportError:
+        return False
+    return FIXTURE.is_dir()
+
+
+@pytest.mark.skipif(not _real_pipeline_available(), reason="dataset/training or fixture missing")
+def test_sweep_on_fixture_end_to_end_and_resumes(tmp_path, monkeypatch):
+    tiny_diet = {"model": {"transformer_layers": 1, "transformer_size": 32, "num_heads": 2,
+                           "dense_dimension": 32}}
+    settings = rp.ReproduceSettings(seeds=1, quick=True, epochs=1,
+                                    overrides={"diet": tiny_diet, "diet-m": tiny_diet})
+    report = rp.run_sweep(FIXTURE, tmp_path, settings, progress=False)
+    text = report.read_text()
+    assert "QUICK RUN" in text and "Table 3" in text and "Table 4" in text
+    results = pd.read_csv(tmp_path / "results.csv")
+    assert len(results) == 8 and results["accuracy"].between(0, 1).all()
+    assert json.loads((tmp_path / "results.json").read_text())[0]["run_id"] == results["run_id"][0]
+    stamp = {p: os.path.getmtime(p) for p in (tmp_path / "runs").glob("*/train.json")}
+
+    import mmintent.training
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("a finished run was trained again")
+
+    monkeypatch.setattr(mmintent.training, "train", no_training)
+    rp.run_sweep(FIXTURE, tmp_path, settings, progress=False)
+    assert stamp == {p: os.path.getmtime(p) for p in (tmp_path / "runs").glob("*/train.json")}
+    assert pd.read_csv(tmp_path / "results.csv").equals(results)
