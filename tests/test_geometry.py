@@ -65,3 +65,83 @@ def test_every_label_is_one_of_the_16_intents():
 def test_unknown_command_is_rejected():
     with pytest.raises(ValueError, match="unknown command"):
         geometry.command_actions("X", (0, 0, 0, 0))
+
+
+# Property-based tests: the label rules of DATASET.md ("Labels") for random geometry.
+from hypothesis import given  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+distances = st.floats(0.0, 8.0, allow_nan=False)
+bearings = st.floats(0.0, 180.0, allow_nan=False)
+coordinates = st.floats(-5.0, 5.0, allow_nan=False)
+points = st.tuples(coordinates, coordinates)
+headings = st.floats(0.0, 360.0, allow_nan=False, exclude_max=True)
+
+
+def _pre(distance, bearing):
+    if distance > 0.5:
+        return [GO_TO]
+    return [ROTATE] if bearing > 60.0 else []
+
+
+def _table(command, agent_target, agent_receptacle, target_receptacle, bearing):
+    """The label table of DATASET.md, written out row by row."""
+    pre_target = _pre(agent_target, bearing)
+    return tuple({
+        "G1": [GO_TO],
+        "G2": [GO_TO],
+        "P": pre_target + [PICK_UP],
+        "U": _pre(agent_receptacle, bearing) + [PUT],
+        "G1P": [GO_TO, PICK_UP],
+        "PG2": pre_target + [PICK_UP, GO_TO],
+        "G2U": [GO_TO, PUT],
+        "G1PG2": [GO_TO, PICK_UP, GO_TO],
+        "PG2U": pre_target + [PICK_UP, GO_TO, PUT],
+        "G1PG2U": [GO_TO, PICK_UP, GO_TO, PUT],
+        "H": pre_target + [PICK_UP] + ([GO_TO] if target_receptacle > 0.5 else []) + [PUT],
+    }[command])
+
+
+@given(st.sampled_from(geometry.COMMANDS), distances, distances, distances, bearings)
+def test_command_actions_follow_the_table(command, d_at, d_ar, d_tr, bearing):
+    actions = geometry.command_actions(command, (d_at, d_ar, d_tr, bearing))
+    assert actions == _table(command, d_at, d_ar, d_tr, bearing)
+    assert intent_name(actions) in INTENTS
+
+
+@given(distances, bearings, distances)
+def test_conditions_agree_with_pre_and_carry(distance, bearing, target_receptacle):
+    condition = geometry.reach_condition(distance, bearing)
+    expected = {(): geometry.NEAR_FACING, (ROTATE,): geometry.NEAR_ANGLED, (GO_TO,): geometry.FAR}
+    assert condition == expected[geometry.pre_actions(distance, bearing)]
+    carry = geometry.receptacle_condition(target_receptacle)
+    assert (carry == geometry.RECEP_FAR) == (geometry.carry_actions(target_receptacle) == (GO_TO,))
+
+
+@given(points, headings, points, points)
+def test_labels_of_positions_need_rotate_exactly_when_near_and_turned_away(
+    agent, heading, target, receptacle
+):
+    features = geometry.scene_features(agent, heading, target, receptacle, holding=False)
+    dx, dz = target[0] - agent[0], target[1] - agent[1]
+    distance = math.hypot(dx, dz)
+    turn = abs((math.degrees(math.atan2(dx, dz)) - heading + 180.0) % 360.0 - 180.0)
+    if distance == 0.0:
+        turn = 0.0  # an object at the agent's position is straight ahead by convention
+    assert features[0] == pytest.approx(distance)
+    if distance > 1e-6:
+        assert features[3] == pytest.approx(turn, abs=1e-5)  # acos is coarse near 0 and 180
+    actions = geometry.command_actions("P", features)
+    if abs(distance - 0.5) > 1e-9 and min(abs(features[3] - 60.0), abs(turn - 60.0)) > 1e-5:
+        assert (actions[0] == ROTATE) == (distance <= 0.5 and turn > 60.0)
+        assert (actions[0] == GO_TO) == (distance > 0.5)
+    held = geometry.scene_features(agent, heading, target, receptacle, holding=True)
+    assert held[0] == 0.0 and held[1] == held[2] == pytest.approx(
+        math.hypot(receptacle[0] - agent[0], receptacle[1] - agent[1]))
+
+
+@given(st.sampled_from(["G1", "G2", "G1P", "G2U", "G1PG2", "G1PG2U"]),
+       distances, distances, distances, bearings)
+def test_labels_of_scene_free_commands_do_not_depend_on_the_scene(command, d_at, d_ar, d_tr, bearing):
+    assert geometry.command_actions(command, (d_at, d_ar, d_tr, bearing)) == \
+        geometry.command_actions(command, (9.0, 9.0, 9.0, 180.0))
