@@ -349,3 +349,8 @@ def test_full_build_on_real_alfred(tmp_path):
         assert abs(len(frame) / total - fraction) < 0.01
     assert card.skipped_trajectories.get("plan of another shape", 0) > 0
     assert all(n > 0 for n in card.no_plan.values())
+
+
+def test_a_test_split_alone_has_nothing_usable(tmp_path):
+    with pytest.raises(DataError, match=r"among 1 trajectory files \(no plan: 1\)"):
+        prepare(ROOT / "tests_seen", tmp_path, single_split="t", progress=False)

@@ -10,6 +10,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from mmintent.conditions import PlacementSettings
 from mmintent.intents import INTENTS
 
 # The paper's Table 5 (appendix): share of each intent, in percent, in INTENTS order.
@@ -200,6 +201,35 @@ class DataCard:
         out += ["## Files", ""] + [f"- `{name}`: sha256 `{digest}`"
                                    for name, digest in self.files.items()] + [""]
         return "\n".join(out)
+
+
+def build_notes(settings: PlacementSettings) -> list[str]:
+    """How the open points of DATASET.md were decided, for the data card."""
+    return [
+        f"Sampled distances stay {settings.margin_m} m away from R and sampled bearings "
+        f"{settings.margin_deg} degrees away from {settings.field_of_action_deg:g} degrees, so a "
+        "label recomputed from the stored positions cannot flip by rounding; real ALFRED "
+        "positions are used only where they meet their condition with the same margin.",
+        "far (not holding) is the real start pose where the target is farther than R plus the "
+        "margin, else sampled; with the target held it is always sampled, and so is the second "
+        "far of H.",
+        "random is near_facing, near_angled or far with equal chance, and for the not-holding "
+        "commands also recep_near or recep_far with equal chance.",
+        "P, PG2, PG2U and the holding commands keep the target and the receptacle at their "
+        "ALFRED positions; H (and random) move the target next to the receptacle for recep_near, "
+        "and away from it for recep_far where the real ones are near.",
+        f"Positions stay inside the box of the scene's known positions (start pose, object poses, "
+        f"target, receptacle, GotoLocation destinations) grown by {settings.room_pad_m} m and "
+        f"widened to at least {settings.min_room_side_m} m; a far distance is cut to where its "
+        f"direction leaves the box. The agent stays {settings.min_clearance_m} m from the "
+        "receptacle.",
+        "Command text: in each piece whitespace runs become one space, the piece is stripped and "
+        "gets a final '.' unless it ends with punctuation; pieces are joined with single spaces.",
+        "Scenes are assigned to splits on the complete instance counts, so the augmentation ratio "
+        "changes train only; it applies to the split named train (with --single-split too).",
+        "Two builds with the same source and settings give byte-identical Parquet files; of the "
+        "card only build_seconds differs.",
+    ]
 
 
 def _counts_table(title: str, counts: dict[str, int]) -> list[str]:

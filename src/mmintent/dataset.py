@@ -30,7 +30,7 @@ from mmintent.alfred import (
 from mmintent.conditions import (
     PlacementError, PlacementSettings, RealScene, Room, annotation_rng, sample_annotation,
 )
-from mmintent.datacard import DataCard, SplitStats
+from mmintent.datacard import DataCard, SplitStats, build_notes
 from mmintent.errors import DataError, MmintentError
 from mmintent.intents import INTENTS, intent_name
 from mmintent.splits import SPLIT_NAMES, assign_scenes, choose_augmented
@@ -107,11 +107,11 @@ def prepare(
     files, card = _discover(alfred_dir, single_split)
     card.seed, card.augment_pct, card.out_dir = seed, float(augment_pct), str(out_dir)
     card.settings = asdict(settings)
-    card.notes = _notes(settings)
+    card.notes = build_notes(settings)
 
     rows: list[list] = []
     seen_trials: dict[str, Path] = {}
-    skipped: Counter = Counter()
+    skipped: Counter = Counter({"no plan": sum(card.no_plan.values())})  # test splits, unread
     if progress:
         from tqdm import tqdm
         files_iter = tqdm(files, desc="reading ALFRED", unit="traj", file=sys.stderr)
@@ -132,7 +132,6 @@ def prepare(
         else:
             card.trajectories_used += 1
             seen_trials[source.trajectory.task_id] = path
-    skipped["no plan"] += sum(card.no_plan.get(name, 0) for name in TEST_SPLITS)
     card.skipped_trajectories = dict(sorted((k, n) for k, n in skipped.items() if n))
     card.skipped_annotations = dict(sorted(Counter(
         entry["category"] for entry in card.skipped_annotation_list).items()))
@@ -375,35 +374,6 @@ def _write(rows: list[list], split_names: list[str], out_dir: Path, card: DataCa
 def _scene_order(scene: str) -> tuple[int, str]:
     digits = "".join(ch for ch in scene if ch.isdigit())
     return (int(digits) if digits else math.inf, scene)
-
-
-def _notes(settings: PlacementSettings) -> list[str]:
-    """How the open points of DATASET.md were decided, for the data card."""
-    return [
-        f"Sampled distances stay {settings.margin_m} m away from R and sampled bearings "
-        f"{settings.margin_deg} degrees away from {settings.field_of_action_deg:g} degrees, so a "
-        "label recomputed from the stored positions cannot flip by rounding; real ALFRED "
-        "positions are used only where they meet their condition with the same margin.",
-        "far (not holding) is the real start pose where the target is farther than R plus the "
-        "margin, else sampled; with the target held it is always sampled, and so is the second "
-        "far of H.",
-        "random is near_facing, near_angled or far with equal chance, and for the not-holding "
-        "commands also recep_near or recep_far with equal chance.",
-        "P, PG2, PG2U and the holding commands keep the target and the receptacle at their "
-        "ALFRED positions; H (and random) move the target next to the receptacle for recep_near, "
-        "and away from it for recep_far where the real ones are near.",
-        f"Positions stay inside the box of the scene's known positions (start pose, object poses, "
-        f"target, receptacle, GotoLocation destinations) grown by {settings.room_pad_m} m and "
-        f"widened to at least {settings.min_room_side_m} m; a far distance is cut to where its "
-        f"direction leaves the box. The agent stays {settings.min_clearance_m} m from the "
-        "receptacle.",
-        "Command text: in each piece whitespace runs become one space, the piece is stripped and "
-        "gets a final '.' unless it ends with punctuation; pieces are joined with single spaces.",
-        "Scenes are assigned to splits on the complete instance counts, so the augmentation ratio "
-        "changes train only; it applies to the split named train (with --single-split too).",
-        "Two builds with the same source and settings give byte-identical Parquet files; of the "
-        "card only build_seconds differs.",
-    ]
 
 
 def _skip_text(card: DataCard) -> str:
