@@ -171,3 +171,58 @@ def test_evaluate_rejects_missing_model_dir(tmp_path):
     frame, _ = make_frame(n=5)
     with pytest.raises(ModelError):
         evaluate(tmp_path / "no-model", write(frame, tmp_path))
+
+
+ALFRED_FIXTURE = Path(__file__).parent / "fixtures" / "alfred"
+
+
+@pytest.fixture(scope="module")
+def fixture_dataset(tmp_path_factory):
+    pytest.importorskip("mmintent.dataset")
+    from mmintent.cli import main
+
+    out = tmp_path_factory.mktemp("fixture_data")
+    assert main(["prepare", "--alfred", str(ALFRED_FIXTURE), "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_cli_train_then_evaluate_end_to_end(fixture_dataset, tmp_path, capsys):
+    import subprocess
+    import sys
+
+    from mmintent.cli import main
+
+    model_dir, out = tmp_path / "model", tmp_path / "eval"
+    assert main(["train", "--model", "diet-m", "--data", str(fixture_dataset), "--out",
+                 str(model_dir), "--epochs", "2", "--quiet"]) == 0
+    test_file = fixture_dataset / "test.parquet"
+    done = subprocess.run(
+        [sys.executable, "-m", "mmintent", "evaluate", "--model", str(model_dir), "--data",
+         str(test_file), "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "diet-m" in done.stdout and "multi-intent rows" in done.stdout
+    saved = json.loads((out / "metrics.json").read_text())
+    frame = pd.read_parquet(test_file)
+    assert saved["n_rows"] == len(frame) and saved["model"] == "diet-m"
+    assert 0.0 <= saved["accuracy"] <= 1.0
+    assert saved["multi_intent_n_rows"] == int(frame["multi_intent"].sum())
+    for name in ("per_intent.csv", "confusion_matrix.csv", "confusion_matrix.png", "errors.csv"):
+        assert (out / name).is_file()
+    errors = pd.read_csv(out / "errors.csv")
+    assert len(errors) == saved["n_errors"]
+    assert saved["accuracy"] == pytest.approx(1 - len(errors) / len(frame))
+
+    # the same model on a file with only the three required columns
+    bare = tmp_path / "bare.parquet"
+    frame[["text", "features", "intent"]].to_parquet(bare)
+    assert main(["evaluate", "--model", str(model_dir), "--data", str(bare)]) == 0
+    assert "not available" in capsys.readouterr().out
+
+    # bad input: exit code 2 and a message naming the file, no traceback
+    broken = tmp_path / "broken.parquet"
+    frame.assign(intent="Dance").to_parquet(broken)
+    assert main(["evaluate", "--model", str(model_dir), "--data", str(broken)]) == 2
+    err = capsys.readouterr().err
+    assert str(broken) in err and "column 'intent'" in err and "Traceback" not in err
+    assert main(["evaluate", "--model", str(tmp_path / "absent"), "--data", str(test_file)]) == 2
+    assert "Traceback" not in capsys.readouterr().err
