@@ -1,0 +1,55 @@
+"""A real trained model for the service tests, and the scenes they use.
+
+``service_model_dir`` trains a small MLP-M once per test session (a few seconds) on the
+synthetic dataset of ``mmintent.synthetic``, whose labels come from the dataset's geometry and
+label rule, so the predictions of the service tests are real predictions that depend on the
+scene. Imported by test_predict.py and test_server.py (pytest puts tests/ on sys.path).
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import pytest
+
+from mmintent.synthetic import write_synthetic_dataset
+from mmintent.training import train
+
+_TRAINED: dict[str, Path] = {}
+
+# MLP-M with Adam: on 40 synthetic annotations it learns the reach / field-of-action rules in
+# 15 epochs (plain SGD needs several times longer).
+TRAIN_OVERRIDES = {"training": {"optimizer": "adam", "learning_rate": 0.01, "patience": 100}}
+
+
+def service_model_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The folder of the session's trained MLP-M (trained on first use)."""
+    if "mlp-m" not in _TRAINED:
+        root = tmp_path_factory.mktemp("service_model")
+        data = write_synthetic_dataset(root / "data", annotations=(40, 10, 1), seed=0)
+        result = train("mlp-m", data, root / "model", seed=0, epochs=15, progress=False,
+                       overrides=copy.deepcopy(TRAIN_OVERRIDES))
+        _TRAINED["mlp-m"] = result.model_dir
+    return _TRAINED["mlp-m"]
+
+
+def scene(target=(0.1, 0.3), holding=False, receptacle=(-1.5, 2.0), heading=0.0) -> dict:
+    """A scene as JSON data: the agent at the origin facing +z (heading 0)."""
+    return {
+        "agent": {"x": 0.0, "z": 0.0, "heading_deg": heading},
+        "holding": holding,
+        "target": {"type": "Book", "x": target[0], "z": target[1]},
+        "receptacle": {"type": "Shelf", "x": receptacle[0], "z": receptacle[1]},
+    }
+
+
+# "pick up the book" in three scenes (the scenes of docs/scene-format.md)
+FACING = scene(target=(0.1, 0.3))  # 0.32 m, 18 degrees right: PickUpObject
+ANGLED = scene(target=(0.3, -0.1))  # 0.32 m, 108 degrees right: RotateAgent first
+FAR = scene(target=(2.5, 3.0))  # 3.9 m: GoToLocation first
+THREE_SCENES = (
+    (FACING, "PickUpObject", "PickUpObject(Book)"),
+    (ANGLED, "RotateAgent+PickUpObject", "RotateAgent(toward=Book, degrees=108), PickUpObject(Book)"),
+    (FAR, "GoToLocation+PickUpObject", "GoToLocation(Book), PickUpObject(Book)"),
+)
