@@ -145,7 +145,8 @@ def test_same_seed_same_bytes_other_seed_differs(built, tmp_path):
     for name in SPLITS:
         assert (out / f"{name}.parquet").read_bytes() == (
             tmp_path / "again" / f"{name}.parquet").read_bytes()
-    first, second = (json.loads((d / "datacard.json").read_text()) for d in (out, tmp_path / "again"))
+    first, second = (
+        json.loads((folder / "datacard.json").read_text()) for folder in (out, tmp_path / "again"))
     first.pop("build_seconds"), second.pop("build_seconds")
     assert first == second
     assert again.files == card.files

@@ -142,6 +142,8 @@ def test_labels_of_positions_need_rotate_exactly_when_near_and_turned_away(
 
 @given(st.sampled_from(["G1", "G2", "G1P", "G2U", "G1PG2", "G1PG2U"]),
        distances, distances, distances, bearings)
-def test_labels_of_scene_free_commands_do_not_depend_on_the_scene(command, d_at, d_ar, d_tr, bearing):
+def test_labels_of_scene_free_commands_do_not_depend_on_the_scene(
+    command, d_at, d_ar, d_tr, bearing
+):
     assert geometry.command_actions(command, (d_at, d_ar, d_tr, bearing)) == \
         geometry.command_actions(command, (9.0, 9.0, 9.0, 180.0))

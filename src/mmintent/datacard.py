@@ -87,8 +87,7 @@ class DataCard:
         del data["out_dir"]  # the card lives in the folder it describes; it may be moved
         for stats, entry in zip(self.splits, data["splits"], strict=True):
             paper = stats.paper_shares_pct()
-            entry["share_of_instances_pct"] = (
-                100.0 * stats.instances / self.written_instances if self.written_instances else 0.0)
+            entry["share_of_instances_pct"] = self.share_pct(stats)
             entry["paper_commands"] = PAPER_TOTALS.get(stats.name)
             entry["intents"] = {
                 intent: {
@@ -102,6 +101,10 @@ class DataCard:
             entry["max_deviation_pp"] = round(stats.max_deviation_pp(), 4)
             del entry["intent_counts"]
         return data
+
+    def share_pct(self, stats: SplitStats) -> float:
+        """The split's share of all written instances, in percent."""
+        return 100.0 * stats.instances / self.written_instances if self.written_instances else 0.0
 
     def write(self, out_dir: Path) -> None:
         """Write ``datacard.json`` and ``datacard.md`` into ``out_dir``."""
@@ -117,7 +120,7 @@ class DataCard:
             f"(seed {self.seed}, augment {self.augment_pct:g} %)",
         ]
         for stats in self.splits:
-            share = 100.0 * stats.instances / self.written_instances if self.written_instances else 0
+            share = self.share_pct(stats)
             lines.append(
                 f"  {stats.name:>6}: {stats.instances:>7,} instances ({share:4.1f} %), "
                 f"{len(stats.scenes):>3} scenes, {stats.multi_intent:,} multi-intent, "
@@ -145,9 +148,10 @@ class DataCard:
             f"- source: `{self.alfred_dir}`",
             f"- seed: {self.seed}; augmentation ratio: {self.augment_pct:g} % of the train "
             "annotations give multi-intent commands (valid, test and other splits are complete)",
-            f"- reach R = {settings['reach_m']} m, field of action {settings['field_of_action_deg']}"
-            f" degrees; sampled distances stay {settings['margin_m']} m and bearings "
-            f"{settings['margin_deg']} degrees away from these boundaries",
+            f"- reach R = {settings['reach_m']} m, field of action "
+            f"{settings['field_of_action_deg']} degrees; sampled distances stay "
+            f"{settings['margin_m']} m and bearings {settings['margin_deg']} degrees away from "
+            "these boundaries",
             f"- built {self.built_instances:,} instances, wrote {self.written_instances:,} "
             f"({self.start_pose_instances:,} at the real ALFRED start pose) from "
             f"{self.trajectories_used:,} trajectories and {self.annotations_used:,} annotations "
@@ -158,7 +162,7 @@ class DataCard:
             "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
         ]
         for stats in self.splits:
-            share = 100.0 * stats.instances / self.written_instances if self.written_instances else 0
+            share = self.share_pct(stats)
             paper = PAPER_TOTALS.get(stats.name)
             out.append(
                 f"| {stats.name} | {stats.instances:,} | {share:.1f} % | "

@@ -55,6 +55,12 @@ SCHEMA = pa.schema([
     ("actions", pa.list_(pa.string())), ("augmented", pa.bool_()),
 ])
 COLUMNS: tuple[str, ...] = tuple(SCHEMA.names)
+# A row under construction is a list: the SCHEMA's columns in order, then whether the agent is
+# at its real start pose (counted in the card, not written). Positions of the columns used:
+_SPLIT, _SCENE, _TRIAL, _ANN, _COMMAND, _MULTI, _INTENT = (
+    COLUMNS.index(name)
+    for name in ("split", "scene", "trial_id", "ann_idx", "command", "multi_intent", "intent"))
+_START_POSE = len(COLUMNS)
 
 
 class _Skip(Exception):
@@ -147,7 +153,7 @@ def prepare(
     rows = _drop_unaugmented(rows, seed, augment_pct)
     _write(rows, split_names, out_dir, card)
     card.written_instances = len(rows)
-    card.start_pose_instances = sum(row[-1] for row in rows)
+    card.start_pose_instances = sum(row[_START_POSE] for row in rows)
     card.build_seconds = round(time.perf_counter() - started, 3)
     card.write(out_dir)
     return card
@@ -163,7 +169,9 @@ def _check_settings(seed: int, augment_pct: float, single_split: str | None) -> 
             f"single split name {single_split!r} must be letters, digits, '_', '-' or '.'")
 
 
-def _discover(alfred_dir: Path, single_split: str | None) -> tuple[list[tuple[str, Path]], DataCard]:
+def _discover(
+    alfred_dir: Path, single_split: str | None
+) -> tuple[list[tuple[str, Path]], DataCard]:
     """The trajectory files to read, as (split folder, path), and a card that counts the
     test splits (never read: they carry no plan)."""
     if not alfred_dir.exists():
@@ -319,12 +327,12 @@ def _assign_splits(
     """Fill in each row's split; returns the split names in file order."""
     if single_split is not None:
         for row in rows:
-            row[1] = single_split
+            row[_SPLIT] = single_split
         return [single_split]
-    sizes = Counter(row[2] for row in rows)
+    sizes = Counter(row[_SCENE] for row in rows)
     scene_split = assign_scenes(sizes, seed)
     for row in rows:
-        row[1] = scene_split[row[2]]
+        row[_SPLIT] = scene_split[row[_SCENE]]
     return list(SPLIT_NAMES)
 
 
@@ -332,10 +340,11 @@ def _drop_unaugmented(rows: list[list], seed: int, augment_pct: float) -> list[l
     """In train, keep multi-intent rows only of the seeded ``augment_pct`` % of annotations."""
     if augment_pct >= 100.0:
         return rows
-    train = {(row[3], row[4]) for row in rows if row[1] == "train"}
+    train = {(row[_TRIAL], row[_ANN]) for row in rows if row[_SPLIT] == "train"}
     chosen = choose_augmented(train, augment_pct, seed)
     return [row for row in rows
-            if not (row[1] == "train" and row[6] and (row[3], row[4]) not in chosen)]
+            if not (row[_SPLIT] == "train" and row[_MULTI]
+                    and (row[_TRIAL], row[_ANN]) not in chosen)]
 
 
 def _write(rows: list[list], split_names: list[str], out_dir: Path, card: DataCard) -> None:
@@ -347,10 +356,10 @@ def _write(rows: list[list], split_names: list[str], out_dir: Path, card: DataCa
         raise DataError(f"cannot create output folder {out_dir}: {error}") from None
     by_split: dict[str, list[list]] = defaultdict(list)
     for row in rows:
-        by_split[row[1]].append(row)
+        by_split[row[_SPLIT]].append(row)
     for name in split_names:
-        split_rows = sorted(
-            by_split[name], key=lambda r: (r[2], r[3], r[4], _COMMAND_ORDER[r[5]], r[0]))
+        split_rows = sorted(by_split[name], key=lambda r: (
+            r[_SCENE], r[_TRIAL], r[_ANN], _COMMAND_ORDER[r[_COMMAND]], r[0]))
         columns = list(zip(*split_rows, strict=True)) if split_rows else [()] * (len(COLUMNS) + 1)
         table = pa.table(
             [pa.array(list(values), type=SCHEMA.field(i).type)
@@ -360,13 +369,13 @@ def _write(rows: list[list], split_names: list[str], out_dir: Path, card: DataCa
         pq.write_table(table, temporary, compression="zstd")
         os.replace(temporary, path)
         card.files[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
-        intents = Counter(row[20] for row in split_rows)
+        intents = Counter(row[_INTENT] for row in split_rows)
         card.splits.append(SplitStats(
             name=name, instances=len(split_rows),
-            annotations=len({(row[3], row[4]) for row in split_rows}),
-            trajectories=len({row[3] for row in split_rows}),
-            multi_intent=sum(1 for row in split_rows if row[6]),
-            scenes=sorted({row[2] for row in split_rows}, key=_scene_order),
+            annotations=len({(row[_TRIAL], row[_ANN]) for row in split_rows}),
+            trajectories=len({row[_TRIAL] for row in split_rows}),
+            multi_intent=sum(1 for row in split_rows if row[_MULTI]),
+            scenes=sorted({row[_SCENE] for row in split_rows}, key=_scene_order),
             intent_counts={intent: intents.get(intent, 0) for intent in INTENTS},
         ))
 
