@@ -102,7 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     prepare = add("prepare", _run_prepare, "Build the situated intent dataset from ALFRED.")
     prepare.add_argument("--alfred", type=Path, required=True,
-                         help="ALFRED json_2.1.0 folder (or one split folder of it)")
+                         help="ALFRED json_2.1.0 folder (or, with --single-split, any folder "
+                              "of trajectories, e.g. one split folder of it)")
     prepare.add_argument("--out", type=Path, required=True, help="output folder")
     prepare.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     prepare.add_argument("--augment", type=float, default=100.0, metavar="PERCENT",

@@ -230,7 +230,8 @@ def build_notes(settings: PlacementSettings) -> list[str]:
         "Command text: in each piece whitespace runs become one space, the piece is stripped and "
         "gets a final '.' unless it ends with punctuation; pieces are joined with single spaces.",
         "Scenes are assigned to splits on the complete instance counts, so the augmentation ratio "
-        "changes train only; it applies to the split named train (with --single-split too).",
+        "changes train only; it applies to the split named train (with --single-split too). "
+        "Below 100 % the train shares differ from Table 5 by design.",
         "Two builds with the same source and settings give byte-identical Parquet files; of the "
         "card only build_seconds differs.",
     ]
