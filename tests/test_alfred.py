@@ -4,8 +4,8 @@ from pathlib import Path
 import pytest
 
 from mmintent.alfred import (
-    GridLocation, ObjectId, find_trajectory_files, parse_location, parse_object_id,
-    read_trajectory,
+    GridLocation, ObjectId, find_trajectory_files, folder_task_type, parse_location,
+    parse_object_id, read_trajectory,
 )
 from mmintent.errors import DataError
 
@@ -151,3 +151,11 @@ def test_optional_keys_may_be_absent(tmp_path):
     assert trajectory.pddl_params == {}
     assert trajectory.scene.agent_start.horizon_deg == 0.0
 
+
+
+def test_folder_task_type():
+    assert folder_task_type(MUG) == "pick_and_place_simple"
+    other = Path("train/pick_and_place_with_movable_recep-Mug-Bowl-Desk-301/trial_T1/traj_data.json")
+    assert folder_task_type(other) == "pick_and_place_with_movable_recep"
+    assert folder_task_type(Path("tests_seen/trial_T1/traj_data.json")) is None
+    assert folder_task_type(Path("mine/anything/traj_data.json")) is None

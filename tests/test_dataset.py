@@ -355,3 +355,13 @@ def test_full_build_on_real_alfred(tmp_path):
 def test_a_test_split_alone_has_nothing_usable(tmp_path):
     with pytest.raises(DataError, match=r"among 1 trajectory files \(no plan: 1\)"):
         prepare(ROOT / "tests_seen", tmp_path, single_split="t", progress=False)
+
+
+def test_task_folders_of_other_types_are_counted_unread(tmp_path):
+    root = tmp_path / "json_2.1.0"
+    shutil.copytree(ROOT, root)
+    broken = next((root / "train").glob("look_at_obj_in_light-*/*/traj_data.json"))
+    broken.write_text("{ not JSON")
+    card = prepare(root, tmp_path / "out", progress=False)
+    assert card.other_task_types == {"look_at_obj_in_light": 1}
+    assert card.skipped_files == []

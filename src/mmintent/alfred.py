@@ -24,6 +24,11 @@ ROTATION_STEP_DEG = 90.0  # one step of the ``rot`` field of a location string
 PLAN_SPLITS = ("train", "valid_seen", "valid_unseen")  # splits that carry a ``plan``
 TEST_SPLITS = ("tests_seen", "tests_unseen")  # splits whose ``plan`` the benchmark hides
 NO_OP = "NoOp"  # the plan's closing step; not an action of the task
+TASK_TYPES = (  # ALFRED's seven task types, the first part of a task folder's name
+    "look_at_obj_in_light", "pick_and_place_simple", "pick_and_place_with_movable_recep",
+    "pick_clean_then_place_in_recep", "pick_cool_then_place_in_recep",
+    "pick_heat_then_place_in_recep", "pick_two_obj_and_place",
+)
 
 Point = tuple[float, float]  # (x, z) in metres
 
@@ -214,6 +219,14 @@ def read_trajectory(path: str | Path, split: str = "") -> Trajectory:
 def find_trajectory_files(folder: Path) -> Iterator[Path]:
     """Every ``traj_data.json`` under ``folder``, in sorted order."""
     yield from sorted(folder.rglob(TRAJECTORY_FILE))
+
+
+def folder_task_type(path: Path) -> str | None:
+    """The task type that the official layout's task folder of ``path`` (a traj_data.json)
+    names, e.g. ``pick_and_place_simple`` for ``pick_and_place_simple-Mug-None-Desk-301/
+    trial_T.../traj_data.json``; None if that folder does not name a known task type."""
+    task_type = Path(path).parent.parent.name.split("-", 1)[0]
+    return task_type if task_type in TASK_TYPES else None
 
 
 class _Malformed(Exception):

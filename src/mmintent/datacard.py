@@ -232,6 +232,8 @@ def build_notes(settings: PlacementSettings) -> list[str]:
         "Scenes are assigned to splits on the complete instance counts, so the augmentation ratio "
         "changes train only; it applies to the split named train (with --single-split too). "
         "Below 100 % the train shares differ from Table 5 by design.",
+        "Trajectories in task folders of another task type (the official layout names the type "
+        "in the folder) and the test splits are counted without being read.",
         "Two builds with the same source and settings give byte-identical Parquet files; of the "
         "card only build_seconds differs.",
     ]

@@ -25,7 +25,7 @@ import pyarrow.parquet as pq
 from mmintent import geometry
 from mmintent.alfred import (
     PLAN_SPLITS, TEST_SPLITS, TRAJECTORY_FILE, ObjectId, Trajectory, find_trajectory_files,
-    read_trajectory,
+    folder_task_type, read_trajectory,
 )
 from mmintent.conditions import (
     PlacementError, PlacementSettings, RealScene, Room, annotation_rng, sample_annotation,
@@ -117,7 +117,9 @@ def prepare(
 
     rows: list[list] = []
     seen_trials: dict[str, Path] = {}
-    skipped: Counter = Counter({"no plan": sum(card.no_plan.values())})  # test splits, unread
+    skipped: Counter = Counter({  # counted from the folders, not read
+        "no plan": sum(card.no_plan.values()),
+        "other task type": sum(card.other_task_types.values())})
     if progress:
         from tqdm import tqdm
         files_iter = tqdm(files, desc="reading ALFRED", unit="traj", file=sys.stderr)
@@ -172,8 +174,9 @@ def _check_settings(seed: int, augment_pct: float, single_split: str | None) -> 
 def _discover(
     alfred_dir: Path, single_split: str | None
 ) -> tuple[list[tuple[str, Path]], DataCard]:
-    """The trajectory files to read, as (split folder, path), and a card that counts the
-    test splits (never read: they carry no plan)."""
+    """The trajectory files to read, as (split folder, path), and a card that counts what is
+    not worth reading: the test splits (they carry no plan) and the task folders of other
+    task types (their name says so in the official layout)."""
     if not alfred_dir.exists():
         raise DataError(f"ALFRED folder {alfred_dir} does not exist")
     if not alfred_dir.is_dir():
@@ -210,7 +213,14 @@ def _discover(
             "from any folder of trajectories")
     if card.trajectories_found == 0:
         raise DataError(f"no {TRAJECTORY_FILE} files under {alfred_dir}")
-    return files, card
+    to_read = []
+    for split_folder, path in files:
+        task_type = folder_task_type(path)
+        if task_type is None or task_type == TASK_TYPE:
+            to_read.append((split_folder, path))
+        else:
+            card.other_task_types[task_type] = card.other_task_types.get(task_type, 0) + 1
+    return to_read, card
 
 
 def _source(
@@ -276,6 +286,7 @@ def _build_rows(
                  "category": category})
             continue
         used += 1
+        texts = {c: command_text(c, ann.task_desc, ann.high_descs) for c in geometry.COMMANDS}
         per_command: Counter = Counter()
         for command, placement in pairs:
             k = per_command[command]
@@ -287,7 +298,7 @@ def _build_rows(
             _check_condition(placement.condition, features, placement.holding)
             rows.append([
                 f"{trial}:{ann.index}:{command}:{k}", "", scene, trial, ann.index, command,
-                command in MULTI_INTENT, command_text(command, ann.task_desc, ann.high_descs),
+                command in MULTI_INTENT, texts[command],
                 placement.condition, placement.holding, placement.agent[0], placement.agent[1],
                 placement.heading_deg, source.target.kind, placement.target[0],
                 placement.target[1], source.receptacle.kind, placement.receptacle[0],
