@@ -147,3 +147,65 @@ def test_labels_of_scene_free_commands_do_not_depend_on_the_scene(
 ):
     assert geometry.command_actions(command, (d_at, d_ar, d_tr, bearing)) == \
         geometry.command_actions(command, (9.0, 9.0, 9.0, 180.0))
+
+
+# One scene per condition, as 4-d features (d(agent, target), d(agent, receptacle),
+# d(target, receptacle), bearing); holding scenes have the target at the agent.
+NEAR_FACING_FREE = (0.3, 2.0, 1.9, 20.0)
+NEAR_ANGLED_FREE = (0.3, 2.0, 1.9, 120.0)
+FAR_FREE = (2.5, 3.0, 1.2, 20.0)
+NEAR_FACING_HELD = (0.0, 0.4, 0.4, 30.0)
+NEAR_ANGLED_HELD = (0.0, 0.4, 0.4, 90.0)
+FAR_HELD = (0.0, 3.0, 3.0, 30.0)
+RECEP_NEAR = 0.3
+RECEP_FAR = 1.5
+
+
+def _with_carry(features, target_receptacle):
+    return (features[0], features[1], target_receptacle, features[3])
+
+
+@pytest.mark.parametrize(("command", "features", "intent"), [
+    # The label table of DATASET.md, one row per command and condition.
+    ("G1", NEAR_FACING_FREE, "GoToLocation"),
+    ("G1", FAR_FREE, "GoToLocation"),
+    ("G2", NEAR_ANGLED_HELD, "GoToLocation"),
+    ("P", NEAR_FACING_FREE, "PickUpObject"),
+    ("P", NEAR_ANGLED_FREE, "RotateAgent+PickUpObject"),
+    ("P", FAR_FREE, "GoToLocation+PickUpObject"),
+    ("U", NEAR_FACING_HELD, "PutObject"),
+    ("U", NEAR_ANGLED_HELD, "RotateAgent+PutObject"),
+    ("U", FAR_HELD, "GoToLocation+PutObject"),
+    ("G1P", NEAR_ANGLED_FREE, "GoToLocation+PickUpObject"),
+    ("PG2", NEAR_FACING_FREE, "PickUpObject+GoToLocation"),
+    ("PG2", NEAR_ANGLED_FREE, "RotateAgent+PickUpObject+GoToLocation"),
+    ("PG2", FAR_FREE, "GoToLocation+PickUpObject+GoToLocation"),
+    ("G2U", NEAR_FACING_HELD, "GoToLocation+PutObject"),
+    ("G1PG2", NEAR_FACING_FREE, "GoToLocation+PickUpObject+GoToLocation"),
+    ("PG2U", NEAR_FACING_FREE, "PickUpObject+GoToLocation+PutObject"),
+    ("PG2U", NEAR_ANGLED_FREE, "RotateAgent+PickUpObject+GoToLocation+PutObject"),
+    ("PG2U", FAR_FREE, "GoToLocation+PickUpObject+GoToLocation+PutObject"),
+    ("G1PG2U", NEAR_FACING_FREE, "GoToLocation+PickUpObject+GoToLocation+PutObject"),
+    ("H", _with_carry(NEAR_FACING_FREE, RECEP_NEAR), "PickUpObject+PutObject"),
+    ("H", _with_carry(NEAR_FACING_FREE, RECEP_FAR), "PickUpObject+GoToLocation+PutObject"),
+    ("H", _with_carry(NEAR_ANGLED_FREE, RECEP_NEAR), "RotateAgent+PickUpObject+PutObject"),
+    ("H", _with_carry(NEAR_ANGLED_FREE, RECEP_FAR),
+     "RotateAgent+PickUpObject+GoToLocation+PutObject"),
+    ("H", _with_carry(FAR_FREE, RECEP_NEAR), "GoToLocation+PickUpObject+PutObject"),
+    ("H", _with_carry(FAR_FREE, RECEP_FAR), "GoToLocation+PickUpObject+GoToLocation+PutObject"),
+])
+def test_label_table_of_dataset_md(command, features, intent):
+    assert intent_name(geometry.command_actions(command, features)) == intent
+
+
+@pytest.mark.parametrize(("distance", "bearing", "condition"), [
+    (0.5, 60.0, "near_facing"), (0.5, 60.0001, "near_angled"), (0.5000001, 0.0, "far"),
+    (0.15, 0.0, "near_facing"), (0.0, 180.0, "near_angled"),
+])
+def test_reach_condition_boundaries(distance, bearing, condition):
+    assert geometry.reach_condition(distance, bearing) == condition
+
+
+def test_receptacle_condition_boundary():
+    assert geometry.receptacle_condition(0.5) == "recep_near"
+    assert geometry.receptacle_condition(0.5000001) == "recep_far"
