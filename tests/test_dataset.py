@@ -365,3 +365,12 @@ def test_task_folders_of_other_types_are_counted_unread(tmp_path):
     card = prepare(root, tmp_path / "out", progress=False)
     assert card.other_task_types == {"look_at_obj_in_light": 1}
     assert card.skipped_files == []
+
+
+def test_unwritable_output_is_a_clear_error(tmp_path):
+    (tmp_path / "taken").write_text("a file, not a folder")
+    with pytest.raises(DataError, match="cannot create output folder"):
+        _build(tmp_path / "taken")
+    (tmp_path / "out" / "train.parquet").mkdir(parents=True)  # a folder where a file goes
+    with pytest.raises(DataError, match="cannot write"):
+        _build(tmp_path / "out")

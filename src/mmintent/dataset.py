@@ -157,7 +157,10 @@ def prepare(
     card.written_instances = len(rows)
     card.start_pose_instances = sum(row[_START_POSE] for row in rows)
     card.build_seconds = round(time.perf_counter() - started, 3)
-    card.write(out_dir)
+    try:
+        card.write(out_dir)
+    except OSError as error:
+        raise DataError(f"cannot write the data card into {out_dir}: {error}") from None
     return card
 
 
@@ -377,8 +380,11 @@ def _write(rows: list[list], split_names: list[str], out_dir: Path, card: DataCa
              for i, values in enumerate(columns[:len(COLUMNS)])], schema=SCHEMA)
         path = out_dir / f"{name}.parquet"
         temporary = out_dir / f".{name}.parquet.tmp"
-        pq.write_table(table, temporary, compression="zstd")
-        os.replace(temporary, path)
+        try:
+            pq.write_table(table, temporary, compression="zstd")
+            os.replace(temporary, path)
+        except OSError as error:
+            raise DataError(f"cannot write {path}: {error}") from None
         card.files[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
         intents = Counter(row[_INTENT] for row in split_rows)
         card.splits.append(SplitStats(
