@@ -83,7 +83,8 @@ def _run_predict(args: argparse.Namespace) -> int:
 def _run_serve(args: argparse.Namespace) -> int:
     from mmintent.server import serve
 
-    serve(model_dir=args.model, host=args.host, port=args.port)
+    serve(model_dir=args.model, host=args.host, port=args.port,
+          max_text_chars=args.max_text_chars, max_batch=args.max_batch)
     return 0
 
 
@@ -153,6 +154,10 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--model", type=Path, required=True, help="model folder")
     serve.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     serve.add_argument("--port", type=int, default=8000, help="port (default 8000)")
+    serve.add_argument("--max-text-chars", type=int, default=1000, metavar="N",
+                       help="longest command accepted, in characters (default 1000)")
+    serve.add_argument("--max-batch", type=int, default=64, metavar="N",
+                       help="most items in one /parse/batch request (default 64)")
     return parser
 
 

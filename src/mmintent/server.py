@@ -1,0 +1,339 @@
+"""The HTTP service: a trained model behind FastAPI, loaded once at start-up.
+
+Endpoints (OpenAPI at ``/docs``):
+- ``POST /parse``: ``{"text", "scene"}`` or ``{"text", "features"}`` -> the intent, its
+  ranking (Rasa ``/model/parse`` shape) and the plan (``mmintent.predict.Interpretation``);
+- ``POST /parse/batch``: ``{"items": [...]}`` -> ``{"results": [...]}``, one model call;
+- ``GET /health``, ``GET /version``.
+
+Bad input never reaches the model and never gets a guess: 422 with a message naming the
+field (missing, wrong type, NaN or infinite, empty text, text or batch over its limit,
+features of the wrong length), 400 for a body that is not JSON, 413 for an oversized body.
+No exception leaves a traceback in a response.
+
+No ``from __future__ import annotations`` here: FastAPI reads the endpoint annotations, and
+the request models are built per app (their limits are settings).
+"""
+
+import logging
+import socket
+import time
+from collections.abc import Sequence
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Annotated, Any
+
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
+
+from mmintent import __version__
+from mmintent.errors import DataError, MmintentError
+from mmintent.scene import Scene, SceneFeatures, describe_errors, summarize_errors
+
+LOG = logging.getLogger("mmintent.server")
+
+DEFAULT_MAX_TEXT_CHARS = 1000
+DEFAULT_MAX_BATCH = 64
+
+
+# ---- response contract -------------------------------------------------------------------
+
+class IntentScore(BaseModel):
+    """An intent and its confidence, as in Rasa's /model/parse."""
+
+    name: str = Field(description="intent name, its actions joined by '+'",
+                      examples=["RotateAgent+PickUpObject"])
+    confidence: float = Field(ge=0.0, le=1.0)
+
+
+class PlanStep(BaseModel):
+    """One action of the plan with its arguments (see docs/scene-format.md, Plans)."""
+
+    action: str = Field(examples=["RotateAgent"])
+    args: dict[str, Any] = Field(examples=[{"toward": "Book", "degrees": 95}])
+    text: str = Field(examples=["RotateAgent(toward=Book, degrees=95)"])
+
+
+class ParseResponse(BaseModel):
+    """The answer for one command."""
+
+    text: str
+    intent: IntentScore
+    intent_ranking: list[IntentScore] = Field(description="best first")
+    entities: list[dict[str, Any]] = Field(
+        description="always empty: entity linking is outside the model (Rasa compatibility)")
+    actions: list[PlanStep] = Field(description="the plan, in order")
+    plan: str = Field(description="the plan as text",
+                      examples=["RotateAgent(toward=Book, degrees=95), PickUpObject(Book)"])
+    grounded: bool = Field(description="true when the plan comes from a scene (object types, "
+                                       "signed turns), false from features only")
+    features: list[float] = Field(description="the 4 scene features the model saw")
+    notes: list[str] = Field(description="what the plan could not know or found odd")
+
+
+class BatchResponse(BaseModel):
+    results: list[ParseResponse] = Field(description="one answer per item, in order")
+
+
+class ErrorDetail(BaseModel):
+    field: str = Field(description="dotted path of the field at fault, e.g. scene.agent.x")
+    message: str
+    type: str = Field(description="pydantic's error type")
+
+
+class ErrorResponse(BaseModel):
+    error: str = Field(description="invalid_request | invalid_json | ...")
+    message: str = Field(description="what is wrong, naming the field(s)")
+    details: list[ErrorDetail] = Field(default_factory=list)
+
+
+class HealthResponse(BaseModel):
+    status: str = Field(examples=["ok"])
+    model: str = Field(examples=["diet-m"])
+    uptime_s: float
+
+
+class ModelInfo(BaseModel):
+    name: str
+    uses_scene: bool
+    directory: str
+    config: dict[str, Any] = Field(description="the model's scalar settings")
+
+
+class VersionResponse(BaseModel):
+    package: str
+    version: str
+    model: ModelInfo
+
+
+# ---- request contract --------------------------------------------------------------------
+
+def _not_blank(text: str) -> str:
+    if not text.strip():
+        raise ValueError("the command is empty or whitespace only")
+    return text
+
+
+def request_models(max_text_chars: int, max_batch: int) -> tuple[type[BaseModel], type[BaseModel]]:
+    """The request models (parse, batch) for the given limits."""
+    command = Annotated[
+        str,
+        Field(strict=True, max_length=max_text_chars,
+              description=f"the spoken command as text, 1 to {max_text_chars} characters",
+              examples=["pick up the book"]),
+        AfterValidator(_not_blank),
+    ]
+
+    class ParseRequest(BaseModel):
+        """A command with its scene, or with the scene's 4 features."""
+
+        model_config = ConfigDict(strict=True, extra="forbid")
+
+        text: command
+        scene: Scene | None = Field(default=None, description="the scene (or give features)")
+        features: SceneFeatures | None = Field(
+            default=None, description="the 4 scene features (or give scene)")
+
+        @model_validator(mode="after")
+        def _one_context(self) -> "ParseRequest":
+            if self.scene is None and self.features is None:
+                raise ValueError("give a scene or the 4 scene features: neither was given")
+            if self.scene is not None and self.features is not None:
+                raise ValueError("give a scene or the 4 scene features, not both")
+            return self
+
+    class BatchRequest(BaseModel):
+        """Up to ``max_batch`` commands, answered in order."""
+
+        model_config = ConfigDict(strict=True, extra="forbid")
+
+        items: list[ParseRequest] = Field(min_length=1, max_length=max_batch,
+                                          description=f"1 to {max_batch} requests")
+
+    return ParseRequest, BatchRequest
+
+
+def _config_summary(config: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in config.items() if isinstance(v, (str, int, float, bool)) or v is None}
+
+
+def _error(status: int, error: str, message: str, details: Sequence[dict] = ()):
+    from fastapi.responses import JSONResponse
+
+    body = ErrorResponse(error=error, message=message, details=list(details))
+    return JSONResponse(status_code=status, content=body.model_dump())
+
+
+def create_app(
+    model_dir: str | Path,
+    max_text_chars: int = DEFAULT_MAX_TEXT_CHARS,
+    max_batch: int = DEFAULT_MAX_BATCH,
+    classifier: Any = None,
+):
+    """The FastAPI app serving the model in ``model_dir``, loaded in the lifespan handler
+    (``classifier`` skips the load when the caller has already loaded it). A model that
+    cannot be loaded makes start-up fail with its ModelError."""
+    from fastapi import FastAPI, Request
+    from fastapi.exceptions import RequestValidationError
+    from fastapi.responses import JSONResponse
+    from starlette.exceptions import HTTPException
+
+    from mmintent.predict import interpret_batch
+
+    check_limits(max_text_chars, max_batch)
+    model_dir = Path(model_dir)
+    ParseRequest, BatchRequest = request_models(max_text_chars, max_batch)
+    # room for every item at its longest text (JSON escapes take up to 6 bytes a character)
+    max_body_bytes = 16_384 + max_batch * (6 * max_text_chars + 4096)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        from mmintent.classifier import IntentClassifier
+
+        app.state.classifier = (
+            classifier if classifier is not None else IntentClassifier.load(model_dir))
+        app.state.started = time.monotonic()
+        LOG.info("loaded %s model from %s", app.state.classifier.name, model_dir)
+        yield
+
+    app = FastAPI(
+        title="mmintent",
+        version=__version__,
+        description="A spoken command plus the scene in, the intent and the plan out.",
+        lifespan=lifespan,
+        strict_content_type=False,  # a JSON body without a Content-Type is still read
+    )
+
+    def answer(request: Request, items: Sequence[Any]) -> list[dict[str, Any]]:
+        answers = interpret_batch(
+            request.app.state.classifier,
+            [item.text for item in items],
+            [item.scene for item in items],
+            [item.features for item in items],
+        )
+        return [a.to_dict() for a in answers]
+
+    errors = {422: {"model": ErrorResponse}, 400: {"model": ErrorResponse},
+              413: {"model": ErrorResponse}}
+
+    @app.post("/parse", response_model=ParseResponse, responses=errors,
+              max_body_size=max_body_bytes)
+    async def parse(body: ParseRequest, request: Request) -> Any:
+        """Predict the intent of one command in its scene and plan it."""
+        return JSONResponse(answer(request, [body])[0])
+
+    @app.post("/parse/batch", response_model=BatchResponse, responses=errors,
+              max_body_size=max_body_bytes)
+    async def parse_batch(body: BatchRequest, request: Request) -> Any:
+        """Predict and plan up to ``max_batch`` commands in one model call."""
+        return JSONResponse({"results": answer(request, body.items)})
+
+    @app.get("/health", response_model=HealthResponse)
+    def health(request: Request) -> Any:
+        """Liveness: the model is loaded and the service answers."""
+        state = request.app.state
+        return {"status": "ok", "model": state.classifier.name,
+                "uptime_s": round(time.monotonic() - state.started, 3)}
+
+    @app.get("/version", response_model=VersionResponse)
+    def version(request: Request) -> Any:
+        """The package version and the served model."""
+        model = request.app.state.classifier
+        return {
+            "package": "mmintent",
+            "version": __version__,
+            "model": {"name": model.name, "uses_scene": bool(model.uses_scene),
+                      "directory": model_dir.name, "config": _config_summary(model.config)},
+        }
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid_request(request: Request, exc: RequestValidationError):
+        problems = exc.errors()
+        for problem in problems:
+            if problem.get("type") == "json_invalid":
+                reason = (problem.get("ctx") or {}).get("error", "JSON decode error")
+                loc = problem.get("loc", ())
+                where = f" at character {loc[1]}" if len(loc) > 1 else ""
+                return _error(400, "invalid_json",
+                              f"the request body is not valid JSON: {reason}{where}")
+            if tuple(problem.get("loc", ())) == ("body",):
+                if isinstance(problem.get("input"), (bytes, bytearray)):
+                    return _error(400, "invalid_json",
+                                  "the request body is not JSON: send a JSON object with "
+                                  "Content-Type: application/json")
+                if problem.get("type") == "missing":
+                    return _error(400, "invalid_json",
+                                  "the request body is empty: expected a JSON object")
+        details = describe_errors(problems, skip_prefix=1, root="body")
+        return _error(422, "invalid_request", summarize_errors(details), details)
+
+    @app.exception_handler(HTTPException)
+    async def http_error(request: Request, exc: HTTPException):
+        from fastapi.responses import JSONResponse
+
+        if exc.status_code == 413:
+            return _error(413, "body_too_large",
+                          f"the request body is over {max_body_bytes} bytes")
+        return JSONResponse(status_code=exc.status_code, headers=exc.headers,
+                            content={"error": "http_error", "message": str(exc.detail),
+                                     "details": []})
+
+    @app.exception_handler(DataError)
+    async def data_error(request: Request, exc: DataError):
+        return _error(422, "invalid_request", str(exc))
+
+    @app.exception_handler(Exception)
+    async def internal_error(request: Request, exc: Exception):
+        LOG.error("request %s %s failed", request.method, request.url.path, exc_info=exc)
+        message = str(exc) if isinstance(exc, MmintentError) else type(exc).__name__
+        return _error(500, "internal_error",
+                      f"the service failed on this request ({message}); see the server log")
+
+    return app
+
+
+def check_limits(max_text_chars: int, max_batch: int) -> None:
+    """Refuse limits that are not positive integers."""
+    for name, value in (("max_text_chars", max_text_chars), ("max_batch", max_batch)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise MmintentError(f"{name} must be a positive integer, got {value!r}")
+
+
+def check_listen(host: str, port: int) -> None:
+    """Fail fast, with a clear message, when ``host:port`` cannot be listened on."""
+    if not 0 <= port <= 65535:
+        raise MmintentError(f"--port must be in 0..65535, got {port}")
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as error:
+        raise MmintentError(f"--host {host!r} cannot be resolved: {error.strerror}") from None
+    family, kind, proto, _, address = infos[0]
+    with socket.socket(family, kind, proto) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind(address)
+        except OSError as error:
+            raise MmintentError(
+                f"cannot listen on {host}:{port}: {error.strerror or error}") from None
+
+
+def serve(
+    model_dir: str | Path,
+    host: str = "127.0.0.1",
+    port: int = 8000,
+    max_text_chars: int = DEFAULT_MAX_TEXT_CHARS,
+    max_batch: int = DEFAULT_MAX_BATCH,
+) -> None:
+    """``mmintent serve``: load the model (a missing or damaged model directory raises
+    ModelError before anything listens), then serve it with uvicorn until interrupted."""
+    import uvicorn
+
+    from mmintent.classifier import IntentClassifier
+
+    check_limits(max_text_chars, max_batch)
+    classifier = IntentClassifier.load(model_dir)
+    check_listen(host, port)
+    app = create_app(model_dir, max_text_chars=max_text_chars, max_batch=max_batch,
+                     classifier=classifier)
+    print(f"mmintent: serving the {classifier.name} model of {model_dir} on "
+          f"http://{host}:{port} (API docs at /docs)", flush=True)
+    uvicorn.run(app, host=host, port=port, log_level="info", access_log=False)

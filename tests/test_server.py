@@ -1,0 +1,397 @@
+"""The HTTP service, tested over real HTTP: ``mmintent serve`` as a subprocess (uvicorn on a
+free loopback port) with a real trained model, plus in-process uvicorn servers for other
+limits and for the internal-error path."""
+
+import json
+import math
+import socket
+import subprocess
+import sys
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import httpx
+import pytest
+from service_model import ANGLED, FACING, FAR, THREE_SCENES, scene, service_model_dir
+
+from mmintent import __version__
+from mmintent.intents import INTENTS, intent_actions
+from mmintent.scene import parse_scene
+from mmintent.server import create_app
+
+HOST = "127.0.0.1"
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind((HOST, 0))
+        return probe.getsockname()[1]
+
+
+def wait_healthy(base: str, process: subprocess.Popen | None = None, timeout: float = 90.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if process is not None and process.poll() is not None:
+            raise RuntimeError(f"server exited with {process.returncode}")
+        try:
+            if httpx.get(f"{base}/health", timeout=1.0).status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.1)
+    raise RuntimeError("server did not become healthy")
+
+
+@pytest.fixture(scope="module")
+def model_dir(tmp_path_factory):
+    return service_model_dir(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def server(model_dir, tmp_path_factory):
+    """``mmintent serve`` in a subprocess; yields its base URL and checks its log at the end."""
+    port = free_port()
+    log = tmp_path_factory.mktemp("server") / "server.log"
+    with log.open("w") as sink:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "mmintent", "serve", "--model", str(model_dir),
+             "--host", HOST, "--port", str(port)],
+            stdout=sink, stderr=subprocess.STDOUT,
+        )
+        base = f"http://{HOST}:{port}"
+        try:
+            wait_healthy(base, process)
+            yield base
+        finally:
+            process.terminate()
+            process.wait(timeout=30)
+    text = log.read_text()
+    assert "Traceback" not in text, text
+
+
+@pytest.fixture(scope="module")
+def client(server):
+    with httpx.Client(base_url=server, timeout=30.0) as http:
+        yield http
+
+
+class ThreadServer:
+    """uvicorn serving ``app`` in a thread of the test process, on a free loopback port."""
+
+    def __init__(self, app) -> None:
+        import uvicorn
+
+        self.port = free_port()
+        self.server = uvicorn.Server(uvicorn.Config(app, host=HOST, port=self.port,
+                                                    log_level="critical"))
+        self.thread = threading.Thread(target=self.server.run, daemon=True)
+
+    def __enter__(self) -> str:
+        self.thread.start()
+        base = f"http://{HOST}:{self.port}"
+        wait_healthy(base, timeout=30.0)
+        return base
+
+    def __exit__(self, *exc) -> None:
+        self.server.should_exit = True
+        self.thread.join(timeout=30)
+
+
+# ---- the happy path -----------------------------------------------------------------------
+
+def test_health_version_docs(client, model_dir):
+    health = client.get("/health").json()
+    assert health["status"] == "ok" and health["model"] == "mlp-m"
+    version = client.get("/version").json()
+    assert version["package"] == "mmintent" and version["version"] == __version__
+    assert version["model"]["name"] == "mlp-m" and version["model"]["uses_scene"] is True
+    assert version["model"]["directory"] == Path(model_dir).name
+    assert version["model"]["config"]["model"] == "mlp-m"
+    assert client.get("/docs").status_code == 200
+    paths = client.get("/openapi.json").json()["paths"]
+    assert {"/parse", "/parse/batch", "/health", "/version"} <= set(paths)
+
+
+def test_parse_happy_path(client):
+    response = client.post("/parse", json={"text": "pick up the book", "scene": ANGLED})
+    assert response.status_code == 200
+    answer = response.json()
+    assert answer["text"] == "pick up the book"
+    assert set(answer["intent"]) == {"name", "confidence"}
+    assert answer["intent"]["name"] in INTENTS
+    assert 0.0 <= answer["intent"]["confidence"] <= 1.0
+    ranking = answer["intent_ranking"]
+    assert ranking[0] == answer["intent"] and len(ranking) == 10
+    assert all(set(item) == {"name", "confidence"} for item in ranking)
+    assert [r["confidence"] for r in ranking] == sorted(
+        (r["confidence"] for r in ranking), reverse=True)
+    assert [a["action"] for a in answer["actions"]] == list(
+        intent_actions(answer["intent"]["name"]))
+    assert answer["features"] == pytest.approx(list(parse_scene(ANGLED).features()))
+
+
+@pytest.mark.parametrize(("scene_data", "intent", "plan"), THREE_SCENES)
+def test_same_command_three_scenes(client, scene_data, intent, plan):
+    answer = client.post("/parse", json={"text": "pick up the book", "scene": scene_data}).json()
+    assert answer["intent"]["name"] == intent
+    assert answer["plan"] == plan
+    assert ", ".join(a["text"] for a in answer["actions"]) == plan
+
+
+def test_features_only(client):
+    answer = client.post("/parse", json={"text": "pick up the book",
+                                         "features": [0.32, 2.5, 2.77, 108.4]}).json()
+    assert answer["intent"]["name"] == "RotateAgent+PickUpObject"
+    assert answer["grounded"] is False
+    assert answer["actions"][0]["args"] == {"toward": "target", "degrees": None,
+                                            "bearing_deg": 108}
+    assert "unknown" in answer["notes"][0]
+
+
+def test_batch_matches_single_answers(client):
+    items = [{"text": "pick up the book", "scene": s} for s, _, _ in THREE_SCENES]
+    items.append({"text": "put the book on the shelf",
+                  "scene": scene(holding=True, receptacle=(-1.5, 2.0))})
+    response = client.post("/parse/batch", json={"items": items})
+    assert response.status_code == 200
+    results = response.json()["results"]
+    assert len(results) == len(items)
+    for item, result in zip(items, results):
+        single = client.post("/parse", json=item).json()
+        assert result["intent"]["name"] == single["intent"]["name"]
+        assert result["plan"] == single["plan"]
+        assert math.isclose(result["intent"]["confidence"], single["intent"]["confidence"],
+                            abs_tol=1e-5)
+    assert results[3]["plan"].endswith("PutObject(Book, Shelf)")
+
+
+def test_json_without_content_type_is_read(client):
+    body = json.dumps({"text": "pick up the book", "scene": FACING}).encode()
+    response = client.post("/parse", content=body, headers={"content-type": ""})
+    assert response.status_code == 200
+    assert response.json()["intent"]["name"] == "PickUpObject"
+
+
+# ---- bad input ----------------------------------------------------------------------------
+
+def with_agent(**agent):
+    return {**ANGLED, "agent": {**ANGLED["agent"], **agent}}
+
+
+BAD_REQUESTS = [
+    # (what, body as JSON data or raw bytes, the field named, words of the message)
+    ("missing text", {"scene": ANGLED}, "text", "field required"),
+    ("missing scene field", {"text": "x", "scene": {k: v for k, v in ANGLED.items()
+                                                    if k != "holding"}},
+     "scene.holding", "field required"),
+    ("missing agent x", {"text": "x", "scene": {**ANGLED, "agent": {"z": 0, "heading_deg": 0}}},
+     "scene.agent.x", "field required"),
+    ("neither context", {"text": "pick up the book"}, "body", "neither was given"),
+    ("both contexts", {"text": "x", "scene": ANGLED, "features": [1, 2, 3, 4]}, "body",
+     "not both"),
+    ("text not a string", {"text": 42, "scene": ANGLED}, "text", "expected a string"),
+    ("number as string", {"text": "x", "scene": with_agent(x="0.5")}, "scene.agent.x",
+     "expected a number"),
+    ("holding not bool", {"text": "x", "scene": {**ANGLED, "holding": "no"}}, "scene.holding",
+     "true or false"),
+    ("type not a name", {"text": "x", "scene": {**ANGLED, "target": {**ANGLED["target"],
+                                                                    "type": "a; b"}}},
+     "scene.target.type", "ALFRED object type"),
+    ("unknown field", {"text": "x", "scene": ANGLED, "mode": "fast"}, "mode", "unknown field"),
+    ("scene not an object", {"text": "x", "scene": [1, 2]}, "scene", "JSON object"),
+    ("NaN", b'{"text": "x", "features": [1, 2, 3, NaN]}', "features[3]", "finite"),
+    ("Infinity in scene", b'{"text": "x", "scene": {"agent": {"x": Infinity, "z": 0, '
+     b'"heading_deg": 0}, "holding": false, "target": {"type": "Book", "x": 0, "z": 1}, '
+     b'"receptacle": {"type": "Shelf", "x": 1, "z": 1}}}', "scene.agent.x", "finite"),
+    ("overflow to infinity", b'{"text": "x", "features": [1e999, 2, 3, 4]}', "features[0]",
+     "finite"),
+    ("empty text", {"text": "", "features": [1, 2, 3, 4]}, "text", "empty"),
+    ("whitespace text", {"text": " \t\n ", "scene": ANGLED}, "text", "whitespace only"),
+    ("text over the limit", {"text": "a" * 1001, "scene": ANGLED}, "text",
+     "1001 characters, at most 1000"),
+    ("three features", {"text": "x", "features": [1, 2, 3]}, "features",
+     "exactly 4 numbers"),
+    ("five features", {"text": "x", "features": [1, 2, 3, 4, 5]}, "features",
+     "exactly 4 numbers"),
+    ("negative distance", {"text": "x", "features": [-1, 2, 3, 4]}, "features",
+     "cannot be negative"),
+    ("bearing out of range", {"text": "x", "features": [1, 2, 3, 270]}, "features",
+     "[0, 180]"),
+    ("body not an object", [1, 2], "body", "JSON object"),
+]
+
+
+@pytest.mark.parametrize(("what", "body", "field", "words"), BAD_REQUESTS,
+                         ids=[case[0] for case in BAD_REQUESTS])
+def test_bad_request_is_422_naming_the_field(client, what, body, field, words):
+    if isinstance(body, bytes):
+        response = client.post("/parse", content=body,
+                               headers={"content-type": "application/json"})
+    else:
+        response = client.post("/parse", json=body)
+    assert response.status_code == 422, response.text
+    error = response.json()
+    assert error["error"] == "invalid_request"
+    assert f"{field}: " in error["message"]
+    assert words in error["message"]
+    assert any(d["field"] == field for d in error["details"])
+
+
+@pytest.mark.parametrize(
+    ("items", "field", "words"),
+    [
+        ([{"text": "x", "features": [1, 2, 3, 4]}] * 65, "items", "at most 64"),
+        ([], "items", "at least 1"),
+        ([{"text": "x", "features": [1, 2, 3, 4]}, {"text": "", "features": [1, 2, 3, 4]}],
+         "items[1].text", "empty"),
+        ([{"text": "x", "features": [1, 2, 3, 4]}, {"text": "x", "features": [1, 2]}],
+         "items[1].features", "exactly 4"),
+    ],
+)
+def test_bad_batch_is_422(client, items, field, words):
+    response = client.post("/parse/batch", json={"items": items})
+    assert response.status_code == 422
+    assert f"{field}: " in response.json()["message"]
+    assert words in response.json()["message"]
+
+
+@pytest.mark.parametrize(
+    ("content", "headers", "words"),
+    [
+        (b'{"text": "pick up', {"content-type": "application/json"}, "not valid JSON"),
+        (b"text=pick+up+the+book", {"content-type": "application/x-www-form-urlencoded"},
+         "not JSON"),
+        (b"pick up the book", {"content-type": "text/plain"}, "not JSON"),
+        (b"", {"content-type": "application/json"}, "empty"),
+        (b"\xff\xfe{}", {"content-type": "application/json"}, "not valid JSON"),
+    ],
+)
+def test_body_that_is_not_json_is_400(client, content, headers, words):
+    response = client.post("/parse", content=content, headers=headers)
+    assert response.status_code == 400, response.text
+    assert response.json()["error"] == "invalid_json"
+    assert words in response.json()["message"]
+
+
+def test_unknown_path_and_method(client):
+    assert client.get("/nope").status_code == 404
+    assert client.get("/parse").status_code == 405
+
+
+# ---- load ---------------------------------------------------------------------------------
+
+def test_many_parallel_requests_all_answered_correctly(client, server):
+    scenes = [FACING, ANGLED, FAR, scene(holding=True, receptacle=(0.2, -0.3)),
+              scene(holding=True, receptacle=(3.0, 3.0))]
+    texts = ["pick up the book", "grab the mug", "put the book on the shelf",
+             "move the book to the shelf", "walk to the desk"]
+    requests = [{"text": t, "scene": s} for t in texts for s in scenes]
+    expected = {json.dumps(r): client.post("/parse", json=r).json() for r in requests}
+    assert all("intent" in answer for answer in expected.values())
+    jobs = [requests[i % len(requests)] for i in range(300)]
+
+    limits = httpx.Limits(max_connections=32, max_keepalive_connections=32)
+    with httpx.Client(base_url=server, timeout=30.0, limits=limits) as shared:
+
+        def ask(request):
+            response = shared.post("/parse", json=request)
+            return request, response.status_code, response.json()
+
+        with ThreadPoolExecutor(max_workers=32) as pool:
+            answers = list(pool.map(ask, jobs))
+    assert len(answers) == 300
+    for request, status, answer in answers:
+        assert status == 200
+        wanted = expected[json.dumps(request)]
+        assert answer["intent"]["name"] == wanted["intent"]["name"]
+        assert answer["plan"] == wanted["plan"]
+        assert answer["text"] == request["text"]
+    assert client.get("/health").json()["status"] == "ok"
+    # and it still answers bad and good input alike afterwards
+    assert client.post("/parse", json={"text": ""}).status_code == 422
+    assert client.post("/parse", json={"text": "pick up the book", "scene": FAR}).json()[
+        "intent"]["name"] == "GoToLocation+PickUpObject"
+
+
+# ---- settings, start-up failures, internal errors -------------------------------------------
+
+def test_limits_are_settings(model_dir):
+    app = create_app(model_dir, max_text_chars=20, max_batch=2)
+    with ThreadServer(app) as base:
+        short = httpx.post(f"{base}/parse", json={"text": "pick up the book", "scene": FAR})
+        assert short.status_code == 200
+        long = httpx.post(f"{base}/parse", json={"text": "pick up the book please now",
+                                                 "scene": FAR})
+        assert long.status_code == 422
+        assert "27 characters, at most 20" in long.json()["message"]
+        batch = httpx.post(f"{base}/parse/batch", json={"items": [
+            {"text": "x", "features": [1, 2, 3, 4]}] * 3})
+        assert batch.status_code == 422 and "at most 2" in batch.json()["message"]
+        huge = httpx.post(f"{base}/parse", content=b"[" + b"1," * 200_000 + b"1]",
+                          headers={"content-type": "application/json"})
+        assert huge.status_code == 413
+
+
+class FailingClassifier:
+    name, config, uses_scene = "failing", {}, True
+
+    def predict_batch(self, texts, features):
+        raise RuntimeError("secret internal detail")
+
+
+def test_internal_error_is_a_json_500_without_traceback(model_dir):
+    app = create_app(model_dir, classifier=FailingClassifier())
+    with ThreadServer(app) as base:
+        response = httpx.post(f"{base}/parse", json={"text": "pick up the book", "scene": FAR})
+        assert response.status_code == 500
+        error = response.json()
+        assert error["error"] == "internal_error"
+        assert "Traceback" not in response.text and "secret" not in response.text
+        assert httpx.get(f"{base}/health").status_code == 200
+
+
+def run_serve(model_dir, port=None):
+    return subprocess.run(
+        [sys.executable, "-m", "mmintent", "serve", "--model", str(model_dir),
+         "--host", HOST, "--port", str(port or free_port())],
+        capture_output=True, text=True, timeout=120,
+    )
+
+
+def test_serve_refuses_a_missing_model(tmp_path):
+    done = run_serve(tmp_path / "no-model")
+    assert done.returncode == 2
+    assert "no such model folder" in done.stderr
+    assert "Traceback" not in done.stderr + done.stdout
+
+
+def test_serve_refuses_a_damaged_model(model_dir, tmp_path):
+    damaged = tmp_path / "damaged"
+    damaged.mkdir()
+    for path in Path(model_dir).iterdir():
+        (damaged / path.name).write_bytes(path.read_bytes())
+    (damaged / "model.safetensors").write_bytes(b"not weights")
+    done = run_serve(damaged)
+    assert done.returncode == 2
+    assert "model.safetensors" in done.stderr
+    assert "Traceback" not in done.stderr + done.stdout
+
+
+def test_serve_refuses_a_busy_port(model_dir):
+    with socket.socket() as busy:
+        busy.bind((HOST, 0))
+        busy.listen()
+        done = run_serve(model_dir, port=busy.getsockname()[1])
+    assert done.returncode == 2
+    assert "cannot listen on" in done.stderr
+
+
+def test_limits_must_be_positive(model_dir):
+    from mmintent.errors import MmintentError
+
+    with pytest.raises(MmintentError, match="max_text_chars must be a positive integer"):
+        create_app(model_dir, max_text_chars=0)
+    with pytest.raises(MmintentError, match="max_batch must be a positive integer"):
+        create_app(model_dir, max_batch=-1)
