@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+import torch
 
 from mmintent.geometry import COMMANDS, command_actions, command_holding, command_segments
 from mmintent.intents import intent_name
@@ -81,6 +82,15 @@ def synthetic_rows(annotations: int, split: str, seed: int) -> pd.DataFrame:
                     "augmented": len(command_segments(command)) > 1,
                 })
     return pd.DataFrame(rows)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def one_torch_thread():
+    """Tests run on a shared machine: one thread avoids spinning against other jobs."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 @pytest.fixture(scope="session")

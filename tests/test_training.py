@@ -11,7 +11,9 @@ import pytest
 from mmintent.cli import main
 from mmintent.classifier import IntentClassifier
 from mmintent.errors import DataError, ModelError
-from mmintent.training import TrainConfig, balanced_order, linear_batch_size, make_batches, train
+from mmintent.models.inputs import EncodedRows
+from mmintent.training import (TrainConfig, balanced_order, linear_batch_size, make_batches,
+                               text_batches, train)
 
 SMALL_DIET = {"model": {"transformer_size": 32, "num_heads": 2, "dense_dimension": 32}}
 
@@ -29,8 +31,23 @@ def test_balanced_batches_mix_all_intents_and_cover_every_row():
     assert set(order) == set(range(len(labels)))  # every row at least once
     mixed = [len(set(labels[order[s:s + 64]])) == 4 for s in range(0, len(order) - 64, 64)]
     assert np.mean(mixed) >= 0.75  # a class used up once joins only every other round
-    batches = make_batches(labels, np.ones(len(labels), dtype=int), 64, TrainConfig(), rng)
+    rows = EncodedRows(texts=[], text_index=np.arange(len(labels)) % 50,
+                       scene=np.zeros((len(labels), 4), dtype=np.float32), labels=labels)
+    rows.row_lengths = lambda: np.ones(len(labels), dtype=int)  # lengths are all we need here
+    batches = make_batches(rows, 64, TrainConfig(), rng)
     assert sum(len(b) for b in batches) == len(order)
+
+
+def test_text_batches_keep_all_rows_of_a_text_together():
+    rng = np.random.default_rng(0)
+    text_index = np.repeat(np.arange(30), [1, 2, 3, 8, 2] * 6)
+    lengths = np.repeat(np.arange(30) % 7, [1, 2, 3, 8, 2] * 6)
+    batches = text_batches(text_index, lengths, 10, 2, rng)
+    assert sorted(np.concatenate(batches).tolist()) == list(range(len(text_index)))
+    for batch in batches:
+        for text in set(text_index[batch]):
+            assert set(np.flatnonzero(text_index == text)) <= set(batch)
+    assert sum(len(b) < 10 for b in batches) <= 1  # only the last one formed may be short
 
 
 def test_majority_through_the_cli(tiny_data_dir, tmp_path, capsys):

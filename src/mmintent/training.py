@@ -9,7 +9,6 @@ and "balanced" batches mix all intents in every batch.
 
 from __future__ import annotations
 
-import os
 import random
 import time
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -36,10 +35,12 @@ class TrainConfig:
     learning_rate: float = 0.001  # step size [Rasa 0.001]
     batch_size_start: int = 64  # batch size of the first epoch [Rasa 64]
     batch_size_end: int = 256  # batch size of the last epoch, linear in between [Rasa 256]
-    batch_strategy: str = "balanced"  # "balanced" (every batch mixes all intents) or "shuffled"
+    batch_strategy: str = "balanced"  # "balanced" (all intents in every batch), "shuffled",
+    # or "texts" (whole texts with all their rows: the text encoder runs once per text)
     length_buckets: int = 16  # sort rows by text length within runs of this many batches
     eval_batch_size: int = 1024  # rows per batch when computing validation accuracy
-    threads: int = 0  # torch threads while training (0: all cores)
+    threads: int = 1  # torch threads while training (0: torch's setting); on a shared 2-core
+    # machine one thread is several times faster than two that spin against other jobs
 
 
 TRAIN_DEFAULTS: dict[str, TrainConfig] = {
@@ -97,13 +98,12 @@ class Trainer:
         config, rng = self.config, np.random.default_rng(self.seed)
         optimizer = _optimizer(model, config)
         labels = torch.from_numpy(train_rows.labels)
-        lengths = train_rows.row_lengths()
         history: list[dict[str, float]] = []
         best_accuracy, best_epoch, best_state, seconds_to_best = -1.0, 0, None, 0.0
         start = time.perf_counter()
         for epoch in range(config.epochs):
             batch_size = linear_batch_size(epoch, config)
-            batches = make_batches(train_rows.labels, lengths, batch_size, config, rng)
+            batches = make_batches(train_rows, batch_size, config, rng)
             model.train()
             total_loss, seen = 0.0, 0
             bar = tqdm(batches, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch",
@@ -145,13 +145,16 @@ def linear_batch_size(epoch: int, config: TrainConfig) -> int:
     return int(config.batch_size_start + epoch * step)
 
 
-def make_batches(labels: np.ndarray, lengths: np.ndarray, batch_size: int,
-                 config: TrainConfig, rng: np.random.Generator) -> list[np.ndarray]:
-    """One epoch's batches of row indices."""
+def make_batches(rows: EncodedRows, batch_size: int, config: TrainConfig,
+                 rng: np.random.Generator) -> list[np.ndarray]:
+    """One epoch's batches of row indices (about ``batch_size`` rows each)."""
+    lengths = rows.row_lengths()
+    if config.batch_strategy == "texts":
+        return text_batches(rows.text_index, lengths, batch_size, config.length_buckets, rng)
     if config.batch_strategy == "balanced":
-        order = balanced_order(labels, batch_size, rng)
+        order = balanced_order(rows.labels, batch_size, rng)
     else:
-        order = rng.permutation(len(labels))
+        order = rng.permutation(len(rows))
     if config.length_buckets > 1:  # fewer padded positions: similar lengths share a batch
         run = batch_size * config.length_buckets
         order = np.concatenate([chunk[np.argsort(lengths[chunk], kind="stable")]
@@ -160,6 +163,37 @@ def make_batches(labels: np.ndarray, lengths: np.ndarray, batch_size: int,
     if config.length_buckets > 1:
         batches = [batches[i] for i in rng.permutation(len(batches))]
     return batches
+
+
+def text_batches(text_index: np.ndarray, lengths: np.ndarray, batch_size: int, buckets: int,
+                 rng: np.random.Generator) -> list[np.ndarray]:
+    """Batches of whole texts: every unique text once per epoch with all its rows (scenes).
+
+    The text encoder then runs once per text for all its rows; texts are shuffled, sorted by
+    length within runs of ``buckets`` batches, and the batches shuffled.
+    """
+    by_text = np.argsort(text_index, kind="stable")
+    starts = np.flatnonzero(np.r_[True, np.diff(text_index[by_text]) != 0])
+    groups = np.split(by_text, starts[1:])  # row indices of each unique text
+    order = rng.permutation(len(groups))
+    sizes = np.array([len(groups[g]) for g in order])
+    rows_per_text = max(sizes.mean(), 1.0)
+    run = max(int(batch_size * max(buckets, 1) / rows_per_text), 1)
+    if buckets > 1:
+        text_lengths = np.array([lengths[groups[g][0]] for g in order])
+        order = np.concatenate([chunk[np.argsort(text_lengths[i:i + run], kind="stable")]
+                                for i, chunk in zip(range(0, len(order), run),
+                                                    np.split(order, range(run, len(order), run)))])
+    batches, current, count = [], [], 0
+    for g in order:
+        current.append(groups[g])
+        count += len(groups[g])
+        if count >= batch_size:
+            batches.append(np.concatenate(current))
+            current, count = [], 0
+    if current:
+        batches.append(np.concatenate(current))
+    return [batches[i] for i in rng.permutation(len(batches))]
 
 
 def balanced_order(labels: np.ndarray, batch_size: int, rng: np.random.Generator) -> np.ndarray:
@@ -262,7 +296,7 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     valid_rows = encode_rows(featurizer, scaler, list(valid_frame["text"]), _scene(valid_frame),
                              _labels(valid_frame, "valid"))
     threads = torch.get_num_threads()
-    torch.set_num_threads(train_config.threads or os.cpu_count() or 1)
+    torch.set_num_threads(train_config.threads or threads)
     start = time.perf_counter()
     try:
         if train_config.epochs == 0 or not any(p.requires_grad for p in module.parameters()):
@@ -331,9 +365,9 @@ def _updated(settings: Any, updates: dict[str, Any], source: str) -> Any:
 def _check_train_config(config: TrainConfig) -> None:
     if config.epochs < 0 or config.patience < 0:
         raise ModelError("training: epochs and patience must be >= 0")
-    if config.batch_strategy not in ("balanced", "shuffled"):
+    if config.batch_strategy not in ("balanced", "shuffled", "texts"):
         raise ModelError(f"training.batch_strategy: {config.batch_strategy!r} is not "
-                         "'balanced' or 'shuffled'")
+                         "'balanced', 'shuffled' or 'texts'")
     if min(config.batch_size_start, config.batch_size_end, config.eval_batch_size) < 1:
         raise ModelError("training: batch sizes must be >= 1")
 

@@ -69,7 +69,19 @@ class RandomlyConnectedLinear(nn.Module):
                                                      generator))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return F.linear(x, self.linear.weight * self.mask, self.linear.bias)
+        return F.linear(x, masked(self, self.linear.weight), self.linear.bias)
+
+
+def masked(layer: nn.Module, weight: torch.Tensor) -> torch.Tensor:
+    """``weight * layer.mask``; without autograd the product is cached until the weight changes
+    (prediction then skips a large multiply per call)."""
+    if torch.is_grad_enabled():
+        return weight * layer.mask
+    key = (id(weight), weight._version, layer.mask._version)
+    if getattr(layer, "_masked_key", None) != key:
+        layer._masked_weight = weight * layer.mask
+        layer._masked_key = key
+    return layer._masked_weight
 
 
 def connection_mask(rows: int, cols: int, density: float,
@@ -95,8 +107,7 @@ class SparseLinear(nn.Module):
     def forward(self, ids: torch.Tensor, counts: torch.Tensor,
                 offsets: torch.Tensor) -> torch.Tensor:
         """ids, counts (I,), offsets (G,) -> (G, out): sum of count x masked row per bag."""
-        table = self.weight * self.mask
-        return F.embedding_bag(ids, table, offsets, mode="sum",
+        return F.embedding_bag(ids, masked(self, self.weight), offsets, mode="sum",
                                per_sample_weights=counts) + self.bias
 
 
@@ -118,19 +129,34 @@ class EncoderLayer(nn.Module):
                                                generator)
         self.dropout = nn.Dropout(config.drop_rate)
 
-    def forward(self, x: torch.Tensor, key_mask: torch.Tensor) -> torch.Tensor:
-        """x (U, L, C), key_mask (U, 1, 1, L) True where a key is a real position."""
+    def forward(self, x: torch.Tensor, key_mask: torch.Tensor,
+                query_pos: torch.Tensor | None = None) -> torch.Tensor:
+        """x (U, L, C), key_mask (U, 1, 1, L) True where a key is a real position.
+
+        Returns (U, L, C); with ``query_pos`` (U,) only the output at that position of each
+        sequence, (U, 1, C): the same numbers for a fraction of the work (the last layer).
+        """
         batch, length, size = x.shape
-        q, k, v = self.qkv(self.norm_attention(x)).split(size, dim=-1)  # 3 x (U, L, C)
-        q, k, v = (t.view(batch, length, self.heads, size // self.heads).transpose(1, 2)
-                   for t in (q, k, v))  # (U, h, L, C/h)
+        head_size = size // self.heads
+        normed = self.norm_attention(x)
+        if query_pos is None:
+            q, k, v = self.qkv(normed).split(size, dim=-1)  # 3 x (U, L, C)
+        else:
+            x = x[torch.arange(batch), query_pos][:, None]  # (U, 1, C)
+            weight, bias = masked(self.qkv, self.qkv.linear.weight), self.qkv.linear.bias
+            q = F.linear(normed[torch.arange(batch), query_pos][:, None], weight[:size],
+                         bias[:size])  # (U, 1, C)
+            k, v = F.linear(normed, weight[size:], bias[size:]).split(size, dim=-1)
+        q = q.view(batch, -1, self.heads, head_size).transpose(1, 2)  # (U, h, Lq, C/h)
+        k, v = (t.view(batch, length, self.heads, head_size).transpose(1, 2)
+                for t in (k, v))  # (U, h, L, C/h)
         attended = F.scaled_dot_product_attention(
             q, k, v, attn_mask=key_mask,
-            dropout_p=self.attention_dropout if self.training else 0.0)  # (U, h, L, C/h)
-        attended = attended.transpose(1, 2).reshape(batch, length, size)  # (U, L, C)
+            dropout_p=self.attention_dropout if self.training else 0.0)  # (U, h, Lq, C/h)
+        attended = attended.transpose(1, 2).reshape(batch, -1, size)  # (U, Lq, C)
         x = x + self.dropout(self.attention_out(attended))
-        hidden = self.dropout(F.gelu(self.ffn_in(self.norm_ffn(x))))  # (U, L, 4C)
-        return x + self.dropout(self.ffn_out(hidden))  # (U, L, C)
+        hidden = self.dropout(F.gelu(self.ffn_in(self.norm_ffn(x))))  # (U, Lq, 4C)
+        return x + self.dropout(self.ffn_out(hidden))  # (U, Lq, C)
 
 
 class DIET(nn.Module):
@@ -187,10 +213,13 @@ class DIET(nn.Module):
         size = self.config.transformer_size
         x = self.input_projection(sequence) * math.sqrt(size)  # (U, L, C)
         x = self.input_dropout(x + sinusoidal_positions(max_len, size))
-        for layer in self.layers:
-            x = layer(x, key_mask)
-        x = self.norm_out(x)
-        return x[torch.arange(num_texts), sentence_pos]  # (U, C)
+        if not self.layers:
+            return self.norm_out(x[torch.arange(num_texts), sentence_pos])  # (U, C)
+        for layer in self.layers[:-1]:
+            x = layer(x, key_mask)  # (U, L, C)
+        # only the sentence token's output is used: the last layer computes just that one
+        x = self.layers[-1](x, key_mask, query_pos=sentence_pos)  # (U, 1, C)
+        return self.norm_out(x[:, 0])  # (U, C)
 
     def forward(self, batch: Batch, targets: torch.Tensor | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor | None]:

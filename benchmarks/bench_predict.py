@@ -1,0 +1,58 @@
+"""Latency of one in-process prediction, one thread: p50 / p90 / p99 over many commands.
+
+    python benchmarks/bench_predict.py --model MODEL_DIR --data /work/data/full/test.parquet
+        [--n 2000]
+
+Each call is ``IntentClassifier.predict(text, features)`` on a row of the file, texts in file
+order (so most texts are new to the featurisation cache, as for live commands); also the
+throughput of ``predict_batch`` on the whole file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from mmintent.classifier import IntentClassifier
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", type=Path, required=True, help="model folder")
+    parser.add_argument("--data", type=Path, required=True, help="Parquet file of rows")
+    parser.add_argument("--n", type=int, default=2000, help="number of single predictions")
+    args = parser.parse_args()
+
+    torch.set_num_threads(1)
+    frame = pd.read_parquet(args.data, columns=["text", "features"])
+    texts = list(frame["text"])
+    features = np.stack(frame["features"].to_numpy())
+    started = time.perf_counter()
+    classifier = IntentClassifier.load(args.model)
+    print(f"model {classifier.name} loaded in {time.perf_counter() - started:.2f} s")
+    for i in range(20):  # warm-up, not timed
+        classifier.predict(texts[-1 - i], features[-1 - i])
+    times = []
+    for i in range(min(args.n, len(texts) - 20)):
+        start = time.perf_counter()
+        classifier.predict(texts[i], features[i])
+        times.append(time.perf_counter() - start)
+    ms = np.array(times) * 1000
+    print(f"predict(): {len(ms)} calls, one thread: p50 {np.percentile(ms, 50):.2f} ms, "
+          f"p90 {np.percentile(ms, 90):.2f} ms, p99 {np.percentile(ms, 99):.2f} ms, "
+          f"max {ms.max():.2f} ms")
+    classifier.featurizer._text_cache.clear()
+    start = time.perf_counter()
+    classifier.predict_batch(texts, features)
+    seconds = time.perf_counter() - start
+    print(f"predict_batch(): {len(texts)} rows in {seconds:.2f} s "
+          f"({len(texts) / seconds:.0f} rows/s, one thread)")
+
+
+if __name__ == "__main__":
+    main()
