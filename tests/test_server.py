@@ -291,6 +291,7 @@ def test_many_parallel_requests_all_answered_correctly(client, server):
     expected = {json.dumps(r): client.post("/parse", json=r).json() for r in requests}
     assert all("intent" in answer for answer in expected.values())
     jobs = [requests[i % len(requests)] for i in range(300)]
+    answered_before = client.get("/health").json()["answered"]
 
     limits = httpx.Limits(max_connections=32, max_keepalive_connections=32)
     with httpx.Client(base_url=server, timeout=30.0, limits=limits) as shared:
@@ -308,7 +309,10 @@ def test_many_parallel_requests_all_answered_correctly(client, server):
         assert answer["intent"]["name"] == wanted["intent"]["name"]
         assert answer["plan"] == wanted["plan"]
         assert answer["text"] == request["text"]
-    assert client.get("/health").json()["status"] == "ok"
+    health = client.get("/health").json()
+    assert health["status"] == "ok"
+    assert health["answered"] - answered_before == 300
+    assert 1 <= health["model_calls"] <= health["answered"]
     # and it still answers bad and good input alike afterwards
     assert client.post("/parse", json={"text": ""}).status_code == 422
     assert client.post("/parse", json={"text": "pick up the book", "scene": FAR}).json()[

@@ -15,6 +15,7 @@ No ``from __future__ import annotations`` here: FastAPI reads the endpoint annot
 the request models are built per app (their limits are settings).
 """
 
+import gc
 import logging
 import socket
 import time
@@ -26,6 +27,7 @@ from typing import Annotated, Any
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
 from mmintent import __version__
+from mmintent.batching import MicroBatcher
 from mmintent.errors import DataError, MmintentError
 from mmintent.scene import Scene, SceneFeatures, describe_errors, summarize_errors
 
@@ -33,6 +35,7 @@ LOG = logging.getLogger("mmintent.server")
 
 DEFAULT_MAX_TEXT_CHARS = 1000
 DEFAULT_MAX_BATCH = 64
+DEFAULT_TORCH_THREADS = 1
 
 
 # ---- response contract -------------------------------------------------------------------
@@ -90,6 +93,9 @@ class HealthResponse(BaseModel):
     status: str = Field(examples=["ok"])
     model: str = Field(examples=["diet-m"])
     uptime_s: float
+    answered: int = Field(description="commands answered since start-up")
+    model_calls: int = Field(description="model calls they took (concurrent requests share "
+                                         "calls: mmintent.batching)")
 
 
 class ModelInfo(BaseModel):
@@ -189,11 +195,28 @@ def create_app(
     async def lifespan(app: FastAPI):
         from mmintent.classifier import IntentClassifier
 
-        app.state.classifier = (
-            classifier if classifier is not None else IntentClassifier.load(model_dir))
+        model = classifier if classifier is not None else IntentClassifier.load(model_dir)
+
+        def answer(items: list[Any]) -> list[dict[str, Any]]:
+            answers = interpret_batch(model, [item.text for item in items],
+                                      [item.scene for item in items],
+                                      [item.features for item in items])
+            return [a.to_dict() for a in answers]
+
+        app.state.classifier = model
+        app.state.batcher = MicroBatcher(answer, max_items=max(max_batch, DEFAULT_MAX_BATCH))
         app.state.started = time.monotonic()
-        LOG.info("loaded %s model from %s", app.state.classifier.name, model_dir)
-        yield
+        await app.state.batcher.start()
+        # The start-up heap (torch, FastAPI, the model) lives as long as the service; frozen,
+        # the collector stops walking it, which otherwise pauses every request for ~80 ms at
+        # each full collection.
+        gc.collect()
+        gc.freeze()
+        LOG.info("loaded %s model from %s", model.name, model_dir)
+        try:
+            yield
+        finally:
+            await app.state.batcher.stop()
 
     app = FastAPI(
         title="mmintent",
@@ -203,15 +226,6 @@ def create_app(
         strict_content_type=False,  # a JSON body without a Content-Type is still read
     )
 
-    def answer(request: Request, items: Sequence[Any]) -> list[dict[str, Any]]:
-        answers = interpret_batch(
-            request.app.state.classifier,
-            [item.text for item in items],
-            [item.scene for item in items],
-            [item.features for item in items],
-        )
-        return [a.to_dict() for a in answers]
-
     errors = {422: {"model": ErrorResponse}, 400: {"model": ErrorResponse},
               413: {"model": ErrorResponse}}
 
@@ -219,23 +233,26 @@ def create_app(
               max_body_size=max_body_bytes)
     async def parse(body: ParseRequest, request: Request) -> Any:
         """Predict the intent of one command in its scene and plan it."""
-        return JSONResponse(answer(request, [body])[0])
+        answers = await request.app.state.batcher.submit([body])
+        return JSONResponse(answers[0])
 
     @app.post("/parse/batch", response_model=BatchResponse, responses=errors,
               max_body_size=max_body_bytes)
     async def parse_batch(body: BatchRequest, request: Request) -> Any:
         """Predict and plan up to ``max_batch`` commands in one model call."""
-        return JSONResponse({"results": answer(request, body.items)})
+        answers = await request.app.state.batcher.submit(list(body.items))
+        return JSONResponse({"results": answers})
 
     @app.get("/health", response_model=HealthResponse)
-    def health(request: Request) -> Any:
+    async def health(request: Request) -> Any:
         """Liveness: the model is loaded and the service answers."""
         state = request.app.state
         return {"status": "ok", "model": state.classifier.name,
-                "uptime_s": round(time.monotonic() - state.started, 3)}
+                "uptime_s": round(time.monotonic() - state.started, 3),
+                "answered": state.batcher.items, "model_calls": state.batcher.calls}
 
     @app.get("/version", response_model=VersionResponse)
-    def version(request: Request) -> Any:
+    async def version(request: Request) -> Any:
         """The package version and the served model."""
         model = request.app.state.classifier
         return {
@@ -322,14 +339,24 @@ def serve(
     port: int = 8000,
     max_text_chars: int = DEFAULT_MAX_TEXT_CHARS,
     max_batch: int = DEFAULT_MAX_BATCH,
+    torch_threads: int = DEFAULT_TORCH_THREADS,
 ) -> None:
     """``mmintent serve``: load the model (a missing or damaged model directory raises
-    ModelError before anything listens), then serve it with uvicorn until interrupted."""
+    ModelError before anything listens), then serve it with uvicorn until interrupted.
+
+    ``torch_threads`` is the process's torch intra-op thread count: one request is far too
+    small to gain from several threads, and on a busy machine their spinning costs several
+    times the work itself (DIET-M: ~4 ms a request with 1 thread, ~19 ms with 2 on 2 busy
+    cores)."""
+    import torch
     import uvicorn
 
     from mmintent.classifier import IntentClassifier
 
     check_limits(max_text_chars, max_batch)
+    if torch_threads < 1:
+        raise MmintentError(f"torch_threads must be a positive integer, got {torch_threads!r}")
+    torch.set_num_threads(torch_threads)
     classifier = IntentClassifier.load(model_dir)
     check_listen(host, port)
     app = create_app(model_dir, max_text_chars=max_text_chars, max_batch=max_batch,
