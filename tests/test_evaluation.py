@@ -129,6 +129,15 @@ def test_majority_class_own_scores(tmp_path):
     assert own["f1"] == pytest.approx(0.5)
 
 
+def test_majority_class_ties_follow_table5_order(tmp_path):
+    frame, _ = make_frame(n=8)
+    frame["intent"] = [INTENTS[15]] * 4 + [INTENTS[0]] * 4  # a tie, the later intent first
+    frame["features"] = [[0.0, 1.0, 2.0, 3.0]] * 8
+    own = evaluate_classifier(FeatureIndexClassifier(), write(frame, tmp_path)).metrics[
+        "majority_class"]
+    assert own["intent"] == INTENTS[0] and own["share"] == 0.5 and own["recall"] == 1.0
+
+
 @pytest.mark.parametrize("change, message", [
     (lambda f: f.drop(columns=["features"]), "missing column(s) features"),
     (lambda f: f.assign(features=[[1.0, 2.0, 3.0]] * len(f)), "column 'features', row 0"),

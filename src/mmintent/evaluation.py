@@ -215,8 +215,10 @@ def _multi_intent_metrics(data: EvaluationData, predicted: list[str]) -> dict[st
 def compute_metrics(data: EvaluationData, predicted: list[str]) -> dict[str, Any]:
     """The metrics.json content (without model and timing fields) for true vs predicted."""
     overall = metrics.classification_summary(data.intents, predicted)
-    counts = pd.Series(data.intents).value_counts()
-    majority = str(counts.index[0])  # most frequent true intent (ties: first seen)
+    # the most frequent true intent, ties broken by Table 5 order as the majority baseline
+    # breaks them (GoToLocation and the four-action intent both hold 4/28 of a full split)
+    counts = pd.Series(data.intents).value_counts().reindex(list(INTENTS), fill_value=0)
+    majority = str(counts.idxmax())
     own = metrics.intent_scores(data.intents, predicted, majority)
     per_intent = {
         s.intent: {"precision": s.precision, "recall": s.recall, "f1": s.f1,
@@ -226,7 +228,7 @@ def compute_metrics(data: EvaluationData, predicted: list[str]) -> dict[str, Any
     return {
         **overall,
         **_multi_intent_metrics(data, predicted),
-        "majority_class": {"intent": majority, "share": float(counts.iloc[0] / len(predicted)),
+        "majority_class": {"intent": majority, "share": float(counts[majority] / len(predicted)),
                            "precision": own.precision, "recall": own.recall, "f1": own.f1,
                            "note": "the most frequent true intent's own precision/recall/F1, "
                                    "as the paper's Majority row reports them"},

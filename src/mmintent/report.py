@@ -132,11 +132,11 @@ def _table3(results: pd.DataFrame) -> list[str]:
     lines = _paired_table(rows)
     majority = full[full["model"] == "majority"]
     if len(majority):
-        own = (f"{_cell(majority['majority_precision'])} / {_cell(majority['majority_recall'])}"
-               f" / {_cell(majority['majority_f1'])}")
+        own = (f"{_cell(majority['own_precision'])} / {_cell(majority['own_recall'])}"
+               f" / {_cell(majority['own_f1'])}")
         lines += ["", f"Majority, the majority class's own precision / recall / F1 as the paper "
-                      f"reports them: ours {own} (class {majority['majority_intent'].iloc[0]}), "
-                      f"paper 0.142 / 1.0 / 0.248."]
+                      f"reports them: ours {own} (class {majority['own_intent'].iloc[0]}, the "
+                      f"one it always predicts), paper 0.142 / 1.0 / 0.248."]
     lines += ["", f"MLP and DIET see the text only. On this dataset the same words occur in "
                   f"several scenes with different intents, so no text-only model can beat "
                   f"{TEXT_ONLY_CEILING:.3f} on a complete split (MODELS.md); the paper's 0.451 "
@@ -220,9 +220,11 @@ def _findings(results: pd.DataFrame, quick: bool) -> list[str]:
                          f"augmentation gives diminishing returns that can fall within the "
                          f"seed spread" + ("; and this is a quick run" if quick else "") + ".")
     if len(dietm) and dietm["multi_intent_accuracy"].notna().all():
-        lines.append(f"- Multi-intent commands on par with all commands (paper 0.981 vs "
-                     f"0.985): ours {dietm['multi_intent_accuracy'].mean():.4f} vs "
-                     f"{dietm['accuracy'].mean():.4f}.")
+        multi, overall = dietm["multi_intent_accuracy"].mean(), dietm["accuracy"].mean()
+        verdict = "**holds**" if multi >= overall - 0.01 else "**does not hold**"
+        lines.append(f"- DIET-M on multi-intent commands practically on par with all commands "
+                     f"(paper 0.981 vs 0.985; here: within 0.01): {verdict}, "
+                     f"{multi:.4f} vs {overall:.4f}.")
     return lines
 
 
@@ -253,7 +255,7 @@ def _per_intent(folders: list[Path]) -> list[str]:
     return lines
 
 
-def _error_pairs(folders: list[Path], examples: int = 3) -> list[str]:
+def _error_pairs(folders: list[Path], examples: int = 2, max_pairs: int = 20) -> list[str]:
     frames = []
     for folder in folders:
         errors = pd.read_csv(folder / "eval" / "errors.csv")
@@ -269,16 +271,25 @@ def _error_pairs(folders: list[Path], examples: int = 3) -> list[str]:
              "| true | predicted | rows (all seeds) | per seed | examples (command, condition, "
              "features [d_target, d_receptacle, d_target_receptacle, bearing], text) |",
              "|---|---|---:|---:|---|"]
-    for (true, predicted), count in pairs.items():
+    for (true, predicted), count in pairs.head(max_pairs).items():
         rows = errors[(errors["true"] == true) & (errors["predicted"] == predicted)]
         rows = rows.drop_duplicates(subset=["text", "features"]).head(examples)
         shown = []
         for _, row in rows.iterrows():
             tag = ", ".join(str(row[c]) for c in ("command", "condition") if c in row and
                             pd.notna(row[c]))
-            shown.append(f"[{tag}] {row['features']} “{_md_escape(row['text'], 120)}”")
+            shown.append(f"[{tag}] {row['features']} “{_md_escape(row['text'], 110)}”")
         lines.append(f"| {true} | {predicted} | {count} | {count / seeds:.1f} | "
                      + "<br>".join(shown) + " |")
+    if len(pairs) > max_pairs:
+        rest = pairs.iloc[max_pairs:]
+        lines += ["", f"{len(rest)} further pairs with {int(rest.sum())} rows in all are left "
+                      f"out here; every misclassified row is in runs/<run>/eval/errors.csv."]
+    by_command = errors.groupby("command").size().sort_values(ascending=False) \
+        if "command" in errors.columns else None
+    if by_command is not None:
+        lines += ["", "Errors by command type (all seeds): " + ", ".join(
+            f"{command} {count}" for command, count in by_command.items()) + "."]
     return lines
 
 

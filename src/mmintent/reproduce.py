@@ -49,10 +49,10 @@ class ReproduceSettings:
 
 
 def quick_settings(seeds: int = 1) -> ReproduceSettings:
-    """The ``--quick`` sweep: one seed unless asked, a quarter of the train annotations, a
-    fifth of valid and test, at most 4 epochs; it finishes in minutes on 2 cores."""
-    return ReproduceSettings(seeds=seeds, quick=True, epochs=4, train_fraction=0.25,
-                             eval_fraction=0.2)
+    """The ``--quick`` sweep: one seed unless asked, a tenth of the train, valid and test
+    annotations, at most 3 epochs; it finishes in minutes on 2 cores."""
+    return ReproduceSettings(seeds=seeds, quick=True, epochs=3, train_fraction=0.1,
+                             eval_fraction=0.1)
 
 
 @dataclass(frozen=True)
@@ -244,10 +244,12 @@ def run_one(spec: RunSpec, data_dir: Path, runs_dir: Path, progress: bool = True
     return folder
 
 
+# own_*: the intent the run predicts most often (ties: Table 5 order) with its own precision,
+# recall and F1; for Majority that is its constant class, what the paper's Majority row shows.
 RESULT_COLUMNS = (
     "run_id", "model", "augment_pct", "seed", "accuracy", "precision", "recall", "f1",
     "multi_intent_accuracy", "multi_intent_precision", "multi_intent_recall", "multi_intent_f1",
-    "majority_intent", "majority_precision", "majority_recall", "majority_f1", "n_test_rows",
+    "own_intent", "own_precision", "own_recall", "own_f1", "n_test_rows",
     "n_errors", "epochs_run", "best_epoch", "best_valid_accuracy", "train_seconds",
     "seconds_to_best", "predict_seconds",
 )
@@ -263,15 +265,17 @@ def collect_results(specs: Sequence[RunSpec], runs_dir: Path) -> pd.DataFrame:
             continue
         m = json.loads(metrics_file.read_text())
         t = json.loads(train_file.read_text())
-        own = m["majority_class"]
+        predicted = {intent: s["predicted"] for intent, s in m["per_intent"].items()}
+        own_intent = max(predicted, key=lambda intent: predicted[intent])  # first of ties
+        own = m["per_intent"][own_intent]
         rows.append({
             "run_id": spec.run_id, "model": spec.model, "augment_pct": spec.augment_pct,
             "seed": spec.seed,
             **{k: m[k] for k in ("accuracy", "precision", "recall", "f1",
                                  "multi_intent_accuracy", "multi_intent_precision",
                                  "multi_intent_recall", "multi_intent_f1")},
-            "majority_intent": own["intent"], "majority_precision": own["precision"],
-            "majority_recall": own["recall"], "majority_f1": own["f1"],
+            "own_intent": own_intent, "own_precision": own["precision"],
+            "own_recall": own["recall"], "own_f1": own["f1"],
             "n_test_rows": m["n_rows"], "n_errors": m["n_errors"],
             **{k: t[k] for k in ("epochs_run", "best_epoch", "best_valid_accuracy",
                                  "train_seconds", "seconds_to_best")},
