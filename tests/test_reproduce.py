@@ -182,3 +182,19 @@ def test_sweep_on_fixture_end_to_end_and_resumes(tmp_path, monkeypatch):
     rp.run_sweep(FIXTURE, tmp_path, settings, progress=False)
     assert stamp == {p: os.path.getmtime(p) for p in (tmp_path / "runs").glob("*/train.json")}
     assert pd.read_csv(tmp_path / "results.csv").equals(results)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.environ.get("MMINTENT_ALFRED"), reason="MMINTENT_ALFRED not set")
+def test_quick_reproduce_on_real_alfred(tmp_path):
+    report = rp.reproduce(Path(os.environ["MMINTENT_ALFRED"]), tmp_path, quick=True,
+                          progress=False)
+    text = report.read_text()
+    results = pd.read_csv(tmp_path / "results.csv")
+    assert len(results) == 8 and "QUICK RUN" in text
+    majority = results[results["model"] == "majority"].iloc[0]
+    assert majority["own_intent"] == INTENTS[0] and majority["own_recall"] == 1.0
+    assert majority["own_precision"] == pytest.approx(4 / 28, abs=1e-3)
+    best = results.set_index("run_id")["accuracy"]
+    assert best["diet-m-aug100-seed0"] > best["majority-aug100-seed0"]
+    assert best["mlp-m-aug100-seed0"] > best["mlp-aug100-seed0"]
