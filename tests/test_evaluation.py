@@ -143,6 +143,7 @@ def test_majority_class_ties_follow_table5_order(tmp_path):
     (lambda f: f.assign(features=[[1.0, 2.0, 3.0]] * len(f)), "column 'features', row 0"),
     (lambda f: f.assign(features=[[1.0, 2.0, float("nan"), 3.0]] * len(f)), "4 finite numbers"),
     (lambda f: f.assign(intent=["Dance"] * len(f)), "column 'intent', row 0 (id 'row-0')"),
+    (lambda f: f.assign(intent=[["GoToLocation"]] * len(f)), "column 'intent', row 0"),
     (lambda f: f.assign(text=[None] * len(f)), "column 'text', row 0"),
     (lambda f: f.assign(multi_intent=[None] * len(f)), "column 'multi_intent', row 0"),
     (lambda f: f.iloc[:0], "holds no rows"),

@@ -153,7 +153,7 @@ def load_evaluation_data(data_file: Path) -> EvaluationData:
     known = set(INTENTS)
     intents = frame["intent"].to_numpy()
     for position, intent in enumerate(intents):
-        if intent not in known:
+        if not isinstance(intent, str) or intent not in known:
             raise DataError(
                 f"{data_file}: column 'intent', {_row_name(frame, position)}: {intent!r} is "
                 f"not one of the 16 intents (e.g. {INTENTS[0]!r}, {INTENTS[3]!r})"
