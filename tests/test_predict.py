@@ -87,7 +87,8 @@ def test_context_is_required_once(classifier):
 
 def test_check_text():
     assert check_text("pick up the book") == "pick up the book"
-    for bad, message in (("", "empty"), ("  \n", "whitespace"), (3, "expected a string")):
+    for bad, message in (("", "empty"), ("  \n", "whitespace"), (3, "expected a string"),
+                         ("?!", "no words")):
         with pytest.raises(DataError, match=message):
             check_text(bad)
     with pytest.raises(DataError, match="5 characters, at most 4"):

@@ -200,3 +200,8 @@ def test_documented_examples_are_valid():
     for block in blocks:
         if isinstance(block, dict) and "scene" in block:
             Scene.model_validate(block["scene"])
+
+
+def test_example_scene_file_loads():
+    scene = load_scene(DOC.parent / "examples" / "scene.json")
+    assert scene.target.type == "Book" and not scene.holding

@@ -209,6 +209,7 @@ BAD_REQUESTS = [
      "finite"),
     ("empty text", {"text": "", "features": [1, 2, 3, 4]}, "text", "empty"),
     ("whitespace text", {"text": " \t\n ", "scene": ANGLED}, "text", "whitespace only"),
+    ("no words", {"text": "?! \u0000", "scene": ANGLED}, "text", "no words"),
     ("text over the limit", {"text": "a" * 1001, "scene": ANGLED}, "text",
      "1001 characters, at most 1000"),
     ("three features", {"text": "x", "features": [1, 2, 3]}, "features",
@@ -266,6 +267,10 @@ def test_bad_batch_is_422(client, items, field, words):
         (b"pick up the book", {"content-type": "text/plain"}, "not JSON"),
         (b"", {"content-type": "application/json"}, "empty"),
         (b"\xff\xfe{}", {"content-type": "application/json"}, "not valid JSON"),
+        (b"[" * 50_000 + b"]" * 50_000, {"content-type": "application/json"},
+         "could not be read as JSON"),
+        (b'{"text": "x", "features": [' + b"9" * 5000 + b', 1, 1, 1]}',
+         {"content-type": "application/json"}, "could not be read as JSON"),
     ],
 )
 def test_body_that_is_not_json_is_400(client, content, headers, words):

@@ -33,6 +33,8 @@ def check_text(text: Any, max_chars: int | None = None, field: str = "text") -> 
         raise DataError(f"{field}: expected a string, got {type(text).__name__}")
     if not text.strip():
         raise DataError(f"{field}: the command is empty or whitespace only")
+    if not any(character.isalnum() for character in text):
+        raise DataError(f"{field}: the command has no words (no letter or digit)")
     if max_chars is not None and len(text) > max_chars:
         raise DataError(f"{field}: the command has {len(text)} characters, at most "
                         f"{max_chars} are accepted")

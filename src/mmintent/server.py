@@ -116,6 +116,8 @@ class VersionResponse(BaseModel):
 def _not_blank(text: str) -> str:
     if not text.strip():
         raise ValueError("the command is empty or whitespace only")
+    if not any(character.isalnum() for character in text):
+        raise ValueError("the command has no words (no letter or digit)")
     return text
 
 
@@ -290,6 +292,10 @@ def create_app(
         if exc.status_code == 413:
             return _error(413, "body_too_large",
                           f"the request body is over {max_body_bytes} bytes")
+        if exc.status_code == 400:  # FastAPI could not parse the body
+            return _error(400, "invalid_json",
+                          "the request body could not be read as JSON (nested too deeply, a "
+                          "number too long, or not JSON)")
         return JSONResponse(status_code=exc.status_code, headers=exc.headers,
                             content={"error": "http_error", "message": str(exc.detail),
                                      "details": []})
