@@ -3,8 +3,11 @@
 Endpoints (OpenAPI at ``/docs``):
 - ``POST /parse``: ``{"text", "scene"}`` or ``{"text", "features"}`` -> the intent, its
   ranking (Rasa ``/model/parse`` shape) and the plan (``mmintent.predict.Interpretation``);
-- ``POST /parse/batch``: ``{"items": [...]}`` -> ``{"results": [...]}``, one model call;
+- ``POST /parse/batch``: ``{"items": [...]}`` -> ``{"results": [...]}``, in order;
 - ``GET /health``, ``GET /version``.
+
+Concurrent requests share model calls (``mmintent.batching``); the model runs in one worker
+thread with one torch thread (``serve``), so the event loop keeps reading requests meanwhile.
 
 Bad input never reaches the model and never gets a guess: 422 with a message naming the
 field (missing, wrong type, NaN or infinite, empty text, text or batch over its limit,
@@ -219,6 +222,7 @@ def create_app(
             yield
         finally:
             await app.state.batcher.stop()
+            gc.unfreeze()
 
     app = FastAPI(
         title="mmintent",
