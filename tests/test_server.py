@@ -167,9 +167,11 @@ def test_batch_matches_single_answers(client):
     assert results[3]["plan"].endswith("PutObject(Book, Shelf)")
 
 
-def test_json_without_content_type_is_read(client):
+@pytest.mark.parametrize("content_type", ["", "application/x-www-form-urlencoded",
+                                          "text/plain", "application/json; charset=utf-8"])
+def test_json_is_read_whatever_the_content_type(client, content_type):
     body = json.dumps({"text": "pick up the book", "scene": FACING}).encode()
-    response = client.post("/parse", content=body, headers={"content-type": ""})
+    response = client.post("/parse", content=body, headers={"content-type": content_type})
     assert response.status_code == 200
     assert response.json()["intent"]["name"] == "PickUpObject"
 
@@ -263,8 +265,8 @@ def test_bad_batch_is_422(client, items, field, words):
     [
         (b'{"text": "pick up', {"content-type": "application/json"}, "not valid JSON"),
         (b"text=pick+up+the+book", {"content-type": "application/x-www-form-urlencoded"},
-         "not JSON"),
-        (b"pick up the book", {"content-type": "text/plain"}, "not JSON"),
+         "not valid JSON"),
+        (b"pick up the book", {"content-type": "text/plain"}, "not valid JSON"),
         (b"", {"content-type": "application/json"}, "empty"),
         (b"\xff\xfe{}", {"content-type": "application/json"}, "not valid JSON"),
         (b"[" * 50_000 + b"]" * 50_000, {"content-type": "application/json"},

@@ -163,6 +163,21 @@ def request_models(max_text_chars: int, max_batch: int) -> tuple[type[BaseModel]
     return ParseRequest, BatchRequest
 
 
+class JsonBodies:
+    """ASGI wrapper: every POST body is read as JSON, whatever its Content-Type says (``curl
+    -d`` labels JSON as a form), so a JSON body is always understood and any other body is a
+    400 "not valid JSON"."""
+
+    def __init__(self, app: Any) -> None:
+        self.app = app
+
+    async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
+        if scope["type"] == "http" and scope["method"] == "POST":
+            headers = [(k, v) for k, v in scope["headers"] if k != b"content-type"]
+            scope = {**scope, "headers": [*headers, (b"content-type", b"application/json")]}
+        await self.app(scope, receive, send)
+
+
 def _config_summary(config: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in config.items() if isinstance(v, (str, int, float, bool)) or v is None}
 
@@ -229,8 +244,8 @@ def create_app(
         version=__version__,
         description="A spoken command plus the scene in, the intent and the plan out.",
         lifespan=lifespan,
-        strict_content_type=False,  # a JSON body without a Content-Type is still read
     )
+    app.add_middleware(JsonBodies)
 
     errors = {422: {"model": ErrorResponse}, 400: {"model": ErrorResponse},
               413: {"model": ErrorResponse}}
@@ -278,14 +293,9 @@ def create_app(
                 where = f" at character {loc[1]}" if len(loc) > 1 else ""
                 return _error(400, "invalid_json",
                               f"the request body is not valid JSON: {reason}{where}")
-            if tuple(problem.get("loc", ())) == ("body",):
-                if isinstance(problem.get("input"), (bytes, bytearray)):
-                    return _error(400, "invalid_json",
-                                  "the request body is not JSON: send a JSON object with "
-                                  "Content-Type: application/json")
-                if problem.get("type") == "missing":
-                    return _error(400, "invalid_json",
-                                  "the request body is empty: expected a JSON object")
+            if tuple(problem.get("loc", ())) == ("body",) and problem.get("type") == "missing":
+                return _error(400, "invalid_json",
+                              "the request body is empty: expected a JSON object")
         details = describe_errors(problems, skip_prefix=1, root="body")
         return _error(422, "invalid_request", summarize_errors(details), details)
 
