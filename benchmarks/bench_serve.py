@@ -31,7 +31,12 @@ HOST = "127.0.0.1"  # loopback only: the benchmark never listens or connects els
 DEFAULT_MODEL_DIR = Path("/work/scratch/service/bench-mlp-m")
 
 COMMANDS = ("pick up the book", "grab the mug", "put the book on the shelf",
-            "move the book to the shelf", "walk to the desk", "bring it to the counter top")
+            "move the book to the shelf", "walk to the desk", "bring it to the counter top",
+            # long, ALFRED-like multi-intent commands (the transformer's cost grows with length)
+            "Turn right and walk up to the couch. Pick up the red pillow off the couch. Turn "
+            "around and walk across the room, then turn left and walk over to the black chair. "
+            "Put the red pillow on the black chair.",
+            "Pick up the book from the desk. Turn around and carry it to the shelf on the left.")
 
 
 def scenes() -> list[dict]:
