@@ -33,7 +33,7 @@ Conventions:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -109,7 +109,8 @@ def _object_role(steps: Sequence[str], index: int, holding: bool) -> str:
 
 
 def _walk(
-    intent: str, holding: bool, target: str, receptacle: str, rotate_args
+    intent: str, holding: bool, target: str, receptacle: str,
+    rotate_args: Callable[[str], dict[str, Any]],
 ) -> tuple[list[PlanAction], list[str]]:
     """The steps of ``intent`` from the given holding state; ``rotate_args(role)`` gives a
     RotateAgent's arguments besides ``toward``."""

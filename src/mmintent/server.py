@@ -137,7 +137,13 @@ def request_models(max_text_chars: int, max_batch: int) -> tuple[type[BaseModel]
     class ParseRequest(BaseModel):
         """A command with its scene, or with the scene's 4 features."""
 
-        model_config = ConfigDict(strict=True, extra="forbid")
+        model_config = ConfigDict(strict=True, extra="forbid", json_schema_extra={"examples": [
+            {"text": "pick up the book",
+             "scene": {"agent": {"x": 0.0, "z": 0.0, "heading_deg": 0.0}, "holding": False,
+                       "target": {"type": "Book", "x": 0.3, "z": -0.1},
+                       "receptacle": {"type": "Shelf", "x": -1.5, "z": 2.0}}},
+            {"text": "pick up the book", "features": [0.32, 2.5, 2.77, 108.4]},
+        ]})
 
         text: command
         scene: Scene | None = Field(default=None, description="the scene (or give features)")
