@@ -78,10 +78,9 @@ class EvaluationReport:
         else:
             lines.append(f"{'multi-intent rows':24}not available: {m['multi_intent_note']}")
         own = m["majority_class"]
-        lines.append(
-            f"{'majority class, own':24}{'':>10}{own['precision']:>11.4f}{own['recall']:>9.4f}"
-            f"{own['f1']:>9.4f}   ({own['intent']}, {own['share']:.1%} of rows)"
-        )
+        lines += ["", f"majority class {own['intent']} ({own['share']:.1%} of rows), its own "
+                      f"precision {own['precision']:.4f}, recall {own['recall']:.4f}, "
+                      f"F1 {own['f1']:.4f} (as the paper's Majority row reports them)"]
         lines += ["", f"{'intent':49}{'precision':>10}{'recall':>9}{'f1':>9}{'support':>9}"]
         for intent, s in m["per_intent"].items():
             lines.append(

@@ -302,8 +302,8 @@ def run_sweep(
         raise DataError(f"{alfred_dir}: no such folder (expected ALFRED's json_2.1.0)")
     out_dir.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    folders = build_datasets(alfred_dir, out_dir / "data", settings, progress)
     specs = plan_runs(settings)
+    folders = build_datasets(alfred_dir, out_dir / "data", settings, progress)
     runs_dir = out_dir / "runs"
     for number, spec in enumerate(specs, start=1):
         _log(f"[{number}/{len(specs)}] {spec.run_id}", progress)
