@@ -189,7 +189,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="requests per level at most (default 3000)")
     parser.add_argument("--seconds", type=float, default=30.0,
                         help="seconds per level at most (default 30)")
-    parser.add_argument("--warmup", type=int, default=200, help="warm-up requests (default 200)")
+    parser.add_argument("--warmup", type=int, default=3000,
+                        help="warm-up requests, at the highest concurrency (default 3000)")
     parser.add_argument("--log", type=Path, default=Path("/work/scratch/service/bench-serve.log"),
                         help="where the server's output goes")
     args = parser.parse_args(argv)
@@ -212,7 +213,9 @@ def main(argv: list[str] | None = None) -> int:
               f"{HOST}:{port}; {os.cpu_count()} CPUs; load average "
               f"{os.getloadavg()[0]:.2f}")
         rss_start = rss_mib(server.pid)
-        warm = asyncio.run(run_level(port, 4, args.warmup, 60.0, bodies, intents))
+        # warm up at the highest concurrency, so that the batch shapes (and the caches that
+        # come with them) of every level have been seen before memory is compared
+        warm = asyncio.run(run_level(port, max(levels), args.warmup, 60.0, bodies, intents))
         rss_warm = rss_mib(server.pid)
         print(f"server RSS: {rss_start:.1f} MiB at start, {rss_warm:.1f} MiB after "
               f"{warm['requests']} warm-up requests ({warm['errors']} errors)")
