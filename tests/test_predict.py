@@ -123,8 +123,8 @@ def test_cli_predict_json_with_features(model_dir, capsys):
         (["--features", "1,2,x,4"], "target_receptacle_m must be a number, got 'x'"),
         (["--features", "1,2,3,inf"], "bearing_deg must be a finite number"),
         (["--features", "1,-2,3,4"], "agent_receptacle_m is a distance"),
-        (["--scene", "MISSING"], "does not exist"),
-        (["--scene", "BROKEN"], "is not valid JSON"),
+        (["--scene", "MISSING"], "file not found"),
+        (["--scene", "BROKEN"], "invalid JSON"),
         (["--scene", "BAD"], "agent.heading_deg: expected a number, got '0'"),
     ],
 )

@@ -103,13 +103,13 @@ def test_load_scene_file(tmp_path):
 
 def test_load_scene_errors_name_the_file_and_field(tmp_path):
     missing = tmp_path / "nope.json"
-    with pytest.raises(DataError, match=r"nope.json does not exist"):
+    with pytest.raises(DataError, match=r"nope.json: file not found"):
         load_scene(missing)
     with pytest.raises(DataError, match="is a directory"):
         load_scene(tmp_path)
     broken = tmp_path / "broken.json"
     broken.write_text('{"agent": {"x": 1,\n  "z": }}')
-    with pytest.raises(DataError, match=r"broken.json is not valid JSON: .* line 2 column 8"):
+    with pytest.raises(DataError, match=r"broken.json: invalid JSON at line 2 column 8"):
         load_scene(broken)
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(scene_dict(agent__x="far")))

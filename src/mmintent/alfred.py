@@ -9,7 +9,6 @@ the crowd-sourced annotations. A file that is missing, unreadable or malformed r
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
@@ -17,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from mmintent.errors import DataError
+from mmintent.jsonfiles import read_json
 
 TRAJECTORY_FILE = "traj_data.json"
 GRID_STEP_M = 0.25  # one step of the grid of ``loc|gx|gz|rot|horizon`` strings
@@ -198,18 +198,7 @@ def read_trajectory(path: str | Path, split: str = "") -> Trajectory:
     """Read one ``traj_data.json``; DataError naming the file and the fault if it is missing,
     unreadable or malformed."""
     path = Path(path)
-    try:
-        raw_text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise DataError(f"{path}: file not found") from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise DataError(f"{path}: cannot read file ({error})") from None
-    try:
-        raw = json.loads(raw_text)
-    except json.JSONDecodeError as error:
-        raise DataError(
-            f"{path}: invalid JSON at line {error.lineno} column {error.colno} ({error.msg})"
-        ) from None
+    raw = read_json(path)
     try:
         return _trajectory(raw, path, split)
     except _Malformed as error:

@@ -26,6 +26,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, TypeAdapter, 
 
 from mmintent.errors import DataError
 from mmintent.geometry import scene_features
+from mmintent.jsonfiles import read_json
 
 SCHEMA_FILE = Path(__file__).parent / "schemas" / "scene.schema.json"
 SCHEMA_ID = "https://mmintent.invalid/schemas/scene.schema.json"
@@ -238,21 +239,7 @@ def load_scene(path: str | Path) -> Scene:
     """Read and validate a scene JSON file; DataError names the file, the field and what
     was expected (a missing file, invalid JSON with its line and column, a bad field)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise DataError(f"scene file {path} does not exist") from None
-    except IsADirectoryError:
-        raise DataError(f"scene file {path} is a directory, expected a JSON file") from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise DataError(f"scene file {path} cannot be read: {error}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as error:
-        raise DataError(
-            f"scene file {path} is not valid JSON: {error.msg} at line {error.lineno} "
-            f"column {error.colno}"
-        ) from None
+    data = read_json(path, what="scene file")
     return parse_scene(data, source=f"scene file {path}")
 
 
