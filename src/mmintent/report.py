@@ -6,9 +6,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
-import os
-import platform
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -17,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from mmintent.intents import INTENTS
+from mmintent.machine import machine_info
 from mmintent.plots import plot_augmentation, plot_confusion, short_intent
 
 if TYPE_CHECKING:
@@ -48,39 +46,6 @@ PAPER_TABLE4 = {
 }
 PAPER_TABLE4_MULTI = (0.981, 0.974, 0.976, 0.973)
 PAPER_DIET_M_ACCURACY = 0.985
-
-
-def machine_info() -> dict[str, str]:
-    """CPU model, cores, memory, OS, Python and library versions of this machine."""
-    import torch
-
-    cpu = platform.processor() or "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    memory = "unknown"
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemTotal"):
-                memory = f"{int(line.split()[1]) / 1024 ** 2:.1f} GiB"
-                break
-    except OSError:
-        pass
-    return {
-        "cpu": cpu,
-        "cores": str(os.cpu_count()),
-        "torch threads": str(torch.get_num_threads()),
-        "memory": memory,
-        "os": platform.platform(),
-        "python": sys.version.split()[0],
-        "torch": torch.__version__,
-        "numpy": np.__version__,
-        "pandas": pd.__version__,
-    }
 
 
 def _cell(values: pd.Series) -> str:
@@ -169,7 +134,7 @@ def _verdict(better: str, worse: str, results: pd.DataFrame, quick: bool) -> str
     if a > b:
         return (f"{LABELS[better]} > {LABELS[worse]}: holds on the means, {text}, but within "
                 f"twice the seed-to-seed spread ({spread:.4f}), so not a clear difference.")
-    reasons = []
+    reasons = [_evidence(results, [(better, 100.0), (worse, 100.0)])]
     if better in TEXT_ONLY and worse in TEXT_ONLY:
         reasons.append(f"both text-only models sit at or near the text-only ceiling of "
                        f"{TEXT_ONLY_CEILING:.3f}: the words of a command cannot tell its "
@@ -178,12 +143,36 @@ def _verdict(better: str, worse: str, results: pd.DataFrame, quick: bool) -> str
                        f"depended less on the scene")
     if quick:
         reasons.append("this is a quick run (fewer epochs, less data)")
-    why = "; ".join(reasons) if reasons else "see the per-run table and the errors below"
-    return f"{LABELS[better]} > {LABELS[worse]}: **does not hold**, {text}. Why: {why}."
+    return (f"{LABELS[better]} > {LABELS[worse]}: **does not hold**, {text}. Why: "
+            f"{'; '.join(r for r in reasons if r)}.")
+
+
+def _evidence(results: pd.DataFrame, settings: list[tuple[str, float]]) -> str:
+    """What the runs say about a failed comparison: seed spread and early stopping."""
+    parts = []
+    seeds = results.groupby(["model", "augment_pct"]).size()
+    spread = max(_std(results, model, pct) for model, pct in settings)
+    if min(seeds.get((m, p), 0) for m, p in settings) > 1:
+        parts.append(f"the largest seed-to-seed standard deviation of these settings is "
+                     f"{spread:.4f}")
+    else:
+        parts.append("with a single seed, noise between runs cannot be told apart")
+    for model, pct in settings:
+        rows = results[(results["model"] == model) & (results["augment_pct"] == pct)]
+        if model == "majority" or rows.empty:
+            continue
+        best = ", ".join(f"{int(b)}/{int(e)}" for b, e in zip(rows["best_epoch"],
+                                                              rows["epochs_run"]))
+        parts.append(f"{LABELS[model]} at {pct:g} %: best epoch / epochs run {best}")
+    return "; ".join(parts)
 
 
 def _findings(results: pd.DataFrame, quick: bool) -> list[str]:
     lines = []
+    if quick:
+        lines += ["**Quick run**: the verdicts below describe models trained briefly on a tenth "
+                  "of the data. They check that the pipeline works and are no test of the "
+                  "paper's claims.", ""]
     dietm = results[(results["model"] == "diet-m") & (results["augment_pct"] == 100.0)]
     if len(dietm):
         mean = dietm["accuracy"].mean()
@@ -212,13 +201,14 @@ def _findings(results: pd.DataFrame, quick: bool) -> list[str]:
         else:
             drops = [f"{p:g} % -> {q:g} %" for p, q, a, b in
                      zip(pcts, pcts[1:], means, means[1:]) if b <= a]
+            pairs = [(p, q) for p, q, a, b in zip(pcts, pcts[1:], means, means[1:]) if b <= a]
+            evidence = _evidence(results, [("diet-m", p) for pair in pairs for p in pair])
             lines.append(f"- Accuracy rises with the augmentation ratio: **does not hold** "
-                         f"at {', '.join(drops)} ({', '.join(steps)}). Why: every ratio keeps "
-                         f"the high-level and single-segment commands; the multi-intent test "
-                         f"commands are concatenations of single segments, which a model can "
-                         f"partly compose once it has seen enough of them, so more "
-                         f"augmentation gives diminishing returns that can fall within the "
-                         f"seed spread" + ("; and this is a quick run" if quick else "") + ".")
+                         f"at {', '.join(drops)} ({', '.join(steps)}). Why: {evidence}. "
+                         f"Every ratio keeps the high-level and single-segment commands, and "
+                         f"the paper too saw diminishing returns from more augmentation, so "
+                         f"neighbouring ratios can fall within run-to-run noise"
+                         + ("; and this is a quick run" if quick else "") + ".")
     if len(dietm) and dietm["multi_intent_accuracy"].notna().all():
         multi, overall = dietm["multi_intent_accuracy"].mean(), dietm["accuracy"].mean()
         verdict = "**holds**" if multi >= overall - 0.01 else "**does not hold**"
@@ -340,9 +330,12 @@ def write_report(
                   f"{settings.epochs} epochs per model. Numbers show the pipeline works; they "
                   f"are not the reproduction. Run without `--quick` for that.", ""]
     lines += [f"- Command: `{command}`",
-              f"- Written {_dt.datetime.now(_dt.UTC).strftime('%Y-%m-%d %H:%M UTC')}; the sweep "
-              f"took {sweep_seconds / 60:.1f} min here (runs reused from an earlier, interrupted "
-              f"sweep count as zero).",
+              f"- Written {_dt.datetime.now(_dt.UTC).strftime('%Y-%m-%d %H:%M UTC')}; this "
+              f"invocation took {sweep_seconds / 60:.1f} min; the runs' own training and "
+              f"test-set prediction add up to "
+              f"{(results['train_seconds'].sum() + results['predict_seconds'].sum()) / 60:.1f} "
+              f"min (runs reused from an earlier invocation count there, not in the first "
+              f"figure).",
               f"- Seeds {', '.join(str(s) for s in range(settings.seeds))} (training); data seed "
               f"{settings.data_seed} for every dataset (scene split, conditions, which "
               f"annotations are augmented). Epochs: "
@@ -353,7 +346,8 @@ def write_report(
               "averages over the 16 intents.",
               "- Every run: results.csv / results.json, and runs/<run>/ with settings.json, "
               "model/, train.json and eval/ (metrics.json, per-intent table, confusion matrix, "
-              "errors.csv)."]
+              "errors.csv). Rerunning the command reuses finished runs, so an interrupted "
+              "sweep continues where it stopped."]
     if missing:
         lines.append(f"- **Unfinished runs, left out of the tables**: {', '.join(missing)}.")
     lines += ["", "## Data", "", *_data_table(folders), "",
@@ -386,6 +380,13 @@ def write_report(
                   "## Remaining DIET-M errors", "", *_error_pairs(dietm_folders), ""]
     lines += ["## Runs", "", *_runs_table(results), "", "## Machine", ""]
     lines += [f"- {key}: {value}" for key, value in machine_info().items()]
+    threads = sorted({str(json.loads((runs_dir / r / "model" / "config.json").read_text())
+                          .get("training", {}).get("threads", "?"))
+                      for r in results["run_id"] if (runs_dir / r / "model" / "config.json")
+                      .is_file()})
+    if threads:
+        lines.append(f"- torch threads while training (the models' setting; 0 = torch's "
+                     f"default): {', '.join(threads)}")
     path = out_dir / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
