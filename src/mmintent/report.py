@@ -179,7 +179,10 @@ def _findings(results: pd.DataFrame, quick: bool) -> list[str]:
         status = "**reached**" if mean >= PAPER_DIET_M_ACCURACY else "**not reached**"
         lines.append(f"- DIET-M accuracy at least the paper's {PAPER_DIET_M_ACCURACY}: {status}, "
                      f"mean {mean:.4f} over {len(dietm)} seed(s) (min {dietm['accuracy'].min():.4f}"
-                     f", max {dietm['accuracy'].max():.4f}).")
+                     f", max {dietm['accuracy'].max():.4f})"
+                     + ("." if mean >= PAPER_DIET_M_ACCURACY else
+                        f"; {_evidence(results, [('diet-m', 100.0)])}; the remaining errors "
+                        f"are listed below by intent pair."))
     lines.append("- The ranking DIET-M > MLP-M > DIET > MLP > Majority, pair by pair (test "
                  "accuracy, mean over seeds):")
     for better, worse in zip(FINDING_ORDER, FINDING_ORDER[1:]):
