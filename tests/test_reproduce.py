@@ -150,6 +150,17 @@ def test_run_state_and_settings_mismatch(tmp_path):
         rp.run_state(other, folders[spec.augment_pct], runs)
 
 
+def test_changed_code_defaults_block_reuse(tmp_path, monkeypatch):
+    settings, specs, folders = _fake_sweep(tmp_path, seeds=1, n=32)
+    spec = specs[4]  # diet-m
+    defaults = rp.code_defaults("diet-m")
+    assert defaults["model"]["embedding_dimension"] == 40 and "epochs" in defaults["training"]
+    changed = {**defaults, "training": {**defaults["training"], "epochs": 999}}
+    monkeypatch.setattr(rp, "code_defaults", lambda model: changed)
+    with pytest.raises(MmintentError, match="differing: code_defaults"):
+        rp.run_state(spec, folders[spec.augment_pct], tmp_path / "runs")
+
+
 def _real_pipeline_available():
     try:
         import mmintent.dataset  # noqa: F401

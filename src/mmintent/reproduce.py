@@ -181,16 +181,34 @@ def _log(message: str, progress: bool) -> None:
         print(message, file=sys.stderr, flush=True)
 
 
+def code_defaults(model: str) -> dict[str, Any]:
+    """The default feature, model and training settings the code gives ``model`` now, so a
+    finished run is not reused after the defaults have changed."""
+    from mmintent.features import FeatureConfig
+    from mmintent.models import MODELS as SPECS
+    from mmintent.training import TRAIN_DEFAULTS
+
+    spec = SPECS[model]
+    defaults = {"features": asdict(FeatureConfig()),
+                "model": {**asdict(spec.config_class()), **spec.defaults},
+                "training": asdict(TRAIN_DEFAULTS[model])}
+    return json.loads(json.dumps(defaults, default=str))
+
+
 def _run_settings(spec: RunSpec, data_dir: Path) -> dict[str, Any]:
-    return {"spec": spec.to_json(), "data_dir": str(data_dir)}
+    return {"spec": spec.to_json(), "data_dir": str(data_dir),
+            "code_defaults": code_defaults(spec.model)}
 
 
 def _check_settings(spec: RunSpec, data_dir: Path, folder: Path) -> None:
     saved = json.loads((folder / "settings.json").read_text())
-    if saved != _run_settings(spec, data_dir):
+    wanted = _run_settings(spec, data_dir)
+    if saved != wanted:
+        differ = sorted(key for key in set(saved) | set(wanted) if saved.get(key) != wanted.get(key))
         raise MmintentError(
-            f"{folder}: holds run {spec.run_id} made with other settings ({saved}); use "
-            f"another --out folder or delete that run"
+            f"{folder}: holds run {spec.run_id} made with other settings (differing: "
+            f"{', '.join(differ)}; see its settings.json); use another --out folder or delete "
+            f"that run"
         )
 
 
