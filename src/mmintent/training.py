@@ -49,8 +49,10 @@ TRAIN_DEFAULTS: dict[str, TrainConfig] = {
                        batch_strategy="shuffled"),
     "mlp-m": TrainConfig(epochs=40, patience=6, optimizer="sgd", learning_rate=0.5,
                          batch_strategy="shuffled"),
-    "diet": TrainConfig(epochs=8, patience=3),
-    "diet-m": TrainConfig(epochs=8, patience=3),
+    # Rasa trains 300 epochs; on this 2-core CPU an epoch of whole-text batches takes ~45 s,
+    # and validation accuracy levels off after 10-16 epochs (see the report)
+    "diet": TrainConfig(epochs=16, patience=5, batch_strategy="texts"),
+    "diet-m": TrainConfig(epochs=16, patience=5, batch_strategy="texts"),
 }
 
 

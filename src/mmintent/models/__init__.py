@@ -31,12 +31,16 @@ class ModelSpec:
         return {"scene": self.uses_scene} if "scene" in self.defaults else {}
 
 
+# DIET's transformer is 128 wide here, not Rasa's 256: a quarter of the work per token, so that
+# DIET-M reaches its best validation accuracy within 15 minutes on 2 CPU cores.
 MODELS: dict[str, ModelSpec] = {
     "majority": ModelSpec(MajorityConfig, Majority, {}, False),
     "mlp": ModelSpec(MLPConfig, MLP, {"scene": False}, False),
     "mlp-m": ModelSpec(MLPConfig, MLP, {"scene": True}, True),
-    "diet": ModelSpec(DIETConfig, DIET, {"scene": False, "embedding_dimension": 20}, False),
-    "diet-m": ModelSpec(DIETConfig, DIET, {"scene": True, "embedding_dimension": 40}, True),
+    "diet": ModelSpec(DIETConfig, DIET, {"scene": False, "embedding_dimension": 20,
+                                         "transformer_size": 128}, False),
+    "diet-m": ModelSpec(DIETConfig, DIET, {"scene": True, "embedding_dimension": 40,
+                                           "transformer_size": 128}, True),
 }
 MODEL_NAMES: tuple[str, ...] = tuple(MODELS)
 

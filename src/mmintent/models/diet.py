@@ -48,7 +48,11 @@ class DIETConfig:
     num_heads: int = 4  # attention heads [4]
     ffn_multiplier: int = 4  # feed-forward width = this x transformer_size [4]
     embedding_dimension: int = 20  # width of text and intent embeddings [20]; DIET-M 40
-    scene_dropout: float = 0.1  # DIET-M: dropout on [representation, scene]
+    scene_dropout: float = 0.1  # DIET-M: dropout before the joint layers (the paper: 0.1)
+    drop_scene_features: bool = False  # apply that dropout to the 4 scene features too (the
+    # paper's literal layout); off, it acts on the text part only, because inverted dropout
+    # scales kept inputs by 1/(1-p) in training and so moves the learned 0.5 m / 60 degree
+    # thresholds at test time
     scene_hidden: list[int] = field(default_factory=lambda: [256, 128])  # DIET-M ReLU layers
     regularization_constant: float = 0.002  # L2 on input, embedding and head kernels [0.002]
     mask_seed: int = 0  # seed of the fixed connection masks (set from the training seed)
@@ -179,7 +183,8 @@ class DIET(nn.Module):
         self.norm_out = nn.LayerNorm(size, eps=1e-6)
         if config.scene:
             sizes = [size + SCENE_DIM, *config.scene_hidden]
-            head: list[nn.Module] = [nn.Dropout(config.scene_dropout)]
+            self.joint_dropout = nn.Dropout(config.scene_dropout)
+            head: list[nn.Module] = []
             for n_in, n_out in zip(sizes, sizes[1:]):
                 head += [nn.Linear(n_in, n_out), nn.ReLU()]
             head.append(nn.Linear(sizes[-1], config.embedding_dimension))
@@ -226,7 +231,10 @@ class DIET(nn.Module):
         """similarities (B, K); the loss (softmax cross-entropy + L2) only with targets (B,)."""
         text = self.encode_texts(batch)[batch.text_index]  # (B, C)
         if self.config.scene:
-            text = torch.cat([text, batch.scene], dim=1)  # (B, C + 4)
+            if self.config.drop_scene_features:
+                text = self.joint_dropout(torch.cat([text, batch.scene], dim=1))  # (B, C + 4)
+            else:
+                text = torch.cat([self.joint_dropout(text), batch.scene], dim=1)  # (B, C + 4)
         text_embedding = self.text_embed(text)  # (B, E)
         scores = text_embedding @ self.intent_embed.weight.T  # (B, K)
         loss = None
@@ -236,11 +244,13 @@ class DIET(nn.Module):
         return scores, loss
 
     def l2_penalty(self) -> torch.Tensor:
-        """Sum of squared kernels of the layers Rasa regularises (inputs, embeddings, head)."""
+        """Sum of squared kernels of the layers Rasa regularises: the sparse layers, the
+        transformer's input projection and the embedding layers. DIET-M's joint ReLU layers
+        are left free: they must place sharp thresholds on the scene features."""
         kernels = [self.token_sparse.weight * self.token_sparse.mask,
                    self.sentence_sparse.weight * self.sentence_sparse.mask,
-                   self.input_projection.linear.weight * self.input_projection.mask]
-        kernels += [m.weight for m in self.text_embed if isinstance(m, nn.Linear)]
+                   self.input_projection.linear.weight * self.input_projection.mask,
+                   self.text_embed[-1].weight, self.intent_embed.weight]
         return sum(k.pow(2).sum() for k in kernels)
 
 
