@@ -12,8 +12,9 @@ from mmintent.cli import main
 from mmintent.classifier import IntentClassifier
 from mmintent.errors import DataError, ModelError
 from mmintent.models.inputs import EncodedRows
-from mmintent.training import (TrainConfig, balanced_order, linear_batch_size, make_batches,
-                               text_batches, train)
+from mmintent.batching import (balanced_order, epoch_learning_rate, linear_batch_size,
+                               make_batches, text_batches)
+from mmintent.training import TrainConfig, train
 
 SMALL_DIET = {"model": {"transformer_size": 32, "num_heads": 2, "dense_dimension": 32}}
 
@@ -22,6 +23,13 @@ def test_batch_size_grows_linearly():
     config = TrainConfig(epochs=5, batch_size_start=64, batch_size_end=256)
     assert [linear_batch_size(e, config) for e in range(5)] == [64, 112, 160, 208, 256]
     assert linear_batch_size(0, TrainConfig(epochs=1)) == 64
+
+
+def test_learning_rate_constant_or_linear_decay():
+    assert epoch_learning_rate(3, TrainConfig(learning_rate=0.001)) == 0.001
+    decaying = TrainConfig(epochs=5, learning_rate=0.002, final_learning_rate=0.0)
+    assert [round(epoch_learning_rate(e, decaying), 6) for e in range(5)] == [
+        0.002, 0.0015, 0.001, 0.0005, 0.0]
 
 
 def test_balanced_batches_mix_all_intents_and_cover_every_row():

@@ -2,9 +2,10 @@
 
 The ``Trainer`` knows only that a model maps a ``Batch`` (and targets) to (scores, loss): it
 runs epochs of batches, evaluates validation accuracy after each, keeps the best state and stops
-early when validation accuracy has not improved for ``patience`` epochs. Batches follow Rasa:
-the batch size grows linearly from ``batch_size_start`` to ``batch_size_end`` over the epochs,
-and "balanced" batches mix all intents in every batch.
+early when validation accuracy has not improved for ``patience`` epochs. Batches
+(``mmintent.batching``) follow Rasa: the batch size grows linearly from ``batch_size_start`` to
+``batch_size_end`` over the epochs; "balanced" batches mix all intents in every batch, "texts"
+batches hold whole texts with all their rows.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from mmintent.batching import epoch_learning_rate, linear_batch_size, make_batches
 from mmintent.errors import DataError, ModelError
 from mmintent.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.intents import INTENTS
@@ -33,6 +35,8 @@ class TrainConfig:
     patience: int = 5  # stop after this many epochs without a better validation accuracy
     optimizer: str = "adam"  # "adam" (DIET) or "sgd" (plain SGD, the MLPs)
     learning_rate: float = 0.001  # step size [Rasa 0.001]
+    final_learning_rate: float | None = None  # None: constant [Rasa]; else linear decay per
+    # epoch from learning_rate to this at the last epoch
     batch_size_start: int = 64  # batch size of the first epoch [Rasa 64]
     batch_size_end: int = 256  # batch size of the last epoch, linear in between [Rasa 256]
     batch_strategy: str = "balanced"  # "balanced" (all intents in every batch), "shuffled",
@@ -51,8 +55,10 @@ TRAIN_DEFAULTS: dict[str, TrainConfig] = {
                          batch_strategy="shuffled"),
     # Rasa trains 300 epochs; on this 2-core CPU an epoch of whole-text batches takes ~45 s,
     # and validation accuracy levels off after 10-16 epochs (see the report)
-    "diet": TrainConfig(epochs=16, patience=5, batch_strategy="texts"),
-    "diet-m": TrainConfig(epochs=16, patience=5, batch_strategy="texts"),
+    "diet": TrainConfig(epochs=16, patience=5, batch_strategy="texts", learning_rate=0.002,
+                        final_learning_rate=0.0001),
+    "diet-m": TrainConfig(epochs=16, patience=5, batch_strategy="texts", learning_rate=0.002,
+                          final_learning_rate=0.0001),
 }
 
 
@@ -104,6 +110,8 @@ class Trainer:
         best_accuracy, best_epoch, best_state, seconds_to_best = -1.0, 0, None, 0.0
         start = time.perf_counter()
         for epoch in range(config.epochs):
+            for group in optimizer.param_groups:
+                group["lr"] = epoch_learning_rate(epoch, config)
             batch_size = linear_batch_size(epoch, config)
             batches = make_batches(train_rows, batch_size, config, rng)
             model.train()
@@ -137,94 +145,6 @@ class Trainer:
             model.load_state_dict(best_state)
         model.eval()
         return history, best_epoch, max(best_accuracy, 0.0), seconds_to_best
-
-
-def linear_batch_size(epoch: int, config: TrainConfig) -> int:
-    """Rasa's schedule: from batch_size_start at the first to batch_size_end at the last epoch."""
-    if config.epochs <= 1:
-        return config.batch_size_start
-    step = (config.batch_size_end - config.batch_size_start) / (config.epochs - 1)
-    return int(config.batch_size_start + epoch * step)
-
-
-def make_batches(rows: EncodedRows, batch_size: int, config: TrainConfig,
-                 rng: np.random.Generator) -> list[np.ndarray]:
-    """One epoch's batches of row indices (about ``batch_size`` rows each)."""
-    lengths = rows.row_lengths()
-    if config.batch_strategy == "texts":
-        return text_batches(rows.text_index, lengths, batch_size, config.length_buckets, rng)
-    if config.batch_strategy == "balanced":
-        order = balanced_order(rows.labels, batch_size, rng)
-    else:
-        order = rng.permutation(len(rows))
-    if config.length_buckets > 1:  # fewer padded positions: similar lengths share a batch
-        run = batch_size * config.length_buckets
-        order = np.concatenate([chunk[np.argsort(lengths[chunk], kind="stable")]
-                                for chunk in np.split(order, range(run, len(order), run))])
-    batches = [order[i:i + batch_size] for i in range(0, len(order), batch_size)]
-    if config.length_buckets > 1:
-        batches = [batches[i] for i in rng.permutation(len(batches))]
-    return batches
-
-
-def text_batches(text_index: np.ndarray, lengths: np.ndarray, batch_size: int, buckets: int,
-                 rng: np.random.Generator) -> list[np.ndarray]:
-    """Batches of whole texts: every unique text once per epoch with all its rows (scenes).
-
-    The text encoder then runs once per text for all its rows; texts are shuffled, sorted by
-    length within runs of ``buckets`` batches, and the batches shuffled.
-    """
-    by_text = np.argsort(text_index, kind="stable")
-    starts = np.flatnonzero(np.r_[True, np.diff(text_index[by_text]) != 0])
-    groups = np.split(by_text, starts[1:])  # row indices of each unique text
-    order = rng.permutation(len(groups))
-    sizes = np.array([len(groups[g]) for g in order])
-    rows_per_text = max(sizes.mean(), 1.0)
-    run = max(int(batch_size * max(buckets, 1) / rows_per_text), 1)
-    if buckets > 1:
-        text_lengths = np.array([lengths[groups[g][0]] for g in order])
-        order = np.concatenate([chunk[np.argsort(text_lengths[i:i + run], kind="stable")]
-                                for i, chunk in zip(range(0, len(order), run),
-                                                    np.split(order, range(run, len(order), run)))])
-    batches, current, count = [], [], 0
-    for g in order:
-        current.append(groups[g])
-        count += len(groups[g])
-        if count >= batch_size:
-            batches.append(np.concatenate(current))
-            current, count = [], 0
-    if current:
-        batches.append(np.concatenate(current))
-    return [batches[i] for i in rng.permutation(len(batches))]
-
-
-def balanced_order(labels: np.ndarray, batch_size: int, rng: np.random.Generator) -> np.ndarray:
-    """Rows reordered so that each stretch of ``batch_size`` holds every intent.
-
-    Each round takes from every intent about its share of a batch plus one, cycling through its
-    shuffled rows; an intent that has been used up once takes part only every other round.
-    The epoch ends when every intent has been used up at least once (as Rasa's balancing).
-    """
-    classes = np.unique(labels)
-    pools = [rng.permutation(np.flatnonzero(labels == c)) for c in classes]
-    takes = [int(len(p) / len(labels) * batch_size) + 1 for p in pools]
-    position, cycles, skipped = [0] * len(pools), [0] * len(pools), [False] * len(pools)
-    pieces: list[np.ndarray] = []
-    while min(cycles) == 0:
-        for i, pool in enumerate(pools):
-            if cycles[i] > 0 and not skipped[i]:
-                skipped[i] = True
-                continue
-            skipped[i] = False
-            piece = pool[position[i]:position[i] + takes[i]]
-            position[i] += takes[i]
-            if position[i] >= len(pool):
-                cycles[i] += 1
-                position[i] = 0
-                pool = rng.permutation(pool)
-                pools[i] = pool
-            pieces.append(piece)
-    return np.concatenate(pieces)
 
 
 def accuracy_of(model: torch.nn.Module, rows: EncodedRows, batch_size: int) -> float:
@@ -353,15 +273,25 @@ def _updated(settings: Any, updates: dict[str, Any], source: str) -> Any:
         if key not in known:
             raise ModelError(f"{source}: unknown setting {key!r} (known: {', '.join(known)})")
         default = known[key]
-        ok = (isinstance(value, bool) if isinstance(default, bool)
-              else isinstance(value, int | float) and not isinstance(value, bool)
-              if isinstance(default, float)
-              else isinstance(value, int) and not isinstance(value, bool)
-              if isinstance(default, int) else isinstance(value, type(default)))
+        ok = _same_kind(default, value)
         if not ok:
             raise ModelError(f"{source}: setting {key!r} must be {type(default).__name__}, "
                              f"got {value!r}")
     return replace(settings, **updates)
+
+
+def _same_kind(default: Any, value: Any) -> bool:
+    """Whether ``value`` may replace a setting whose default is ``default``."""
+    is_number = isinstance(value, int | float) and not isinstance(value, bool)
+    if default is None:  # an optional number
+        return value is None or is_number
+    if isinstance(default, bool):
+        return isinstance(value, bool)
+    if isinstance(default, float):
+        return is_number
+    if isinstance(default, int):
+        return isinstance(value, int) and not isinstance(value, bool)
+    return isinstance(value, type(default))
 
 
 def _check_train_config(config: TrainConfig) -> None:
