@@ -126,3 +126,11 @@ def test_damaged_folder_gives_a_clear_model_error(diet_m_dir, tmp_path, damage, 
 def test_missing_folder(tmp_path):
     with pytest.raises(ModelError, match="no such model folder"):
         IntentClassifier.load(tmp_path / "nothing")
+
+
+def test_empty_and_unknown_texts_still_get_a_prediction(diet_m_dir):
+    classifier = IntentClassifier.load(diet_m_dir)
+    for text in ("", "?!", "xyzzy plugh"):
+        prediction = classifier.predict(text, [0.3, 2.0, 1.0, 100.0])
+        assert prediction.intent in INTENTS and 0.0 <= prediction.confidence <= 1.0
+    assert len(classifier.predict_batch(["", "walk to the table."], np.ones((2, 4)))) == 2
