@@ -6,7 +6,7 @@ Endpoints (OpenAPI at ``/docs``):
 - ``POST /parse/batch``: ``{"items": [...]}`` -> ``{"results": [...]}``, in order;
 - ``GET /health``, ``GET /version``.
 
-Concurrent requests share model calls (``mmintent.batching``); the model runs in one worker
+Concurrent requests share model calls (``mmintent.microbatching``); the model runs in one worker
 thread with one torch thread (``serve``), so the event loop keeps reading requests meanwhile.
 
 Bad input never reaches the model and never gets a guess: 422 with a message naming the
@@ -30,7 +30,7 @@ from typing import Annotated, Any
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
 from mmintent import __version__
-from mmintent.batching import MicroBatcher
+from mmintent.microbatching import MicroBatcher
 from mmintent.errors import DataError, MmintentError
 from mmintent.scene import Scene, SceneFeatures, describe_errors, summarize_errors
 
@@ -98,7 +98,7 @@ class HealthResponse(BaseModel):
     uptime_s: float
     answered: int = Field(description="commands answered since start-up")
     model_calls: int = Field(description="model calls they took (concurrent requests share "
-                                         "calls: mmintent.batching)")
+                                         "calls: mmintent.microbatching)")
 
 
 class ModelInfo(BaseModel):

@@ -3,7 +3,7 @@ import threading
 
 import pytest
 
-from mmintent.batching import MicroBatcher
+from mmintent.microbatching import MicroBatcher
 
 
 def run(coroutine):
