@@ -170,7 +170,7 @@ def _evidence(results: pd.DataFrame, settings: list[tuple[str, float]]) -> str:
 def _findings(results: pd.DataFrame, quick: bool) -> list[str]:
     lines = []
     if quick:
-        lines += ["**Quick run**: the verdicts below describe models trained briefly on a tenth "
+        lines += ["**Quick run**: the verdicts below describe models trained briefly on part "
                   "of the data. They check that the pipeline works and are no test of the "
                   "paper's claims.", ""]
     dietm = results[(results["model"] == "diet-m") & (results["augment_pct"] == 100.0)]

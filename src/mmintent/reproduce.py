@@ -49,9 +49,9 @@ class ReproduceSettings:
 
 
 def quick_settings(seeds: int = 1) -> ReproduceSettings:
-    """The ``--quick`` sweep: one seed unless asked, a tenth of the train, valid and test
-    annotations, at most 12 epochs; it finishes in about ten minutes on 2 cores."""
-    return ReproduceSettings(seeds=seeds, quick=True, epochs=12, train_fraction=0.1,
+    """The ``--quick`` sweep: one seed unless asked, a quarter of the train annotations, a
+    tenth of valid and test, at most 12 epochs; it finishes in minutes on 2 cores."""
+    return ReproduceSettings(seeds=seeds, quick=True, epochs=12, train_fraction=0.25,
                              eval_fraction=0.1)
 
 
