@@ -59,8 +59,13 @@ def _cell(values: pd.Series) -> str:
 
 
 def _md_escape(text: str, limit: int = 160) -> str:
+    """One line, pipes escaped, shortened in the middle so both ends stay: the end of a
+    command tells its last segment, which is what many confusions hinge on."""
     text = " ".join(str(text).split()).replace("|", "\\|")
-    return text if len(text) <= limit else text[: limit - 1] + "…"
+    if len(text) <= limit:
+        return text
+    head = (limit - 3) * 2 // 5
+    return text[:head] + " … " + text[-(limit - 3 - head):]
 
 
 def _mean(results: pd.DataFrame, model: str, pct: float, column: str = "accuracy") -> float:
@@ -215,9 +220,13 @@ def _findings(results: pd.DataFrame, quick: bool) -> list[str]:
     if len(dietm) and dietm["multi_intent_accuracy"].notna().all():
         multi, overall = dietm["multi_intent_accuracy"].mean(), dietm["accuracy"].mean()
         verdict = "**holds**" if multi >= overall - 0.01 else "**does not hold**"
+        why = "" if multi >= overall - 0.01 else (
+            " Multi-intent commands are the long concatenations (2-4 segments); the errors "
+            "by command type below show which ones" + ("; and this is a quick run" if quick
+                                                      else "") + ".")
         lines.append(f"- DIET-M on multi-intent commands practically on par with all commands "
                      f"(paper 0.981 vs 0.985; here: within 0.01): {verdict}, "
-                     f"{multi:.4f} vs {overall:.4f}.")
+                     f"{multi:.4f} vs {overall:.4f}.{why}")
     return lines
 
 
@@ -266,12 +275,12 @@ def _error_pairs(folders: list[Path], examples: int = 2, max_pairs: int = 20) ->
              "|---|---|---:|---:|---|"]
     for (true, predicted), count in pairs.head(max_pairs).items():
         rows = errors[(errors["true"] == true) & (errors["predicted"] == predicted)]
-        rows = rows.drop_duplicates(subset=["text", "features"]).head(examples)
+        rows = rows.drop_duplicates(subset=["text"]).head(examples)
         shown = []
         for _, row in rows.iterrows():
             tag = ", ".join(str(row[c]) for c in ("command", "condition") if c in row and
                             pd.notna(row[c]))
-            shown.append(f"[{tag}] {row['features']} “{_md_escape(row['text'], 110)}”")
+            shown.append(f"[{tag}] {row['features']} “{_md_escape(row['text'], 150)}”")
         lines.append(f"| {true} | {predicted} | {count} | {count / seeds:.1f} | "
                      + "<br>".join(shown) + " |")
     if len(pairs) > max_pairs:
