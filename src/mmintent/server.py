@@ -296,7 +296,7 @@ def create_app(
             if problem.get("type") == "json_invalid":
                 reason = (problem.get("ctx") or {}).get("error", "JSON decode error")
                 loc = problem.get("loc", ())
-                where = f" at character {loc[1]}" if len(loc) > 1 else ""
+                where = f" (character {loc[1]})" if len(loc) > 1 else ""
                 return _error(400, "invalid_json",
                               f"the request body is not valid JSON: {reason}{where}")
             if tuple(problem.get("loc", ())) == ("body",) and problem.get("type") == "missing":
