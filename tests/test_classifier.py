@@ -102,7 +102,7 @@ def _edit_config(folder: Path, change) -> None:
     (lambda f: (f / "config.json").unlink(), "config.json: missing"),
     (lambda f: (f / "model.safetensors").unlink(), "model.safetensors: missing"),
     (lambda f: (f / "vocabulary.json").unlink(), "vocabulary.json: missing"),
-    (lambda f: (f / "config.json").write_text("{not json"), "config.json: not valid JSON"),
+    (lambda f: (f / "config.json").write_text("{not json"), "config.json: invalid JSON at line 1"),
     (lambda f: (f / "scene_stats.json").write_text("[1, 2]"), "scene_stats.json"),
     (lambda f: (f / "model.safetensors").write_bytes(b"\x00" * 64), "safetensors"),
     (lambda f: _edit_config(f, lambda c: c.update(model="bert")), "unknown model 'bert'"),

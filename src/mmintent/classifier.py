@@ -25,6 +25,7 @@ from mmintent import __version__
 from mmintent.errors import DataError, ModelError
 from mmintent.features import FeatureConfig, SceneScaler, TextFeaturizer, check_scene
 from mmintent.intents import INTENTS
+from mmintent.jsonfiles import read_json
 from mmintent.models import MODELS
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
 
@@ -225,12 +226,7 @@ def _load_weights(model: torch.nn.Module, path: Path, featurizer: TextFeaturizer
 def _read_json(path: Path) -> Any:
     if not path.is_file():
         raise ModelError(f"{path}: missing (expected a model folder written by mmintent train)")
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except UnicodeDecodeError:
-        raise ModelError(f"{path}: not UTF-8 text") from None
-    except json.JSONDecodeError as error:
-        raise ModelError(f"{path}: not valid JSON ({error})") from None
+    return read_json(path, error=ModelError)
 
 
 def _write_json(path: Path, content: Any) -> None:

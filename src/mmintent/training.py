@@ -23,6 +23,7 @@ from mmintent.batching import epoch_learning_rate, linear_batch_size, make_batch
 from mmintent.errors import DataError, ModelError
 from mmintent.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.intents import INTENTS
+from mmintent.jsonfiles import read_json
 from mmintent.models import MODELS
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
 
@@ -247,14 +248,7 @@ def _seed_everything(seed: int) -> None:
 
 
 def _read_settings(path: Path) -> dict[str, Any]:
-    import json
-
-    try:
-        settings = json.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as error:
-        raise ModelError(f"{path}: cannot read the settings file ({error.strerror})") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise ModelError(f"{path}: not valid JSON ({error})") from None
+    settings = read_json(path, what="settings file", error=ModelError)
     if not isinstance(settings, dict):
         raise ModelError(f"{path}: expected a JSON object with sections features/model/training")
     unknown = [k for k in settings if k not in ("features", "model", "training")]
