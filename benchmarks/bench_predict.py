@@ -1,6 +1,6 @@
 """Latency of one in-process prediction, one thread: p50 / p90 / p99 over many commands.
 
-    python benchmarks/bench_predict.py --model MODEL_DIR --data /work/data/full/test.parquet
+    python benchmarks/bench_predict.py --model MODEL_DIR --data data/full/test.parquet
         [--n 2000]
 
 Each call is ``IntentClassifier.predict(text, features)`` on a row of the file, texts in file

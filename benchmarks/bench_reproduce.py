@@ -1,7 +1,7 @@
 """How long ``mmintent reproduce`` (the full sweep) takes on this machine, estimated from one
 measured epoch per model family.
 
-    python benchmarks/bench_reproduce.py --data /work/data/full --out /tmp/bench-reproduce
+    python benchmarks/bench_reproduce.py --data data/full --out /tmp/bench-reproduce
         [--seeds 3]
 
 Trains MLP-M and DIET-M for one epoch each on ``--data`` (a prepare output at 100 %

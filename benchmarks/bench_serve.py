@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 
 HOST = "127.0.0.1"  # loopback only: the benchmark never listens or connects elsewhere
-DEFAULT_MODEL_DIR = Path("/work/scratch/service/bench-mlp-m")
+DEFAULT_MODEL_DIR = Path("runs/bench-serve/mlp-m")
 
 COMMANDS = ("pick up the book", "grab the mug", "put the book on the shelf",
             "move the book to the shelf", "walk to the desk", "bring it to the counter top",
@@ -191,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="seconds per level at most (default 30)")
     parser.add_argument("--warmup", type=int, default=3000,
                         help="warm-up requests, at the highest concurrency (default 3000)")
-    parser.add_argument("--log", type=Path, default=Path("/work/scratch/service/bench-serve.log"),
+    parser.add_argument("--log", type=Path, default=Path("runs/bench-serve/server.log"),
                         help="where the server's output goes")
     args = parser.parse_args(argv)
 

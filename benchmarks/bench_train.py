@@ -1,7 +1,7 @@
 """Training time of a model with its default settings (DIET-M unless told otherwise).
 
-    python benchmarks/bench_train.py --data /work/data/full --out /tmp/diet-m [--model diet-m]
-        [--seed 0] [--test /work/data/full/test.parquet]
+    python benchmarks/bench_train.py --data data/full --out /tmp/diet-m [--model diet-m]
+        [--seed 0] [--test data/full/test.parquet]
 
 Prints the seconds until the best validation accuracy, the total seconds, the time per epoch
 and, with --test, the test accuracy of the saved (best) model.
