@@ -199,9 +199,9 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     _check_train_config(train_config)
 
     _seed_everything(seed)
-    train_frame, valid_frame = _read_split(Path(data_dir), "train"), _read_split(Path(data_dir), "valid")
-    featurizer = TextFeaturizer(features_config).fit(train_frame["text"])
-    scaler = SceneScaler.fit(_scene(train_frame))
+    train_data, valid_data = _read_split(Path(data_dir), "train"), _read_split(Path(data_dir), "valid")
+    featurizer = TextFeaturizer(features_config).fit(train_data.texts)
+    scaler = SceneScaler.fit(train_data.features)
     for key, value in spec.fixed.items():
         if model_updates[key] != value:
             raise ModelError(f"model.{key}: model {model!r} needs {key} = {value}")
@@ -214,10 +214,10 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     model_config = _updated(spec.config_class(), model_updates, "model")
     module = spec.module_class(model_config)
 
-    train_rows = encode_rows(featurizer, scaler, list(train_frame["text"]), _scene(train_frame),
-                             _labels(train_frame, "train"))
-    valid_rows = encode_rows(featurizer, scaler, list(valid_frame["text"]), _scene(valid_frame),
-                             _labels(valid_frame, "valid"))
+    train_rows = encode_rows(featurizer, scaler, train_data.texts, train_data.features,
+                             _labels(train_data.intents))
+    valid_rows = encode_rows(featurizer, scaler, valid_data.texts, valid_data.features,
+                             _labels(valid_data.intents))
     threads = torch.get_num_threads()
     torch.set_num_threads(train_config.threads or threads)
     start = time.perf_counter()
@@ -299,35 +299,17 @@ def _check_train_config(config: TrainConfig) -> None:
 
 
 def _read_split(data_dir: Path, split: str):
-    import pandas as pd
+    """The rows of ``data_dir/<split>.parquet``, validated by the same reader as evaluation
+    (DataError naming the file, column and row at fault)."""
+    from mmintent.evaluation import load_evaluation_data
 
     path = data_dir / f"{split}.parquet"
     if not path.is_file():
         raise DataError(f"{path}: missing (run 'mmintent prepare' to build the dataset)")
-    try:
-        frame = pd.read_parquet(path, columns=["text", "features", "intent"])
-    except Exception as error:  # pyarrow raises several types for damaged or foreign files
-        raise DataError(f"{path}: not a dataset file with columns text, features, intent "
-                        f"({error})") from None
-    if len(frame) == 0:
-        raise DataError(f"{path}: has no rows")
-    return frame
+    return load_evaluation_data(path)
 
 
-def _scene(frame) -> np.ndarray:
-    try:
-        scene = np.stack([np.asarray(v, dtype=np.float64) for v in frame["features"]])
-    except ValueError:
-        raise DataError("column 'features': every row must hold 4 numbers") from None
-    if scene.ndim != 2 or scene.shape[1] != 4 or not np.isfinite(scene).all():
-        raise DataError("column 'features': every row must hold 4 finite numbers")
-    return scene
-
-
-def _labels(frame, split: str) -> np.ndarray:
+def _labels(intents: list[str]) -> np.ndarray:
+    """Intent names (all validated) as indices into INTENTS, (N,) int64."""
     index = {name: i for i, name in enumerate(INTENTS)}
-    unknown = sorted(set(frame["intent"]) - set(index))
-    if unknown:
-        raise DataError(f"{split}.parquet, column 'intent': unknown intent(s) "
-                        f"{', '.join(map(str, unknown[:5]))}")
-    return frame["intent"].map(index).to_numpy(dtype=np.int64, copy=True)
+    return np.fromiter((index[name] for name in intents), dtype=np.int64, count=len(intents))
