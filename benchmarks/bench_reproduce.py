@@ -2,7 +2,7 @@
 measured epoch per model family.
 
     python benchmarks/bench_reproduce.py --data data/full --out /tmp/bench-reproduce
-        [--seeds 3]
+        [--seeds 3] [--jobs 2]
 
 Trains MLP-M and DIET-M for one epoch each on ``--data`` (a prepare output at 100 %
 augmentation), times the epoch and the evaluation of the test split, and extrapolates every
@@ -30,6 +30,7 @@ def main() -> None:
     parser.add_argument("--data", type=Path, required=True, help="folder with train/valid/test")
     parser.add_argument("--out", type=Path, required=True, help="scratch folder for the models")
     parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--jobs", type=int, default=2, help="runs at a time to estimate for")
     args = parser.parse_args()
 
     train_frame = pd.read_parquet(args.data / "train.parquet", columns=["multi_intent"])
@@ -59,6 +60,9 @@ def main() -> None:
               f"{seconds / 60:6.1f} min")
     print(f"\nfull sweep, {args.seeds} seed(s), {len(per_setting) * args.seeds} learned runs: "
           f"at most {total / 3600:.1f} h on this machine (early stopping shortens it)")
+    print(f"with --jobs {args.jobs}: about {total / 3600 / args.jobs:.1f} h if {args.jobs} runs of "
+          f"one thread each keep the measured speed (they share memory bandwidth, so a little "
+          f"more)")
 
 
 if __name__ == "__main__":

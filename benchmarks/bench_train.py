@@ -3,14 +3,16 @@
     python benchmarks/bench_train.py --data data/full --out /tmp/diet-m [--model diet-m]
         [--seed 0] [--test data/full/test.parquet]
 
-Prints the seconds until the best validation accuracy, the total seconds, the time per epoch
-and, with --test, the test accuracy of the saved (best) model.
+Prints the seconds until the best validation accuracy, the total seconds, the time per epoch,
+the time spent reading and featurising the data and, with --test, the test accuracy of the
+saved (best) model.
 """
 
 from __future__ import annotations
 
 import argparse
 import platform
+import time
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +32,9 @@ def main() -> None:
     parser.add_argument("--test", type=Path, default=None, help="Parquet file to score after")
     args = parser.parse_args()
 
+    started = time.perf_counter()
     result = train(args.model, args.data, args.out, seed=args.seed, progress=False)
+    wall = time.perf_counter() - started
     print(result.summary())
     epoch_seconds = np.diff([0.0] + [h["seconds"] for h in result.history])
     print(f"machine: {platform.processor() or platform.machine()}, {torch.get_num_threads()} "
@@ -41,6 +45,8 @@ def main() -> None:
     print(f"seconds in all: {result.train_seconds:.1f}; per epoch (incl. validation): "
           f"mean {epoch_seconds.mean():.1f}, min {epoch_seconds.min():.1f}, "
           f"max {epoch_seconds.max():.1f}")
+    print(f"seconds of the whole train call (reading, featurising, training, saving): {wall:.1f}; "
+          f"before the first epoch: {wall - result.train_seconds:.1f} at most")
     if args.test:
         frame = pd.read_parquet(args.test, columns=["text", "features", "intent"])
         classifier = IntentClassifier.load(args.out)

@@ -65,3 +65,17 @@ def test_dense_vectors_align_with_tokens():
     features = featurizer.transform("Pick up the book, quickly.")
     assert features.dense.shape == (features.num_tokens, 96) == (7, 96)
     assert np.isfinite(features.dense).all() and np.abs(features.dense).sum() > 0
+
+
+def test_batched_dense_vectors_equal_one_by_one():
+    pytest.importorskip("spacy")
+    texts = ["pick up the book.", "", "go to the shelf, then put the mug down", "pick up the book."]
+    batched = TextFeaturizer(FeatureConfig(dense=True)).fit(texts).transform_many(texts)
+    one_by_one = TextFeaturizer(FeatureConfig(dense=True)).fit(texts)
+    assert len(batched) == len(texts) and batched[0] is batched[3]
+    for text, features in zip(texts, batched):
+        single = one_by_one.transform(text)
+        assert features.dense.shape == (single.num_tokens, 96)
+        np.testing.assert_array_equal(features.dense, single.dense)
+        np.testing.assert_array_equal(features.ids, single.ids)
+        np.testing.assert_array_equal(features.offsets, single.offsets)

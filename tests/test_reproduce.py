@@ -209,3 +209,40 @@ def test_quick_reproduce_on_real_alfred(tmp_path):
     best = results.set_index("run_id")["accuracy"]
     assert best["diet-m-aug100-seed0"] > best["majority-aug100-seed0"]
     assert best["mlp-m-aug100-seed0"] > best["mlp-aug100-seed0"]
+
+
+def test_execution_order_puts_quick_models_then_dietm_full_data_first():
+    specs = rp.plan_runs(rp.ReproduceSettings(seeds=2))
+    ordered = rp.execution_order(specs)
+    assert sorted(s.run_id for s in ordered) == sorted(s.run_id for s in specs)
+    ids = [s.run_id for s in ordered]
+    quick = [i for i in ids if not i.startswith("diet")]
+    assert ids[:len(quick)] == quick
+    assert ids[len(quick):len(quick) + 2] == ["diet-m-aug100-seed0", "diet-m-aug100-seed1"]
+    assert ids[-1] == "diet-m-aug0-seed1"
+
+
+@pytest.mark.skipif(not _real_pipeline_available(), reason="dataset/training or fixture missing")
+def test_parallel_sweep_matches_serial_and_is_reused(tmp_path, monkeypatch):
+    tiny = {"model": {"transformer_layers": 1, "transformer_size": 32, "num_heads": 2,
+                      "dense_dimension": 32}, "features": {"dense": False}}
+    settings = rp.ReproduceSettings(seeds=1, quick=True, epochs=1,
+                                    overrides={"diet": tiny, "diet-m": tiny})
+    with pytest.raises(MmintentError, match="--jobs must be at least 1"):
+        rp.run_sweep(FIXTURE, tmp_path / "bad", settings, progress=False, jobs=0)
+    rp.run_sweep(FIXTURE, tmp_path / "serial", settings, progress=False)
+    report = rp.run_sweep(FIXTURE, tmp_path / "parallel", settings, progress=False, jobs=2)
+    text = report.read_text()
+    assert "--jobs 2" in text and "runs at a time in this invocation: 2" in text
+    serial = pd.read_csv(tmp_path / "serial" / "results.csv")
+    parallel = pd.read_csv(tmp_path / "parallel" / "results.csv")
+    columns = ["run_id", "accuracy", "f1", "n_errors", "best_epoch", "best_valid_accuracy"]
+    pd.testing.assert_frame_equal(serial[columns], parallel[columns])
+
+    import mmintent.training
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("a finished run was trained again")
+
+    monkeypatch.setattr(mmintent.training, "train", no_training)
+    rp.run_sweep(FIXTURE, tmp_path / "parallel", settings, progress=False, jobs=1)

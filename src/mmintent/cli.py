@@ -64,6 +64,7 @@ def _run_reproduce(args: argparse.Namespace) -> int:
         seeds=args.seeds,
         quick=args.quick,
         progress=not args.quiet,
+        jobs=args.jobs,
     )
     print(f"report written to {report_path}")
     return 0
@@ -141,6 +142,9 @@ def build_parser() -> argparse.ArgumentParser:
                            help="seeds per setting (default 3; 1 with --quick)")
     reproduce.add_argument("--quick", action="store_true",
                            help="a smaller version of the same report, in minutes")
+    reproduce.add_argument("--jobs", type=int, default=1,
+                           help="runs at a time, each in its own process with one torch "
+                                "thread (default 1; 2 on a 2-core machine)")
     reproduce.add_argument("--quiet", action="store_true", help="no progress bars")
 
     predict = add("predict", _run_predict, "Predict the intent and plan for one command.")

@@ -28,6 +28,7 @@ from mmintent.errors import ModelError
 _TOKEN = re.compile(r"[^\W_]+|[^\w\s]|_")
 SCENE_DIM = 4  # [d(agent, target), d(agent, receptacle), d(target, receptacle), bearing]
 _CACHE_LIMIT = 200_000  # texts kept in the featurisation cache before it is cleared
+_DENSE_BATCH = 256  # texts per spaCy tok2vec call
 
 
 def tokenize(text: str) -> list[str]:
@@ -179,11 +180,25 @@ class TextFeaturizer:
 
     def transform(self, text: str) -> TextFeatures:
         """The features of one text (cached per text)."""
-        cached = self._text_cache.get(text)
-        if cached is not None:
-            return cached
+        return self.transform_many([text])[0]
+
+    def transform_many(self, texts: Sequence[str]) -> list[TextFeatures]:
+        """The features of each of ``texts`` (cached per text); the dense vectors of the texts
+        not yet cached are computed in batches, with the same values as one by one."""
         self._check_fitted()
-        tokens = tokenize(text)
+        found = [self._text_cache.get(text) for text in texts]
+        missing = list(dict.fromkeys(t for t, f in zip(texts, found) if f is None))
+        tokens = [tokenize(text) for text in missing]
+        dense = self._dense_vectors(tokens) if self.config.dense else [None] * len(missing)
+        made = {text: self._sparse_features(words, vectors)
+                for text, words, vectors in zip(missing, tokens, dense)}
+        for text, features in made.items():
+            if len(self._text_cache) >= _CACHE_LIMIT:
+                self._text_cache.clear()
+            self._text_cache[text] = features
+        return [f if f is not None else made[text] for text, f in zip(texts, found)]
+
+    def _sparse_features(self, tokens: list[str], dense: np.ndarray | None) -> TextFeatures:
         ids: list[int] = []
         counts: list[float] = []
         offsets = [0]
@@ -192,25 +207,22 @@ class TextFeaturizer:
             ids.extend(token_ids)
             counts.extend(token_counts)
             offsets.append(len(ids))
-        dense = self._dense_vectors(tokens) if self.config.dense else None
-        features = TextFeatures(np.asarray(ids, dtype=np.int64),
-                                np.asarray(counts, dtype=np.float32),
-                                np.asarray(offsets, dtype=np.int64), dense)
-        if len(self._text_cache) >= _CACHE_LIMIT:
-            self._text_cache.clear()
-        self._text_cache[text] = features
-        return features
+        return TextFeatures(np.asarray(ids, dtype=np.int64), np.asarray(counts, dtype=np.float32),
+                            np.asarray(offsets, dtype=np.int64), dense)
 
-    def _dense_vectors(self, tokens: list[str]) -> np.ndarray:
-        """tok2vec vectors (T, 96) of our own tokens, from the spaCy pipeline's tok2vec only."""
+    def _dense_vectors(self, tokens: list[list[str]]) -> list[np.ndarray]:
+        """tok2vec vectors (T, 96) of each text's own tokens, from the spaCy pipeline's tok2vec
+        only, in batches of _DENSE_BATCH texts."""
+        if not tokens:
+            return []
         if self._nlp is None:
             self._nlp = load_spacy(self.config.spacy_model)
-        if not tokens:
-            return np.zeros((0, self.dense_dim), dtype=np.float32)
         from spacy.tokens import Doc
 
-        doc = self._nlp.get_pipe("tok2vec")(Doc(self._nlp.vocab, words=tokens))
-        return np.ascontiguousarray(doc.tensor, dtype=np.float32)
+        docs = (Doc(self._nlp.vocab, words=words) for words in tokens if words)
+        vectors = iter(self._nlp.get_pipe("tok2vec").pipe(docs, batch_size=_DENSE_BATCH))
+        return [np.ascontiguousarray(next(vectors).tensor, dtype=np.float32) if words
+                else np.zeros((0, self.dense_dim), dtype=np.float32) for words in tokens]
 
 
 def load_spacy(package: str) -> Any:
@@ -218,7 +230,9 @@ def load_spacy(package: str) -> Any:
     try:
         import spacy
     except ImportError:
-        raise ModelError("dense features need spaCy: pip install 'mmintent[spacy]'") from None
+        raise ModelError("dense features (the default of DIET and DIET-M) need spaCy: pip install "
+                         "'mmintent[spacy]', or train without them with --config FILE holding "
+                         "{\"features\": {\"dense\": false}}") from None
     try:
         nlp = spacy.load(package, exclude=["tagger", "parser", "attribute_ruler",
                                            "lemmatizer", "ner", "senter"])

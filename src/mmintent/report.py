@@ -325,7 +325,7 @@ def _data_table(folders: dict[float, Path]) -> list[str]:
 
 def write_report(
     out_dir: Path, results: pd.DataFrame, specs: Sequence[RunSpec], folders: dict[float, Path],
-    settings: ReproduceSettings, command: str, sweep_seconds: float,
+    settings: ReproduceSettings, command: str, sweep_seconds: float, jobs: int = 1,
 ) -> Path:
     """Write report.md, diet-m_confusion.png and augmentation.png into ``out_dir``."""
     quick = settings.quick
@@ -399,6 +399,9 @@ def write_report(
     if threads:
         lines.append(f"- torch threads while training (the models' setting; 0 = torch's "
                      f"default): {', '.join(threads)}")
+    lines.append(f"- runs at a time in this invocation: {jobs}"
+                 + (f" (each run's train time was measured with up to {jobs - 1} other "
+                    f"run(s) sharing the machine)" if jobs > 1 else ""))
     path = out_dir / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path

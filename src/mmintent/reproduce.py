@@ -184,12 +184,11 @@ def _log(message: str, progress: bool) -> None:
 def code_defaults(model: str) -> dict[str, Any]:
     """The default feature, model and training settings the code gives ``model`` now, so a
     finished run is not reused after the defaults have changed."""
-    from mmintent.features import FeatureConfig
     from mmintent.models import MODELS as SPECS
-    from mmintent.training import TRAIN_DEFAULTS
+    from mmintent.training import TRAIN_DEFAULTS, feature_defaults
 
     spec = SPECS[model]
-    defaults = {"features": asdict(FeatureConfig()),
+    defaults = {"features": asdict(feature_defaults(model)),
                 "model": {**asdict(spec.config_class()), **spec.defaults},
                 "training": asdict(TRAIN_DEFAULTS[model])}
     return json.loads(json.dumps(defaults, default=str))
@@ -302,48 +301,80 @@ def collect_results(specs: Sequence[RunSpec], runs_dir: Path) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=list(RESULT_COLUMNS))
 
 
-def command_line(alfred_dir: Path, out_dir: Path, settings: ReproduceSettings) -> str:
+def command_line(alfred_dir: Path, out_dir: Path, settings: ReproduceSettings,
+                 jobs: int = 1) -> str:
     """The command that reruns this sweep."""
     quick = " --quick" if settings.quick else ""
-    return f"mmintent reproduce --alfred {alfred_dir} --out {out_dir} --seeds {settings.seeds}{quick}"
+    parallel = f" --jobs {jobs}" if jobs > 1 else ""
+    return (f"mmintent reproduce --alfred {alfred_dir} --out {out_dir} --seeds {settings.seeds}"
+            f"{quick}{parallel}")
+
+
+def execution_order(specs: Sequence[RunSpec]) -> list[RunSpec]:
+    """The order parallel workers take the runs in: the quick models first, then DIET-M on the
+    full data (Table 3's main number) seed by seed, then DIET, then the other ratios; so a
+    sweep stopped early has its most important rows and the long runs are not left last."""
+    def rank(spec: RunSpec) -> tuple[int, int, float]:
+        if spec.model not in ("diet", "diet-m"):
+            group = 0
+        elif spec.model == ABLATED_MODEL and spec.augment_pct == FULL_AUGMENT:
+            group = 1
+        else:
+            group = 2 if spec.model == "diet" else 3
+        return group, spec.seed, -spec.augment_pct
+    return sorted(specs, key=rank)
 
 
 def run_sweep(
-    alfred_dir: Path, out_dir: Path, settings: ReproduceSettings, progress: bool = True
+    alfred_dir: Path, out_dir: Path, settings: ReproduceSettings, progress: bool = True,
+    jobs: int = 1,
 ) -> Path:
-    """Build the data, execute every planned run (reusing finished ones), write results.csv,
-    results.json and report.md into ``out_dir``; returns the report's path."""
+    """Build the data, execute every planned run (reusing finished ones) in ``jobs`` processes,
+    write results.csv, results.json and report.md into ``out_dir``; returns the report's path.
+
+    With ``jobs`` > 1 every run trains with one torch thread in its own process; its settings,
+    and so its reuse, do not depend on ``jobs``."""
     from mmintent.report import write_report
 
     alfred_dir, out_dir = Path(alfred_dir), Path(out_dir)
     if not alfred_dir.is_dir():
         raise DataError(f"{alfred_dir}: no such folder (expected ALFRED's json_2.1.0)")
+    if jobs < 1:
+        raise MmintentError(f"--jobs must be at least 1, got {jobs}")
     out_dir.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     specs = plan_runs(settings)
     folders = build_datasets(alfred_dir, out_dir / "data", settings, progress)
     runs_dir = out_dir / "runs"
-    for number, spec in enumerate(specs, start=1):
-        _log(f"[{number}/{len(specs)}] {spec.run_id}", progress)
-        run_one(spec, folders[spec.augment_pct], runs_dir, progress)
+    if jobs > 1:
+        from mmintent.parallel import run_parallel
+
+        run_parallel([(spec, folders[spec.augment_pct]) for spec in execution_order(specs)],
+                     runs_dir, jobs)
+    else:
+        for number, spec in enumerate(specs, start=1):
+            _log(f"[{number}/{len(specs)}] {spec.run_id}", progress)
+            run_one(spec, folders[spec.augment_pct], runs_dir, progress)
     results = collect_results(specs, runs_dir)
     results.to_csv(out_dir / "results.csv", index=False, float_format="%.6f")
     (out_dir / "results.json").write_text(
         json.dumps(results.to_dict(orient="records"), indent=2, default=float) + "\n")
     sweep_seconds = time.perf_counter() - started
     return write_report(out_dir, results, specs, folders, settings,
-                        command_line(alfred_dir, out_dir, settings), sweep_seconds)
+                        command_line(alfred_dir, out_dir, settings, jobs), sweep_seconds,
+                        jobs)
 
 
 def reproduce(
     alfred_dir: Path, out_dir: Path, seeds: int | None = None, quick: bool = False,
-    progress: bool = True,
+    progress: bool = True, jobs: int = 1,
 ) -> Path:
     """Reproduce Tables 3 and 4 over ``seeds`` seeds (default 3; 1 with ``quick``, the small
-    version that runs in minutes); returns the path of report.md."""
+    version that runs in minutes) with ``jobs`` runs at a time; returns the path of
+    report.md."""
     if quick:
         settings = quick_settings(1 if seeds is None else seeds)
     else:
         settings = ReproduceSettings(seeds=3 if seeds is None else seeds)
-    return run_sweep(alfred_dir, out_dir, settings, progress)
+    return run_sweep(alfred_dir, out_dir, settings, progress, jobs)
 

@@ -55,12 +55,25 @@ TRAIN_DEFAULTS: dict[str, TrainConfig] = {
     "mlp-m": TrainConfig(epochs=40, patience=6, optimizer="sgd", learning_rate=0.5,
                          batch_strategy="shuffled"),
     # Rasa trains 300 epochs; on this 2-core CPU an epoch of whole-text batches takes ~45 s,
-    # and validation accuracy levels off after 10-16 epochs (see the report)
+    # and validation accuracy levels off as the learning rate decays, after 13-16 epochs
     "diet": TrainConfig(epochs=16, patience=5, batch_strategy="texts", learning_rate=0.002,
                         final_learning_rate=0.0001),
     "diet-m": TrainConfig(epochs=16, patience=5, batch_strategy="texts", learning_rate=0.002,
                           final_learning_rate=0.0001),
 }
+
+# The DIET models read spaCy tok2vec vectors beside the sparse counts, as Rasa's DIET reads
+# its pipeline's dense featurizer; the MLPs see the sparse counts only. Without the 'spacy'
+# extra, train them with {"features": {"dense": false}} in --config.
+FEATURE_DEFAULTS: dict[str, FeatureConfig] = {
+    "diet": FeatureConfig(dense=True),
+    "diet-m": FeatureConfig(dense=True),
+}
+
+
+def feature_defaults(model: str) -> FeatureConfig:
+    """The feature settings ``model`` trains with unless told otherwise."""
+    return FEATURE_DEFAULTS.get(model, FeatureConfig())
 
 
 @dataclass
@@ -185,7 +198,7 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     if model not in MODELS:
         raise ModelError(f"unknown model {model!r}: expected one of {', '.join(MODELS)}")
     spec = MODELS[model]
-    features_config, model_updates, train_config = FeatureConfig(), dict(spec.defaults), \
+    features_config, model_updates, train_config = feature_defaults(model), dict(spec.defaults), \
         TRAIN_DEFAULTS[model]
     sources = [(str(config_file), _read_settings(config_file))] if config_file else []
     sources.append(("overrides", overrides or {}))

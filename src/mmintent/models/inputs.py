@@ -76,7 +76,7 @@ def encode_rows(featurizer: TextFeaturizer, scaler: SceneScaler, texts: Sequence
     text_index = np.empty(len(texts), dtype=np.int64)
     for row, text in enumerate(texts):
         text_index[row] = unique.setdefault(text, len(unique))
-    encoded = [featurizer.transform(text) for text in unique]
+    encoded = featurizer.transform_many(list(unique))
     if labels is not None:
         labels = np.array(labels, dtype=np.int64)  # an owned, writable copy
     return EncodedRows(encoded, text_index, scene, labels)
