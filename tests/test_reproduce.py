@@ -1,6 +1,7 @@
 import json
 import os
 import re
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -145,6 +146,11 @@ def test_run_state_and_settings_mismatch(tmp_path):
     assert rp.run_state(spec, folders[spec.augment_pct], runs) == "trained"
     (runs / spec.run_id / "train.json").unlink()
     assert rp.run_state(spec, folders[spec.augment_pct], runs) == "new"
+    finished = specs[1]  # a finished run's record without its weights is still finished
+    shutil.rmtree(runs / finished.run_id / "model")
+    assert rp.run_state(finished, folders[finished.augment_pct], runs) == "finished"
+    (runs / finished.run_id / "eval" / "metrics.json").unlink()
+    assert rp.run_state(finished, folders[finished.augment_pct], runs) == "new"
     other = rp.RunSpec(spec.model, spec.augment_pct, spec.seed, epochs=99)
     with pytest.raises(MmintentError, match="made with other settings"):
         rp.run_state(other, folders[spec.augment_pct], runs)
@@ -246,3 +252,9 @@ def test_parallel_sweep_matches_serial_and_is_reused(tmp_path, monkeypatch):
 
     monkeypatch.setattr(mmintent.training, "train", no_training)
     rp.run_sweep(FIXTURE, tmp_path / "parallel", settings, progress=False, jobs=1)
+
+    shutil.rmtree(tmp_path / "parallel" / "runs" / "diet-m-aug0-seed0")
+    report = rp.run_sweep(FIXTURE, tmp_path / "parallel", settings, progress=False,
+                          report_only=True)
+    assert "Unfinished runs, left out of the tables**: diet-m-aug0-seed0." in report.read_text()
+    assert len(pd.read_csv(tmp_path / "parallel" / "results.csv")) == 7

@@ -65,6 +65,7 @@ def _run_reproduce(args: argparse.Namespace) -> int:
         quick=args.quick,
         progress=not args.quiet,
         jobs=args.jobs,
+        report_only=args.report_only,
     )
     print(f"report written to {report_path}")
     return 0
@@ -145,6 +146,8 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--jobs", type=int, default=1,
                            help="runs at a time, each in its own process with one torch "
                                 "thread (default 1; 2 on a 2-core machine)")
+    reproduce.add_argument("--report-only", action="store_true",
+                           help="train nothing: write the report from the runs finished so far")
     reproduce.add_argument("--quiet", action="store_true", help="no progress bars")
 
     predict = add("predict", _run_predict, "Predict the intent and plan for one command.")

@@ -213,15 +213,18 @@ def _check_settings(spec: RunSpec, data_dir: Path, folder: Path) -> None:
 
 def run_state(spec: RunSpec, data_dir: Path, runs_dir: Path) -> str:
     """"new" (nothing usable), "trained" (model and train.json, not evaluated) or "finished"
-    for ``spec`` in ``runs_dir``; MmintentError if the folder holds the run with other
-    settings."""
+    (train.json and eval/metrics.json; the model's weights may have been deleted to save
+    space, or the run's record copied without them) for ``spec`` in ``runs_dir``;
+    MmintentError if the folder holds the run with other settings."""
     folder = runs_dir / spec.run_id
     if not (folder / "settings.json").is_file():
         return "new"
     _check_settings(spec, data_dir, folder)
-    if not ((folder / "train.json").is_file() and (folder / "model").is_dir()):
+    if not (folder / "train.json").is_file():
         return "new"
-    return "finished" if (folder / "eval" / "metrics.json").is_file() else "trained"
+    if (folder / "eval" / "metrics.json").is_file():
+        return "finished"
+    return "trained" if (folder / "model").is_dir() else "new"
 
 
 def run_one(spec: RunSpec, data_dir: Path, runs_dir: Path, progress: bool = True) -> Path:
@@ -327,13 +330,14 @@ def execution_order(specs: Sequence[RunSpec]) -> list[RunSpec]:
 
 def run_sweep(
     alfred_dir: Path, out_dir: Path, settings: ReproduceSettings, progress: bool = True,
-    jobs: int = 1,
+    jobs: int = 1, report_only: bool = False,
 ) -> Path:
     """Build the data, execute every planned run (reusing finished ones) in ``jobs`` processes,
     write results.csv, results.json and report.md into ``out_dir``; returns the report's path.
 
     With ``jobs`` > 1 every run trains with one torch thread in its own process; its settings,
-    and so its reuse, do not depend on ``jobs``."""
+    and so its reuse, do not depend on ``jobs``. With ``report_only`` nothing is trained: the
+    report is written from the runs finished so far and names the others."""
     from mmintent.report import write_report
 
     alfred_dir, out_dir = Path(alfred_dir), Path(out_dir)
@@ -346,7 +350,10 @@ def run_sweep(
     specs = plan_runs(settings)
     folders = build_datasets(alfred_dir, out_dir / "data", settings, progress)
     runs_dir = out_dir / "runs"
-    if jobs > 1:
+    if report_only:
+        for spec in specs:  # refuses runs made with other settings
+            run_state(spec, folders[spec.augment_pct], runs_dir)
+    elif jobs > 1:
         from mmintent.parallel import run_parallel
 
         run_parallel([(spec, folders[spec.augment_pct]) for spec in execution_order(specs)],
@@ -367,14 +374,14 @@ def run_sweep(
 
 def reproduce(
     alfred_dir: Path, out_dir: Path, seeds: int | None = None, quick: bool = False,
-    progress: bool = True, jobs: int = 1,
+    progress: bool = True, jobs: int = 1, report_only: bool = False,
 ) -> Path:
     """Reproduce Tables 3 and 4 over ``seeds`` seeds (default 3; 1 with ``quick``, the small
-    version that runs in minutes) with ``jobs`` runs at a time; returns the path of
-    report.md."""
+    version that runs in minutes) with ``jobs`` runs at a time (or, with ``report_only``,
+    from the runs finished so far); returns the path of report.md."""
     if quick:
         settings = quick_settings(1 if seeds is None else seeds)
     else:
         settings = ReproduceSettings(seeds=3 if seeds is None else seeds)
-    return run_sweep(alfred_dir, out_dir, settings, progress, jobs)
+    return run_sweep(alfred_dir, out_dir, settings, progress, jobs, report_only)
 
