@@ -256,5 +256,7 @@ def test_parallel_sweep_matches_serial_and_is_reused(tmp_path, monkeypatch):
     shutil.rmtree(tmp_path / "parallel" / "runs" / "diet-m-aug0-seed0")
     report = rp.run_sweep(FIXTURE, tmp_path / "parallel", settings, progress=False,
                           report_only=True)
-    assert "Unfinished runs, left out of the tables**: diet-m-aug0-seed0." in report.read_text()
+    text = report.read_text()
+    assert "Unfinished runs, left out of the tables**: diet-m-aug0-seed0." in text
+    assert "nothing trained in this invocation (report only)" in text
     assert len(pd.read_csv(tmp_path / "parallel" / "results.csv")) == 7

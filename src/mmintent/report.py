@@ -327,7 +327,8 @@ def write_report(
     out_dir: Path, results: pd.DataFrame, specs: Sequence[RunSpec], folders: dict[float, Path],
     settings: ReproduceSettings, command: str, sweep_seconds: float, jobs: int = 1,
 ) -> Path:
-    """Write report.md, diet-m_confusion.png and augmentation.png into ``out_dir``."""
+    """Write report.md, diet-m_confusion.png and augmentation.png into ``out_dir``; ``jobs``
+    is how many runs this invocation trained at a time (0: none, the report only)."""
     quick = settings.quick
     runs_dir = out_dir / "runs"
     missing = [s.run_id for s in specs if s.run_id not in set(results["run_id"])]
@@ -399,9 +400,13 @@ def write_report(
     if threads:
         lines.append(f"- torch threads while training (the models' setting; 0 = torch's "
                      f"default): {', '.join(threads)}")
-    lines.append(f"- runs at a time in this invocation: {jobs}"
-                 + (f" (each run's train time was measured with up to {jobs - 1} other "
-                    f"run(s) sharing the machine)" if jobs > 1 else ""))
+    if jobs == 0:
+        lines.append("- nothing trained in this invocation (report only): each run's train "
+                     "time is from the invocation that made it")
+    else:
+        lines.append(f"- runs at a time in this invocation: {jobs}"
+                     + (f" (each run's train time was measured with up to {jobs - 1} other "
+                        f"run(s) sharing the machine)" if jobs > 1 else ""))
     path = out_dir / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path

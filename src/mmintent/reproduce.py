@@ -369,7 +369,7 @@ def run_sweep(
     sweep_seconds = time.perf_counter() - started
     return write_report(out_dir, results, specs, folders, settings,
                         command_line(alfred_dir, out_dir, settings, jobs), sweep_seconds,
-                        jobs)
+                        0 if report_only else jobs)
 
 
 def reproduce(
