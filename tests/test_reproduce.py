@@ -167,6 +167,15 @@ def test_changed_code_defaults_block_reuse(tmp_path, monkeypatch):
         rp.run_state(spec, folders[spec.augment_pct], tmp_path / "runs")
 
 
+def _forbid_training(monkeypatch):
+    import mmintent.training
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("a finished run was trained again")
+
+    monkeypatch.setattr(mmintent.training, "train", no_training)
+
+
 def _real_pipeline_available():
     try:
         import mmintent.dataset  # noqa: F401
@@ -190,12 +199,7 @@ def test_sweep_on_fixture_end_to_end_and_resumes(tmp_path, monkeypatch):
     assert json.loads((tmp_path / "results.json").read_text())[0]["run_id"] == results["run_id"][0]
     stamp = {p: os.path.getmtime(p) for p in (tmp_path / "runs").glob("*/train.json")}
 
-    import mmintent.training
-
-    def no_training(*args, **kwargs):
-        raise AssertionError("a finished run was trained again")
-
-    monkeypatch.setattr(mmintent.training, "train", no_training)
+    _forbid_training(monkeypatch)
     rp.run_sweep(FIXTURE, tmp_path, settings, progress=False)
     assert stamp == {p: os.path.getmtime(p) for p in (tmp_path / "runs").glob("*/train.json")}
     assert pd.read_csv(tmp_path / "results.csv").equals(results)
@@ -245,12 +249,7 @@ def test_parallel_sweep_matches_serial_and_is_reused(tmp_path, monkeypatch):
     columns = ["run_id", "accuracy", "f1", "n_errors", "best_epoch", "best_valid_accuracy"]
     pd.testing.assert_frame_equal(serial[columns], parallel[columns])
 
-    import mmintent.training
-
-    def no_training(*args, **kwargs):
-        raise AssertionError("a finished run was trained again")
-
-    monkeypatch.setattr(mmintent.training, "train", no_training)
+    _forbid_training(monkeypatch)
     rp.run_sweep(FIXTURE, tmp_path / "parallel", settings, progress=False, jobs=1)
 
     shutil.rmtree(tmp_path / "parallel" / "runs" / "diet-m-aug0-seed0")
