@@ -14,7 +14,8 @@ and all others (with 16 intents, Rasa's 20 sampled negatives are all of them); c
 the softmax over all intents. Defaults in brackets are Rasa 3.x ``DIETClassifier``'s.
 
 The text encoder runs once per unique text in a batch; rows of the same text (several scenes)
-share its output, and so in training also its dropout masks.
+share its output, and so in training also its dropout masks. The masked kernels are formed once
+per forward pass and shared by the layers and the L2 penalty.
 """
 
 from __future__ import annotations
@@ -72,8 +73,11 @@ class RandomlyConnectedLinear(nn.Module):
         self.register_buffer("mask", connection_mask(out_features, in_features, density,
                                                      generator))
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return F.linear(x, masked(self, self.linear.weight), self.linear.bias)
+    def forward(self, x: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
+        """x (..., in) -> (..., out); ``weight``: the masked weight when already formed."""
+        if weight is None:
+            weight = masked(self, self.linear.weight)
+        return F.linear(x, weight, self.linear.bias)
 
 
 def masked(layer: nn.Module, weight: torch.Tensor) -> torch.Tensor:
@@ -108,10 +112,13 @@ class SparseLinear(nn.Module):
         self.bias = nn.Parameter(torch.zeros(out_features))
         self.register_buffer("mask", connection_mask(rows, out_features, density, generator))
 
-    def forward(self, ids: torch.Tensor, counts: torch.Tensor,
-                offsets: torch.Tensor) -> torch.Tensor:
-        """ids, counts (I,), offsets (G,) -> (G, out): sum of count x masked row per bag."""
-        return F.embedding_bag(ids, masked(self, self.weight), offsets, mode="sum",
+    def forward(self, ids: torch.Tensor, counts: torch.Tensor, offsets: torch.Tensor,
+                table: torch.Tensor | None = None) -> torch.Tensor:
+        """ids, counts (I,), offsets (G,) -> (G, out): sum of count x masked row per bag;
+        ``table``: the masked weight when already formed."""
+        if table is None:
+            table = masked(self, self.weight)
+        return F.embedding_bag(ids, table, offsets, mode="sum",
                                per_sample_weights=counts) + self.bias
 
 
@@ -193,14 +200,27 @@ class DIET(nn.Module):
             self.text_embed = nn.Sequential(nn.Linear(size, config.embedding_dimension))
         self.intent_embed = nn.Embedding(config.num_intents, config.embedding_dimension)
 
-    def encode_texts(self, batch: Batch) -> torch.Tensor:
+    def masked_kernels(self) -> dict[str, torch.Tensor]:
+        """The masked input kernels, formed once per forward pass: the sparse layers' tables and
+        the input projection's weight (the L2 penalty reads the same tensors)."""
+        return {"token_sparse": masked(self.token_sparse, self.token_sparse.weight),
+                "sentence_sparse": masked(self.sentence_sparse, self.sentence_sparse.weight),
+                "input_projection": masked(self.input_projection,
+                                           self.input_projection.linear.weight)}
+
+    def encode_texts(self, batch: Batch, kernels: dict[str, torch.Tensor] | None = None
+                     ) -> torch.Tensor:
         """The transformer output at each unique text's sentence token: (U, C)."""
+        if kernels is None:
+            kernels = self.masked_kernels()
         num_texts, lengths = batch.num_texts, batch.text_lengths
         counts = batch.counts
         if self.training and self.config.drop_rate > 0:  # sparse input dropout: drop entries
             counts = counts * (torch.rand_like(counts) >= self.config.drop_rate)
-        tokens = self.token_sparse(batch.ids, counts, batch.token_offsets)  # (T, 128)
-        sentence = self.sentence_sparse(batch.ids, counts, batch.text_offsets)  # (U, 128)
+        tokens = self.token_sparse(batch.ids, counts, batch.token_offsets,
+                                   kernels["token_sparse"])  # (T, 128)
+        sentence = self.sentence_sparse(batch.ids, counts, batch.text_offsets,
+                                        kernels["sentence_sparse"])  # (U, 128)
         if self.config.dense_dim:
             dense = self.dense_dropout(batch.dense)  # (T, D)
             dense_sum = torch.zeros(num_texts, dense.shape[1]).index_add_(0, batch.token_text,
@@ -216,7 +236,7 @@ class DIET(nn.Module):
         positions = torch.arange(max_len)
         key_mask = (positions[None, :] <= sentence_pos[:, None])[:, None, None, :]  # (U,1,1,L)
         size = self.config.transformer_size
-        x = self.input_projection(sequence) * math.sqrt(size)  # (U, L, C)
+        x = self.input_projection(sequence, kernels["input_projection"]) * math.sqrt(size)
         x = self.input_dropout(x + sinusoidal_positions(max_len, size))
         if not self.layers:
             return self.norm_out(x[torch.arange(num_texts), sentence_pos])  # (U, C)
@@ -229,7 +249,8 @@ class DIET(nn.Module):
     def forward(self, batch: Batch, targets: torch.Tensor | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """similarities (B, K); the loss (softmax cross-entropy + L2) only with targets (B,)."""
-        text = self.encode_texts(batch)[batch.text_index]  # (B, C)
+        kernels = self.masked_kernels()
+        text = self.encode_texts(batch, kernels)[batch.text_index]  # (B, C)
         if self.config.scene:
             if self.config.drop_scene_features:
                 text = self.joint_dropout(torch.cat([text, batch.scene], dim=1))  # (B, C + 4)
@@ -240,18 +261,31 @@ class DIET(nn.Module):
         loss = None
         if targets is not None:
             loss = F.cross_entropy(scores, targets) + self.config.regularization_constant * \
-                self.l2_penalty()
+                self.l2_penalty(kernels)
         return scores, loss
 
-    def l2_penalty(self) -> torch.Tensor:
+    def l2_penalty(self, kernels: dict[str, torch.Tensor] | None = None) -> torch.Tensor:
         """Sum of squared kernels of the layers Rasa regularises: the sparse layers, the
-        transformer's input projection and the embedding layers. DIET-M's joint ReLU layers
-        are left free: they must place sharp thresholds on the scene features."""
-        kernels = [self.token_sparse.weight * self.token_sparse.mask,
-                   self.sentence_sparse.weight * self.sentence_sparse.mask,
-                   self.input_projection.linear.weight * self.input_projection.mask,
-                   self.text_embed[-1].weight, self.intent_embed.weight]
-        return sum(k.pow(2).sum() for k in kernels)
+        transformer's input projection (masked, as ``masked_kernels``) and the embedding layers.
+        DIET-M's joint ReLU layers are left free: they must place sharp thresholds on the scene
+        features."""
+        if kernels is None:
+            kernels = self.masked_kernels()
+        regularised = [kernels["token_sparse"], kernels["sentence_sparse"],
+                       kernels["input_projection"], self.text_embed[-1].weight,
+                       self.intent_embed.weight]
+        return sum(k.pow(2).sum() for k in regularised)
+
+    def connection_masks(self) -> dict[nn.Parameter, torch.Tensor]:
+        """Each masked weight with its fixed 0/1 mask: entries where the mask is 0 never get a
+        gradient (``MaskedAdam`` spares itself the slow work there)."""
+        masks: dict[nn.Parameter, torch.Tensor] = {}
+        for module in self.modules():
+            if isinstance(module, SparseLinear):
+                masks[module.weight] = module.mask
+            elif isinstance(module, RandomlyConnectedLinear):
+                masks[module.linear.weight] = module.mask
+        return masks
 
 
 def sinusoidal_positions(length: int, size: int) -> torch.Tensor:
