@@ -122,3 +122,45 @@ def test_build_model_from_saved_settings():
     model = build_model("mlp-m", {"num_features": 10, "dense_dim": 0, "num_intents": 16,
                                   "scene": True, "hidden_size": 8})
     assert model.output.out_features == 16
+
+
+def _sparse_reference(layer, junk_seed: int = 1):
+    """The dense formulation the packed layer replaces: a full table (junk where masked) times
+    the mask."""
+    table = torch.randn(layer.mask.shape, generator=torch.Generator().manual_seed(junk_seed))
+    table.view(-1)[layer.kept] = layer.values.detach()
+    return torch.nn.Parameter(table)
+
+
+def test_packed_sparse_layer_equals_dense_table_times_mask_bit_for_bit():
+    from torch.nn import functional as F
+
+    from mmintent.models.diet import SparseLinear
+    layer = SparseLinear(200, 16, 0.2, torch.Generator().manual_seed(0))
+    assert layer.values.numel() == int(layer.mask.sum()) < 0.3 * layer.mask.numel()
+    dense = _sparse_reference(layer)
+    ids = torch.randint(0, 200, (40,), generator=torch.Generator().manual_seed(2))
+    counts, offsets = torch.rand(40), torch.tensor([0, 7, 19, 30])
+    out = layer(ids, counts, offsets)
+    expected = F.embedding_bag(ids, dense * layer.mask, offsets, mode="sum",
+                               per_sample_weights=counts) + layer.bias
+    assert torch.equal(out, expected)
+    upstream = torch.randn(out.shape)
+    ((out * upstream).sum() + 0.002 * layer.values.pow(2).sum()).backward()
+    ((expected * upstream).sum() + 0.002 * (dense * layer.mask).pow(2).sum()).backward()
+    assert torch.equal(layer.values.grad, dense.grad.view(-1)[layer.kept])
+    assert (dense.grad[layer.mask == 0] == 0).all()
+
+
+def test_packed_sparse_layer_saves_the_dense_table_and_loads_old_tables():
+    from mmintent.models.diet import SparseLinear
+    layer = SparseLinear(50, 8, 0.2, torch.Generator().manual_seed(0))
+    state = layer.state_dict()
+    assert set(state) == {"weight", "bias", "mask"} and state["weight"].shape == (50, 8)
+    assert (state["weight"][layer.mask == 0] == 0).all()
+    # a table written with other numbers where the mask is 0 loads to the same layer
+    old = {**state, "weight": _sparse_reference(layer).detach()}
+    again = SparseLinear(50, 8, 0.2, torch.Generator().manual_seed(0))
+    torch.nn.init.zeros_(again.values)
+    again.load_state_dict(old)
+    assert torch.equal(again.values, layer.values) and torch.equal(again.table(), layer.table())

@@ -31,7 +31,7 @@ def test_masked_adam_equals_torch_adam_bit_for_bit(tiny_frames):
     batch, targets = collate(encoded), torch.from_numpy(encoded.labels)
     twin = copy.deepcopy(model)
     masks = model.connection_masks()
-    assert len(masks) == 2 + 1 + 4 * 2  # sparse layers, input projection, 4 per encoder layer
+    assert len(masks) == 1 + 4 * 2  # input projection, 4 per encoder layer
     reference = torch.optim.Adam(model.parameters(), lr=0.003)
     masked = MaskedAdam(twin.parameters(), lr=0.003, masks=twin.connection_masks())
     _train(model, reference, batch, targets, steps=12)
@@ -41,12 +41,30 @@ def test_masked_adam_equals_torch_adam_bit_for_bit(tiny_frames):
     for p, q in zip(model.parameters(), twin.parameters()):
         for key in ("exp_avg", "exp_avg_sq"):
             assert torch.equal(reference.state[p][key], masked.state[q][key])
-    weight = twin.token_sparse.weight
-    assert torch.equal(masked.state[weight]["exp_avg_sq"][twin.token_sparse.mask == 0],
-                       torch.zeros(int((twin.token_sparse.mask == 0).sum())))
+    weight, mask = twin.input_projection.linear.weight, twin.input_projection.mask
+    assert torch.equal(masked.state[weight]["exp_avg_sq"][mask == 0],
+                       torch.zeros(int((mask == 0).sum())))
 
 
 def test_masked_adam_rejects_a_mask_of_the_wrong_shape():
     weight = torch.nn.Parameter(torch.zeros(3, 4))
     with pytest.raises(ValueError, match=r"mask of shape \(4, 3\)"):
         MaskedAdam([weight], masks={weight: torch.ones(4, 3)})
+
+
+def test_adam_on_kept_entries_equals_adam_on_the_masked_table():
+    """Packing a masked table's kept entries leaves Adam's numbers unchanged: its operations
+    are elementwise, whatever the position of an entry."""
+    generator = torch.Generator().manual_seed(0)
+    mask = (torch.rand(301, 37, generator=generator) < 0.2).float()
+    kept = mask.flatten().nonzero().flatten()
+    table = torch.nn.Parameter(torch.randn(301, 37, generator=generator))
+    values = torch.nn.Parameter(table.detach().flatten()[kept].clone())
+    dense_adam = torch.optim.Adam([table], lr=0.01)
+    packed_adam = torch.optim.Adam([values], lr=0.01)
+    for _ in range(25):
+        grad = torch.randn(301, 37, generator=generator) * mask
+        table.grad, values.grad = grad, grad.flatten()[kept].clone()
+        dense_adam.step()
+        packed_adam.step()
+    assert torch.equal(table.detach().flatten()[kept], values.detach())

@@ -12,6 +12,7 @@ from mmintent import reproduce as rp
 from mmintent.errors import DataError, MmintentError
 from mmintent.evaluation import evaluate_classifier
 from mmintent.intents import INTENTS
+from mmintent.machine import code_version
 from mmintent.report import write_report
 
 from test_evaluation import FeatureIndexClassifier
@@ -133,6 +134,7 @@ def test_report_from_finished_runs(tmp_path):
     assert re.search(rf"\| {re.escape(true)} \| {re.escape(predicted)} \| {count} \| "
                      rf"[\d.]+ \| \[PG2U, far\]", text)
     assert "Machine" in text and "torch" in text
+    assert f"code that trained the runs: not recorded: {len(specs)} run(s)" in text
     for image in ("diet-m_confusion.png", "augmentation.png"):
         assert (tmp_path / image).read_bytes()[:4] == b"\x89PNG"
 
@@ -196,6 +198,9 @@ def test_sweep_on_fixture_end_to_end_and_resumes(tmp_path, monkeypatch):
     assert "QUICK RUN" in text and "Table 3" in text and "Table 4" in text
     results = pd.read_csv(tmp_path / "results.csv")
     assert len(results) == 8 and results["accuracy"].between(0, 1).all()
+    version = code_version()
+    assert (results["code"] == version).all()  # each run records the code that trained it
+    assert f"code that trained the runs: {version}: 8 run(s)" in text
     assert json.loads((tmp_path / "results.json").read_text())[0]["run_id"] == results["run_id"][0]
     stamp = {p: os.path.getmtime(p) for p in (tmp_path / "runs").glob("*/train.json")}
 

@@ -43,8 +43,13 @@ def machine_info() -> dict[str, str]:
         "torch": torch.__version__,
         "numpy": np.__version__,
         "pandas": pd.__version__,
-        "mmintent": f"{__version__} (git {_git_commit()})",
+        "mmintent": code_version(),
     }
+
+
+def code_version() -> str:
+    """mmintent's version and the commit of its source tree, e.g. "0.1.0 (git f5491a0)"."""
+    return f"{__version__} (git {_git_commit()})"
 
 
 def _git_commit() -> str:

@@ -1,13 +1,14 @@
 """Adam for weights behind fixed connection masks, step for step the numbers of torch's Adam.
 
-DIET's randomly connected layers multiply each weight by a fixed 0/1 mask, so about 80 % of
-their entries never get a gradient and their second-moment estimate stays exactly 0. torch's
-CPU square root is an order of magnitude slower on zeros than on other numbers, which made the
-optimiser step about a fifth of DIET-M's training time. ``MaskedAdam`` computes what
-``torch.optim.Adam`` (its defaults: no weight decay, no AMSGrad) computes, with the same
-operations in the same order, except that where a mask is 0 it takes the square root of 1
-instead of 0: the update there is 0 / denominator = 0 either way, so weights, moments and hence
-the trained model are the same bit for bit (a test compares them with torch's Adam).
+DIET's randomly connected transformer layers multiply each weight by a fixed 0/1 mask, so about
+80 % of their entries never get a gradient and their second-moment estimate stays exactly 0.
+torch's CPU square root is an order of magnitude slower on zeros than on other numbers (3.5 ms
+against 0.3 ms for 664,576 entries on the development machine), so Adam spent much of its time on
+entries it leaves unchanged. ``MaskedAdam`` computes what ``torch.optim.Adam`` (its defaults: no
+weight decay, no AMSGrad) computes, with the same operations in the same order, except that
+where a mask is 0 it takes the square root of 1 instead of 0: the update there is
+0 / denominator = 0 either way, so weights, moments and hence the trained model are the same
+bit for bit (a test compares them with torch's Adam).
 """
 
 from __future__ import annotations

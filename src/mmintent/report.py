@@ -393,6 +393,10 @@ def write_report(
                   "## Remaining DIET-M errors", "", *_error_pairs(dietm_folders), ""]
     lines += ["## Runs", "", *_runs_table(results), "", "## Machine", ""]
     lines += [f"- {key}: {value}" for key, value in machine_info().items()]
+    if len(results):
+        trained_by = results["code"].value_counts(sort=False)
+        lines.append("- code that trained the runs: " + "; ".join(
+            f"{version}: {count} run(s)" for version, count in trained_by.items()))
     threads = sorted({str(json.loads((runs_dir / r / "model" / "config.json").read_text())
                           .get("training", {}).get("threads", "?"))
                       for r in results["run_id"] if (runs_dir / r / "model" / "config.json")

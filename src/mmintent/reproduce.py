@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from mmintent.errors import DataError, MmintentError
+from mmintent.machine import code_version
 
 MODELS: tuple[str, ...] = ("majority", "mlp", "mlp-m", "diet", "diet-m")
 AUGMENT_PCTS: tuple[float, ...] = (100.0, 50.0, 10.0, 0.0)  # built in this order
@@ -253,7 +254,7 @@ def run_one(spec: RunSpec, data_dir: Path, runs_dir: Path, progress: bool = True
             "model": result.model, "seed": result.seed, "epochs_run": result.epochs_run,
             "best_epoch": result.best_epoch, "best_valid_accuracy": result.best_valid_accuracy,
             "train_seconds": result.train_seconds, "seconds_to_best": result.seconds_to_best,
-            "history": result.history,
+            "history": result.history, "code": code_version(),
         }
         (folder / "train.json").write_text(json.dumps(trained, indent=2, default=float) + "\n")
     else:
@@ -271,7 +272,7 @@ RESULT_COLUMNS = (
     "multi_intent_accuracy", "multi_intent_precision", "multi_intent_recall", "multi_intent_f1",
     "own_intent", "own_precision", "own_recall", "own_f1", "n_test_rows",
     "n_errors", "epochs_run", "best_epoch", "best_valid_accuracy", "train_seconds",
-    "seconds_to_best", "predict_seconds",
+    "seconds_to_best", "predict_seconds", "code",
 )
 
 
@@ -300,6 +301,7 @@ def collect_results(specs: Sequence[RunSpec], runs_dir: Path) -> pd.DataFrame:
             **{k: t[k] for k in ("epochs_run", "best_epoch", "best_valid_accuracy",
                                  "train_seconds", "seconds_to_best")},
             "predict_seconds": m["predict_seconds"],
+            "code": t.get("code", "not recorded"),  # the version that trained the run
         })
     return pd.DataFrame(rows, columns=list(RESULT_COLUMNS))
 

@@ -14,8 +14,8 @@ and all others (with 16 intents, Rasa's 20 sampled negatives are all of them); c
 the softmax over all intents. Defaults in brackets are Rasa 3.x ``DIETClassifier``'s.
 
 The text encoder runs once per unique text in a batch; rows of the same text (several scenes)
-share its output, and so in training also its dropout masks. The masked kernels are formed once
-per forward pass and shared by the layers and the L2 penalty.
+share its output, and so in training also its dropout masks. Of the sparse layers' masked
+tables only the kept entries are parameters; masked kernels are formed once per forward pass.
 """
 
 from __future__ import annotations
@@ -102,24 +102,69 @@ def connection_mask(rows: int, cols: int, density: float,
 
 
 class SparseLinear(nn.Module):
-    """Sparse count features -> dense: a masked (num_features, out) table summed per bag."""
+    """Sparse count features -> dense: a masked (num_features, out) table summed per bag.
+
+    Only the entries the mask keeps are parameters (``values``, about a fifth of the table, in
+    row-major order); the table is formed from them with zeros elsewhere. This computes what a
+    dense weight times the mask computes, number for number, while the gradient, the L2 penalty
+    and the optimiser touch the kept entries only. Saved and loaded as the dense ``weight``
+    table (zeros where the mask is 0), the layout of every model folder.
+    """
 
     def __init__(self, num_features: int, out_features: int, density: float,
                  generator: torch.Generator) -> None:
         super().__init__()
         rows = max(num_features, 1)
-        self.weight = nn.Parameter(nn.init.xavier_uniform_(torch.empty(rows, out_features)))
+        weight = nn.init.xavier_uniform_(torch.empty(rows, out_features))
         self.bias = nn.Parameter(torch.zeros(out_features))
         self.register_buffer("mask", connection_mask(rows, out_features, density, generator))
+        self.register_buffer("kept", self.mask.flatten().nonzero().flatten(), persistent=False)
+        self.values = nn.Parameter(weight.flatten()[self.kept])
+
+    def table(self) -> torch.Tensor:
+        """(rows, out): the kept values in place, 0 elsewhere; without autograd it is cached
+        until the values change (prediction then skips forming it per call)."""
+        if not torch.is_grad_enabled():
+            key = (id(self.values), self.values._version, id(self.kept))
+            if getattr(self, "_table_key", None) != key:
+                self._table = self._form_table().detach()
+                self._table_key = key
+            return self._table
+        return self._form_table()
+
+    def _form_table(self) -> torch.Tensor:
+        rows, out = self.mask.shape
+        return self.values.new_zeros(rows * out).index_copy(0, self.kept, self.values) \
+            .view(rows, out)
 
     def forward(self, ids: torch.Tensor, counts: torch.Tensor, offsets: torch.Tensor,
                 table: torch.Tensor | None = None) -> torch.Tensor:
         """ids, counts (I,), offsets (G,) -> (G, out): sum of count x masked row per bag;
-        ``table``: the masked weight when already formed."""
+        ``table``: the table when already formed."""
         if table is None:
-            table = masked(self, self.weight)
+            table = self.table()
         return F.embedding_bag(ids, table, offsets, mode="sum",
                                per_sample_weights=counts) + self.bias
+
+    def _save_to_state_dict(self, destination, prefix, keep_vars):  # noqa: ANN001 - torch's
+        super()._save_to_state_dict(destination, prefix, keep_vars)
+        del destination[prefix + "values"]
+        table = self._form_table()
+        destination[prefix + "weight"] = table if keep_vars else table.detach()
+
+    def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict,  # noqa: ANN001
+                              missing_keys, unexpected_keys, error_msgs):
+        weight, mask = state_dict.get(prefix + "weight"), state_dict.get(prefix + "mask")
+        if weight is not None and mask is not None and weight.shape == mask.shape:
+            state_dict = dict(state_dict)
+            kept = mask.flatten().nonzero().flatten()
+            state_dict[prefix + "values"] = weight.flatten()[kept]
+            del state_dict[prefix + "weight"]
+            if kept.shape != self.kept.shape:  # another mask: the parameter takes its size
+                self.values.data = torch.empty(kept.shape, dtype=self.values.dtype)
+            self.kept = kept
+        super()._load_from_state_dict(state_dict, prefix, local_metadata, strict,
+                                      missing_keys, unexpected_keys, error_msgs)
 
 
 class EncoderLayer(nn.Module):
@@ -202,9 +247,9 @@ class DIET(nn.Module):
 
     def masked_kernels(self) -> dict[str, torch.Tensor]:
         """The masked input kernels, formed once per forward pass: the sparse layers' tables and
-        the input projection's weight (the L2 penalty reads the same tensors)."""
-        return {"token_sparse": masked(self.token_sparse, self.token_sparse.weight),
-                "sentence_sparse": masked(self.sentence_sparse, self.sentence_sparse.weight),
+        the input projection's weight (the L2 penalty reads the latter)."""
+        return {"token_sparse": self.token_sparse.table(),
+                "sentence_sparse": self.sentence_sparse.table(),
                 "input_projection": masked(self.input_projection,
                                            self.input_projection.linear.weight)}
 
@@ -265,13 +310,14 @@ class DIET(nn.Module):
         return scores, loss
 
     def l2_penalty(self, kernels: dict[str, torch.Tensor] | None = None) -> torch.Tensor:
-        """Sum of squared kernels of the layers Rasa regularises: the sparse layers, the
-        transformer's input projection (masked, as ``masked_kernels``) and the embedding layers.
+        """Sum of squared kernels of the layers Rasa regularises: the sparse layers (their kept
+        entries), the transformer's input projection (masked, as ``masked_kernels``) and the
+        embedding layers.
         DIET-M's joint ReLU layers are left free: they must place sharp thresholds on the scene
         features."""
         if kernels is None:
             kernels = self.masked_kernels()
-        regularised = [kernels["token_sparse"], kernels["sentence_sparse"],
+        regularised = [self.token_sparse.values, self.sentence_sparse.values,
                        kernels["input_projection"], self.text_embed[-1].weight,
                        self.intent_embed.weight]
         return sum(k.pow(2).sum() for k in regularised)
@@ -281,9 +327,7 @@ class DIET(nn.Module):
         gradient (``MaskedAdam`` spares itself the slow work there)."""
         masks: dict[nn.Parameter, torch.Tensor] = {}
         for module in self.modules():
-            if isinstance(module, SparseLinear):
-                masks[module.weight] = module.mask
-            elif isinstance(module, RandomlyConnectedLinear):
+            if isinstance(module, RandomlyConnectedLinear):
                 masks[module.linear.weight] = module.mask
         return masks
 
