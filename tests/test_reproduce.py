@@ -135,6 +135,8 @@ def test_report_from_finished_runs(tmp_path):
                      rf"[\d.]+ \| \[PG2U, far\]", text)
     assert "Machine" in text and "torch" in text
     assert f"code that trained the runs: not recorded: {len(specs)} run(s)" in text
+    # records without a model folder: the threads come from settings.json
+    assert "torch threads while training (the models' setting; 0 = torch's default): 1" in text
     for image in ("diet-m_confusion.png", "augmentation.png"):
         assert (tmp_path / image).read_bytes()[:4] == b"\x89PNG"
 

@@ -392,15 +392,13 @@ def write_report(
                   "Per intent (mean over seeds):", "", *_per_intent(dietm_folders), "",
                   "## Remaining DIET-M errors", "", *_error_pairs(dietm_folders), ""]
     lines += ["## Runs", "", *_runs_table(results), "", "## Machine", ""]
-    lines += [f"- {key}: {value}" for key, value in machine_info().items()]
+    lines += [f"- {'mmintent writing this report' if key == 'mmintent' else key}: {value}"
+              for key, value in machine_info().items()]
     if len(results):
         trained_by = results["code"].value_counts(sort=False)
         lines.append("- code that trained the runs: " + "; ".join(
             f"{version}: {count} run(s)" for version, count in trained_by.items()))
-    threads = sorted({str(json.loads((runs_dir / r / "model" / "config.json").read_text())
-                          .get("training", {}).get("threads", "?"))
-                      for r in results["run_id"] if (runs_dir / r / "model" / "config.json")
-                      .is_file()})
+    threads = sorted({_training_threads(runs_dir / r) for r in results["run_id"]} - {None})
     if threads:
         lines.append(f"- torch threads while training (the models' setting; 0 = torch's "
                      f"default): {', '.join(threads)}")
@@ -414,3 +412,18 @@ def write_report(
     path = out_dir / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def _training_threads(folder: Path) -> str | None:
+    """The torch threads a run trained with: its model's config.json, or, for a record kept
+    without the model, its settings.json (the code's default and the run's overrides)."""
+    config_file, settings_file = folder / "model" / "config.json", folder / "settings.json"
+    if config_file.is_file():
+        return str(json.loads(config_file.read_text()).get("training", {}).get("threads", "?"))
+    if settings_file.is_file():
+        settings = json.loads(settings_file.read_text())
+        threads = settings.get("code_defaults", {}).get("training", {}).get("threads")
+        threads = settings.get("spec", {}).get("overrides", {}).get("training", {}) \
+            .get("threads", threads)
+        return None if threads is None else str(threads)
+    return None
