@@ -164,3 +164,8 @@ def test_packed_sparse_layer_saves_the_dense_table_and_loads_old_tables():
     torch.nn.init.zeros_(again.values)
     again.load_state_dict(old)
     assert torch.equal(again.values, layer.values) and torch.equal(again.table(), layer.table())
+    with torch.no_grad():  # prediction forms the table once, until the values change
+        table = again.table()
+        assert again.table() is table
+        again.values.add_(1.0)
+        assert again.table() is not table and torch.equal(again.table(), table + again.mask)

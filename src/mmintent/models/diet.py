@@ -15,12 +15,13 @@ the softmax over all intents. Defaults in brackets are Rasa 3.x ``DIETClassifier
 
 The text encoder runs once per unique text in a batch; rows of the same text (several scenes)
 share its output, and so in training also its dropout masks. Of the sparse layers' masked
-tables only the kept entries are parameters; masked kernels are formed once per forward pass.
+tables only the kept entries are parameters.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import torch
@@ -73,23 +74,26 @@ class RandomlyConnectedLinear(nn.Module):
         self.register_buffer("mask", connection_mask(out_features, in_features, density,
                                                      generator))
 
-    def forward(self, x: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
-        """x (..., in) -> (..., out); ``weight``: the masked weight when already formed."""
-        if weight is None:
-            weight = masked(self, self.linear.weight)
-        return F.linear(x, weight, self.linear.bias)
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.linear(x, masked(self, self.linear.weight), self.linear.bias)
 
 
 def masked(layer: nn.Module, weight: torch.Tensor) -> torch.Tensor:
-    """``weight * layer.mask``; without autograd the product is cached until the weight changes
-    (prediction then skips a large multiply per call)."""
+    """``weight * layer.mask`` (cached without autograd, as ``formed``)."""
+    return formed(layer, (weight, layer.mask), lambda: weight * layer.mask)
+
+
+def formed(layer: nn.Module, sources: tuple[torch.Tensor, ...],
+           form: Callable[[], torch.Tensor]) -> torch.Tensor:
+    """``form()``, a tensor derived from ``sources``; without autograd it is kept on ``layer``
+    until one of them changes (prediction then skips forming a large tensor per call)."""
     if torch.is_grad_enabled():
-        return weight * layer.mask
-    key = (id(weight), weight._version, layer.mask._version)
-    if getattr(layer, "_masked_key", None) != key:
-        layer._masked_weight = weight * layer.mask
-        layer._masked_key = key
-    return layer._masked_weight
+        return form()
+    key = tuple((id(t), t._version) for t in sources)
+    if getattr(layer, "_formed_key", None) != key:
+        layer._formed = form()
+        layer._formed_key = key
+    return layer._formed
 
 
 def connection_mask(rows: int, cols: int, density: float,
@@ -122,28 +126,18 @@ class SparseLinear(nn.Module):
         self.values = nn.Parameter(weight.flatten()[self.kept])
 
     def table(self) -> torch.Tensor:
-        """(rows, out): the kept values in place, 0 elsewhere; without autograd it is cached
-        until the values change (prediction then skips forming it per call)."""
-        if not torch.is_grad_enabled():
-            key = (id(self.values), self.values._version, id(self.kept))
-            if getattr(self, "_table_key", None) != key:
-                self._table = self._form_table().detach()
-                self._table_key = key
-            return self._table
-        return self._form_table()
+        """(rows, out): the kept values in place, 0 elsewhere (cached without autograd)."""
+        return formed(self, (self.values, self.kept), self._form_table)
 
     def _form_table(self) -> torch.Tensor:
         rows, out = self.mask.shape
         return self.values.new_zeros(rows * out).index_copy(0, self.kept, self.values) \
             .view(rows, out)
 
-    def forward(self, ids: torch.Tensor, counts: torch.Tensor, offsets: torch.Tensor,
-                table: torch.Tensor | None = None) -> torch.Tensor:
-        """ids, counts (I,), offsets (G,) -> (G, out): sum of count x masked row per bag;
-        ``table``: the table when already formed."""
-        if table is None:
-            table = self.table()
-        return F.embedding_bag(ids, table, offsets, mode="sum",
+    def forward(self, ids: torch.Tensor, counts: torch.Tensor,
+                offsets: torch.Tensor) -> torch.Tensor:
+        """ids, counts (I,), offsets (G,) -> (G, out): sum of count x masked row per bag."""
+        return F.embedding_bag(ids, self.table(), offsets, mode="sum",
                                per_sample_weights=counts) + self.bias
 
     def _save_to_state_dict(self, destination, prefix, keep_vars):  # noqa: ANN001 - torch's
@@ -245,27 +239,14 @@ class DIET(nn.Module):
             self.text_embed = nn.Sequential(nn.Linear(size, config.embedding_dimension))
         self.intent_embed = nn.Embedding(config.num_intents, config.embedding_dimension)
 
-    def masked_kernels(self) -> dict[str, torch.Tensor]:
-        """The masked input kernels, formed once per forward pass: the sparse layers' tables and
-        the input projection's weight (the L2 penalty reads the latter)."""
-        return {"token_sparse": self.token_sparse.table(),
-                "sentence_sparse": self.sentence_sparse.table(),
-                "input_projection": masked(self.input_projection,
-                                           self.input_projection.linear.weight)}
-
-    def encode_texts(self, batch: Batch, kernels: dict[str, torch.Tensor] | None = None
-                     ) -> torch.Tensor:
+    def encode_texts(self, batch: Batch) -> torch.Tensor:
         """The transformer output at each unique text's sentence token: (U, C)."""
-        if kernels is None:
-            kernels = self.masked_kernels()
         num_texts, lengths = batch.num_texts, batch.text_lengths
         counts = batch.counts
         if self.training and self.config.drop_rate > 0:  # sparse input dropout: drop entries
             counts = counts * (torch.rand_like(counts) >= self.config.drop_rate)
-        tokens = self.token_sparse(batch.ids, counts, batch.token_offsets,
-                                   kernels["token_sparse"])  # (T, 128)
-        sentence = self.sentence_sparse(batch.ids, counts, batch.text_offsets,
-                                        kernels["sentence_sparse"])  # (U, 128)
+        tokens = self.token_sparse(batch.ids, counts, batch.token_offsets)  # (T, 128)
+        sentence = self.sentence_sparse(batch.ids, counts, batch.text_offsets)  # (U, 128)
         if self.config.dense_dim:
             dense = self.dense_dropout(batch.dense)  # (T, D)
             dense_sum = torch.zeros(num_texts, dense.shape[1]).index_add_(0, batch.token_text,
@@ -281,7 +262,7 @@ class DIET(nn.Module):
         positions = torch.arange(max_len)
         key_mask = (positions[None, :] <= sentence_pos[:, None])[:, None, None, :]  # (U,1,1,L)
         size = self.config.transformer_size
-        x = self.input_projection(sequence, kernels["input_projection"]) * math.sqrt(size)
+        x = self.input_projection(sequence) * math.sqrt(size)  # (U, L, C)
         x = self.input_dropout(x + sinusoidal_positions(max_len, size))
         if not self.layers:
             return self.norm_out(x[torch.arange(num_texts), sentence_pos])  # (U, C)
@@ -294,8 +275,7 @@ class DIET(nn.Module):
     def forward(self, batch: Batch, targets: torch.Tensor | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """similarities (B, K); the loss (softmax cross-entropy + L2) only with targets (B,)."""
-        kernels = self.masked_kernels()
-        text = self.encode_texts(batch, kernels)[batch.text_index]  # (B, C)
+        text = self.encode_texts(batch)[batch.text_index]  # (B, C)
         if self.config.scene:
             if self.config.drop_scene_features:
                 text = self.joint_dropout(torch.cat([text, batch.scene], dim=1))  # (B, C + 4)
@@ -306,21 +286,18 @@ class DIET(nn.Module):
         loss = None
         if targets is not None:
             loss = F.cross_entropy(scores, targets) + self.config.regularization_constant * \
-                self.l2_penalty(kernels)
+                self.l2_penalty()
         return scores, loss
 
-    def l2_penalty(self, kernels: dict[str, torch.Tensor] | None = None) -> torch.Tensor:
+    def l2_penalty(self) -> torch.Tensor:
         """Sum of squared kernels of the layers Rasa regularises: the sparse layers (their kept
-        entries), the transformer's input projection (masked, as ``masked_kernels``) and the
-        embedding layers.
+        entries), the transformer's input projection (masked) and the embedding layers.
         DIET-M's joint ReLU layers are left free: they must place sharp thresholds on the scene
         features."""
-        if kernels is None:
-            kernels = self.masked_kernels()
-        regularised = [self.token_sparse.values, self.sentence_sparse.values,
-                       kernels["input_projection"], self.text_embed[-1].weight,
-                       self.intent_embed.weight]
-        return sum(k.pow(2).sum() for k in regularised)
+        kernels = [self.token_sparse.values, self.sentence_sparse.values,
+                   self.input_projection.linear.weight * self.input_projection.mask,
+                   self.text_embed[-1].weight, self.intent_embed.weight]
+        return sum(k.pow(2).sum() for k in kernels)
 
     def connection_masks(self) -> dict[nn.Parameter, torch.Tensor]:
         """Each masked weight with its fixed 0/1 mask: entries where the mask is 0 never get a
