@@ -26,11 +26,12 @@ class MaskedAdam(torch.optim.Optimizer):
                  masks: Mapping[torch.nn.Parameter, torch.Tensor] | None = None) -> None:
         super().__init__(params, {"lr": lr, "betas": betas, "eps": eps})
         # 1 where the mask is 0: added to the second moment there before the square root
-        self._masked_out = {id(p): (mask == 0).to(p.dtype) for p, mask in (masks or {}).items()}
+        self._masked_out: dict[int, torch.Tensor] = {}
         for p, mask in (masks or {}).items():
             if mask.shape != p.shape:
                 raise ValueError(f"mask of shape {tuple(mask.shape)} for a parameter of shape "
                                  f"{tuple(p.shape)}")
+            self._masked_out[id(p)] = (mask == 0).to(p.dtype)
 
     @torch.no_grad()
     def step(self, closure=None):  # noqa: ANN001, ANN201 - torch's signature

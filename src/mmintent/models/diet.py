@@ -143,8 +143,11 @@ class SparseLinear(nn.Module):
     def _save_to_state_dict(self, destination, prefix, keep_vars):  # noqa: ANN001 - torch's
         super()._save_to_state_dict(destination, prefix, keep_vars)
         del destination[prefix + "values"]
-        table = self._form_table()
-        destination[prefix + "weight"] = table if keep_vars else table.detach()
+        if keep_vars:
+            destination[prefix + "weight"] = self._form_table()
+        else:  # a plain copy: no autograd graph (the trainer saves its best state per epoch)
+            with torch.no_grad():
+                destination[prefix + "weight"] = self._form_table()
 
     def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict,  # noqa: ANN001
                               missing_keys, unexpected_keys, error_msgs):
