@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from mmintent.classifier import IntentClassifier
+from mmintent.models.classifier import IntentClassifier
 
 
 def main() -> None:

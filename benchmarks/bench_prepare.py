@@ -16,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from mmintent.dataset import prepare
+from mmintent.data.dataset import prepare
 
 DEFAULT_ALFRED = Path(__file__).resolve().parents[1].parent / "shared" / "alfred" / "json_2.1.0"
 

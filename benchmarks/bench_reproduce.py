@@ -20,9 +20,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from mmintent.evaluation import evaluate
-from mmintent.reproduce import ReproduceSettings, plan_runs
-from mmintent.training import TRAIN_DEFAULTS, train
+from mmintent.evaluation.evaluate import evaluate
+from mmintent.reproduction.reproduce import ReproduceSettings, plan_runs
+from mmintent.training.training import TRAIN_DEFAULTS, train
 
 
 def main() -> None:

@@ -82,8 +82,8 @@ def train_default_model(model_dir: Path) -> Path:
     """A small MLP-M on the synthetic dataset (once; reused when the folder exists)."""
     if (model_dir / "config.json").is_file():
         return model_dir
-    from mmintent.synthetic import write_synthetic_dataset
-    from mmintent.training import train
+    from mmintent.data.synthetic import write_synthetic_dataset
+    from mmintent.training.training import train
 
     print(f"training a small mlp-m into {model_dir} ...", flush=True)
     data = write_synthetic_dataset(model_dir.parent / (model_dir.name + "-data"),
@@ -206,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
              "--host", HOST, "--port", str(port)], stdout=log, stderr=subprocess.STDOUT)
     try:
         wait_healthy(port, server)
-        from mmintent.intents import INTENTS
+        from mmintent.core.intents import INTENTS
 
         bodies, intents = request_bodies(), set(INTENTS)
         print(f"model: {config['model']} from {model_dir}; server pid {server.pid} on "

@@ -19,8 +19,8 @@ import numpy as np
 import pandas as pd
 import torch
 
-from mmintent.classifier import IntentClassifier
-from mmintent.training import train
+from mmintent.models.classifier import IntentClassifier
+from mmintent.training.training import train
 
 
 def main() -> None:

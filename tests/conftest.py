@@ -14,8 +14,8 @@ import pandas as pd
 import pytest
 import torch
 
-from mmintent.geometry import COMMANDS, command_actions, command_holding, command_segments
-from mmintent.intents import intent_name
+from mmintent.core.geometry import COMMANDS, command_actions, command_holding, command_segments
+from mmintent.core.intents import intent_name
 
 OBJECTS = ["apple", "book", "mug", "pillow", "keys", "vase", "pen", "box", "cup", "plate"]
 PLACES = ["table", "couch", "chair", "shelf", "desk", "counter", "bed", "sink", "dresser"]

@@ -3,11 +3,11 @@ from pathlib import Path
 
 import pytest
 
-from mmintent.alfred import (
+from mmintent.data.alfred import (
     GridLocation, ObjectId, find_trajectory_files, folder_task_type, parse_location,
     parse_object_id, read_trajectory,
 )
-from mmintent.errors import DataError
+from mmintent.core.errors import DataError
 
 FIXTURES = Path(__file__).parent / "fixtures"
 ROOT = FIXTURES / "alfred" / "json_2.1.0"

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mmintent.classifier import IntentClassifier, Prediction
-from mmintent.errors import DataError, ModelError
-from mmintent.intents import INTENTS
-from mmintent.training import train
+from mmintent.core.errors import DataError, ModelError
+from mmintent.core.intents import INTENTS
+from mmintent.models.classifier import IntentClassifier, Prediction
+from mmintent.training.training import train
 
 
 @pytest.fixture(scope="module")

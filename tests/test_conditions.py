@@ -5,13 +5,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mmintent import geometry
-from mmintent.conditions import (
+from mmintent.core import geometry
+from mmintent.data.conditions import (
     FAR_SAMPLED, INSTANCE_PLAN, RANDOM, REAL, PlacementError, PlacementSettings, RealScene,
     Room, annotation_rng, place, sample_annotation,
 )
-from mmintent.datacard import PAPER_SHARES_PCT
-from mmintent.intents import INTENTS, intent_name
+from mmintent.core.intents import INTENTS, intent_name
+from mmintent.data.datacard import PAPER_SHARES_PCT
 
 SETTINGS = PlacementSettings()
 ROOM = Room(-3.0, 3.0, -2.0, 4.0)

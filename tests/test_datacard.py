@@ -3,9 +3,9 @@ from dataclasses import asdict
 
 import pytest
 
-from mmintent.conditions import PlacementSettings
-from mmintent.datacard import PAPER_SHARES_PCT, PAPER_TOTALS, DataCard, SplitStats, build_notes
-from mmintent.intents import INTENTS
+from mmintent.core.intents import INTENTS
+from mmintent.data.conditions import PlacementSettings
+from mmintent.data.datacard import PAPER_SHARES_PCT, PAPER_TOTALS, DataCard, SplitStats, build_notes
 
 
 def _stats(name, counts):

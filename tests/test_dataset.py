@@ -7,12 +7,12 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from mmintent import geometry
 from mmintent.cli import main
-from mmintent.datacard import PAPER_SHARES_PCT
-from mmintent.dataset import COLUMNS, command_text, prepare, segment_text
-from mmintent.errors import DataError, MmintentError
-from mmintent.intents import INTENTS, intent_name
+from mmintent.core import geometry
+from mmintent.core.errors import DataError, MmintentError
+from mmintent.core.intents import INTENTS, intent_name
+from mmintent.data.datacard import PAPER_SHARES_PCT
+from mmintent.data.dataset import COLUMNS, command_text, prepare, segment_text
 
 FIXTURES = Path(__file__).parent / "fixtures"
 ROOT = FIXTURES / "alfred" / "json_2.1.0"

@@ -7,9 +7,9 @@ import pandas as pd
 import pytest
 from sklearn import metrics as skm
 
-from mmintent.errors import DataError
-from mmintent.evaluation import evaluate_classifier, load_evaluation_data
-from mmintent.intents import INTENTS
+from mmintent.core.errors import DataError
+from mmintent.core.intents import INTENTS
+from mmintent.evaluation.evaluate import evaluate_classifier, load_evaluation_data
 
 
 @dataclass(frozen=True)
@@ -174,9 +174,9 @@ def test_bad_row_is_named_beyond_the_first(tmp_path):
 
 
 def test_evaluate_rejects_missing_model_dir(tmp_path):
-    pytest.importorskip("mmintent.classifier")
-    from mmintent.errors import ModelError
-    from mmintent.evaluation import evaluate
+    pytest.importorskip("mmintent.models.classifier")
+    from mmintent.core.errors import ModelError
+    from mmintent.evaluation.evaluate import evaluate
 
     frame, _ = make_frame(n=5)
     with pytest.raises(ModelError):
@@ -188,7 +188,7 @@ ALFRED_FIXTURE = Path(__file__).parent / "fixtures" / "alfred"
 
 @pytest.fixture(scope="module")
 def fixture_dataset(tmp_path_factory):
-    pytest.importorskip("mmintent.dataset")
+    pytest.importorskip("mmintent.data.dataset")
     from mmintent.cli import main
 
     out = tmp_path_factory.mktemp("fixture_data")

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mmintent.errors import ModelError
-from mmintent.features import (FeatureConfig, SceneScaler, TextFeaturizer, char_ngrams,
+from mmintent.core.errors import ModelError
+from mmintent.models.features import (FeatureConfig, SceneScaler, TextFeaturizer, char_ngrams,
                                tokenize)
 
 

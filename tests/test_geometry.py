@@ -2,8 +2,8 @@ import math
 
 import pytest
 
-from mmintent import geometry
-from mmintent.intents import GO_TO, INTENTS, PICK_UP, PUT, ROTATE, intent_name
+from mmintent.core import geometry
+from mmintent.core.intents import GO_TO, INTENTS, PICK_UP, PUT, ROTATE, intent_name
 
 
 def test_heading_vector_follows_alfred_convention():

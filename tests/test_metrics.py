@@ -4,8 +4,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sklearn import metrics as skm
 
-from mmintent import metrics
-from mmintent.intents import INTENTS
+from mmintent.core.intents import INTENTS
+from mmintent.evaluation import metrics
 
 GO, PICK, PUT = INTENTS[0], INTENTS[1], INTENTS[2]
 

@@ -3,7 +3,7 @@ import threading
 
 import pytest
 
-from mmintent.microbatching import MicroBatcher
+from mmintent.serving.microbatching import MicroBatcher
 
 
 def run(coroutine):

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from mmintent.classifier import IntentClassifier, build_model, resolved_config
-from mmintent.features import FeatureConfig, SceneScaler, TextFeaturizer
-from mmintent.intents import INTENTS
+from mmintent.core.intents import INTENTS
 from mmintent.models import MODELS, DIETConfig
+from mmintent.models.classifier import IntentClassifier, build_model, resolved_config
 from mmintent.models.diet import DIET, EncoderLayer, connection_mask
+from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import collate, encode_rows
 
 SMALL = {"diet": {"transformer_size": 32, "num_heads": 2, "dense_dimension": 16},

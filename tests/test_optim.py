@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from mmintent.models.inputs import collate
-from mmintent.optim import MaskedAdam
+from mmintent.models.optim import MaskedAdam
 from tests.test_models import _setup
 
 

@@ -4,11 +4,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mmintent import geometry
-from mmintent.errors import ModelError
-from mmintent.intents import GO_TO, INTENTS, PICK_UP, PUT, ROTATE, intent_actions
-from mmintent.plans import build_plan, features_holding, plan_for_features, plan_for_scene
-from mmintent.scene import parse_scene
+from mmintent.core import geometry
+from mmintent.core.errors import ModelError
+from mmintent.core.intents import GO_TO, INTENTS, PICK_UP, PUT, ROTATE, intent_actions
+from mmintent.serving.plans import build_plan, features_holding, plan_for_features, plan_for_scene
+from mmintent.serving.scene import parse_scene
 
 
 def make_scene(target=(0.3, 0.0), receptacle=(-2.0, 3.0), heading=0.0, holding=False):

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from service_model import ANGLED, THREE_SCENES, service_model_dir
 
-from mmintent.classifier import IntentClassifier
 from mmintent.cli import main
-from mmintent.errors import DataError
-from mmintent.intents import INTENTS, intent_actions
-from mmintent.predict import check_text, interpret, interpret_batch
-from mmintent.scene import parse_scene
+from mmintent.core.errors import DataError
+from mmintent.core.intents import INTENTS, intent_actions
+from mmintent.models.classifier import IntentClassifier
+from mmintent.serving.predict import check_text, interpret, interpret_batch
+from mmintent.serving.scene import parse_scene
 
 
 @pytest.fixture(scope="module")

@@ -8,12 +8,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mmintent import reproduce as rp
-from mmintent.errors import DataError, MmintentError
-from mmintent.evaluation import evaluate_classifier
-from mmintent.intents import INTENTS
-from mmintent.machine import code_version
-from mmintent.report import write_report
+from mmintent.core.errors import DataError, MmintentError
+from mmintent.core.intents import INTENTS
+from mmintent.evaluation.evaluate import evaluate_classifier
+from mmintent.reproduction import reproduce as rp
+from mmintent.reproduction.machine import code_version
+from mmintent.reproduction.report import write_report
 
 from test_evaluation import FeatureIndexClassifier
 
@@ -172,18 +172,18 @@ def test_changed_code_defaults_block_reuse(tmp_path, monkeypatch):
 
 
 def _forbid_training(monkeypatch):
-    import mmintent.training
+    import mmintent.training.training
 
     def no_training(*args, **kwargs):
         raise AssertionError("a finished run was trained again")
 
-    monkeypatch.setattr(mmintent.training, "train", no_training)
+    monkeypatch.setattr(mmintent.training.training, "train", no_training)
 
 
 def _real_pipeline_available():
     try:
-        import mmintent.dataset  # noqa: F401
-        import mmintent.training  # noqa: F401
+        import mmintent.data.dataset  # noqa: F401
+        import mmintent.training.training  # noqa: F401
     except ImportError:
         return False
     return FIXTURE.is_dir()

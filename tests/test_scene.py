@@ -6,9 +6,9 @@ from pathlib import Path
 import jsonschema
 import pytest
 
-from mmintent import geometry
-from mmintent.errors import DataError
-from mmintent.scene import (
+from mmintent.core import geometry
+from mmintent.core.errors import DataError
+from mmintent.serving.scene import (
     SCHEMA_FILE,
     Scene,
     describe_errors,
@@ -169,7 +169,7 @@ def test_field_path_and_described_errors():
 
 def test_shipped_schema_is_generated_from_the_model():
     assert SCHEMA_FILE.read_text(encoding="utf-8") == schema_text(), (
-        "schemas/scene.schema.json is out of date: run python -m mmintent.scene")
+        "schemas/scene.schema.json is out of date: run python -m mmintent.serving.scene")
 
 
 def test_schema_agrees_with_the_model():

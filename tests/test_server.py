@@ -17,9 +17,9 @@ import pytest
 from service_model import ANGLED, FACING, FAR, THREE_SCENES, scene, service_model_dir
 
 from mmintent import __version__
-from mmintent.intents import INTENTS, intent_actions
-from mmintent.scene import parse_scene
-from mmintent.server import create_app
+from mmintent.core.intents import INTENTS, intent_actions
+from mmintent.serving.scene import parse_scene
+from mmintent.serving.server import create_app
 
 HOST = "127.0.0.1"
 
@@ -400,7 +400,7 @@ def test_serve_refuses_a_busy_port(model_dir):
 
 
 def test_limits_must_be_positive(model_dir):
-    from mmintent.errors import MmintentError
+    from mmintent.core.errors import MmintentError
 
     with pytest.raises(MmintentError, match="max_text_chars must be a positive integer"):
         create_app(model_dir, max_text_chars=0)

@@ -3,8 +3,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mmintent.errors import DataError
-from mmintent.splits import SPLIT_NAMES, assign_scenes, choose_augmented
+from mmintent.core.errors import DataError
+from mmintent.data.splits import SPLIT_NAMES, assign_scenes, choose_augmented
 
 # Scene sizes like ALFRED's: 106 scenes of 6 to 114 annotations, 28 instances each.
 RNG = np.random.default_rng(7)

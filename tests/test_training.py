@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from mmintent.cli import main
-from mmintent.classifier import IntentClassifier
-from mmintent.errors import DataError, ModelError
+from mmintent.core.errors import DataError, ModelError
+from mmintent.models.classifier import IntentClassifier
 from mmintent.models.inputs import EncodedRows
-from mmintent.batching import (balanced_order, epoch_learning_rate, linear_batch_size,
+from mmintent.training.batching import (balanced_order, epoch_learning_rate, linear_batch_size,
                                make_batches, text_batches)
-from mmintent.training import TrainConfig, train
+from mmintent.training.training import TrainConfig, train
 
 SMALL_DIET = {"model": {"transformer_size": 32, "num_heads": 2, "dense_dimension": 32}}
 

@@ -13,11 +13,11 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from mmintent import __version__
-from mmintent.errors import MmintentError
+from mmintent.core.errors import MmintentError
 
 
 def _run_prepare(args: argparse.Namespace) -> int:
-    from mmintent.dataset import prepare
+    from mmintent.data.dataset import prepare
 
     card = prepare(
         alfred_dir=args.alfred,
@@ -32,7 +32,7 @@ def _run_prepare(args: argparse.Namespace) -> int:
 
 
 def _run_train(args: argparse.Namespace) -> int:
-    from mmintent.training import train
+    from mmintent.training.training import train
 
     result = train(
         model=args.model,
@@ -48,7 +48,7 @@ def _run_train(args: argparse.Namespace) -> int:
 
 
 def _run_evaluate(args: argparse.Namespace) -> int:
-    from mmintent.evaluation import evaluate
+    from mmintent.evaluation.evaluate import evaluate
 
     report = evaluate(model_dir=args.model, data_file=args.data, out_dir=args.out)
     print(report.summary())
@@ -56,7 +56,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
 
 
 def _run_reproduce(args: argparse.Namespace) -> int:
-    from mmintent.reproduce import reproduce
+    from mmintent.reproduction.reproduce import reproduce
 
     report_path = reproduce(
         alfred_dir=args.alfred,
@@ -72,7 +72,7 @@ def _run_reproduce(args: argparse.Namespace) -> int:
 
 
 def _run_predict(args: argparse.Namespace) -> int:
-    from mmintent.predict import predict_command
+    from mmintent.serving.predict import predict_command
 
     return predict_command(
         model_dir=args.model,
@@ -84,7 +84,7 @@ def _run_predict(args: argparse.Namespace) -> int:
 
 
 def _run_serve(args: argparse.Namespace) -> int:
-    from mmintent.server import serve
+    from mmintent.serving.server import serve
 
     serve(model_dir=args.model, host=args.host, port=args.port,
           max_text_chars=args.max_text_chars, max_batch=args.max_batch)

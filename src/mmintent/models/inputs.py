@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from mmintent.features import SceneScaler, TextFeatures, TextFeaturizer
+from mmintent.models.features import SceneScaler, TextFeatures, TextFeaturizer
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """A small synthetic dataset in the row format of DATASET.md, without ALFRED.
 
 Made-up rooms and commands, but the dataset's own machinery for everything that decides a
-label: the placements of ``mmintent.conditions`` (the 28 instances of an annotation), the
+label: the placements of ``mmintent.data.conditions`` (the 28 instances of an annotation), the
 features of ``geometry.scene_features`` and the labels of ``geometry.command_actions``. So a
 model trained on it really uses the scene, and serving tests and benchmarks can run a real
 model in seconds. Deterministic by seed.
@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mmintent.conditions import RealScene, Room, sample_annotation
-from mmintent.geometry import command_actions, command_segments, scene_features
-from mmintent.intents import intent_name
+from mmintent.core.geometry import command_actions, command_segments, scene_features
+from mmintent.core.intents import intent_name
+from mmintent.data.conditions import RealScene, Room, sample_annotation
 
 TARGETS = ("Book", "Mug", "Apple", "Pen", "Vase", "KeyChain", "Pillow", "CellPhone")
 RECEPTACLES = ("Shelf", "Desk", "CounterTop", "Sofa", "DiningTable", "Bed", "Dresser")

@@ -13,12 +13,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from mmintent.intents import INTENTS
-from mmintent.machine import machine_info
-from mmintent.plots import plot_augmentation, plot_confusion, short_intent
+from mmintent.core.intents import INTENTS
+from mmintent.evaluation.plots import plot_augmentation, plot_confusion, short_intent
+from mmintent.reproduction.machine import machine_info
 
 if TYPE_CHECKING:
-    from mmintent.reproduce import ReproduceSettings, RunSpec
+    from mmintent.reproduction.runs import ReproduceSettings, RunSpec
 
 METRICS = ("accuracy", "precision", "recall", "f1")
 SHORT = {"accuracy": "Ac", "precision": "Pr", "recall": "Re", "f1": "F1"}

@@ -2,13 +2,13 @@
 
 A scene is the agent's pose, whether it holds the target, and the target and receptacle with
 their ALFRED types and positions, all in ALFRED's horizontal plane (x, z in metres, heading in
-degrees, 0 facing +z, 90 facing +x; see ``mmintent.geometry``). ``Scene.features()`` turns it
+degrees, 0 facing +z, 90 facing +x; see ``mmintent.core.geometry``). ``Scene.features()`` turns it
 into the model's 4 scene features with the same ``geometry.scene_features`` as the dataset, so
 training and serving cannot drift apart.
 
 The pydantic models here are the single source of the format: the HTTP service validates
 request bodies with them, ``load_scene`` validates files with them, and the shipped JSON
-Schema (``schemas/scene.schema.json``) is generated from them (``python -m mmintent.scene``).
+Schema (``schemas/scene.schema.json``) is generated from them (``python -m mmintent.serving.scene``).
 Numbers must be finite JSON numbers (no NaN, no infinity, no strings, no booleans); unknown
 fields are refused so that a misspelt field never passes silently.
 """
@@ -24,9 +24,9 @@ from typing import Annotated, Any
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
-from mmintent.errors import DataError
-from mmintent.geometry import scene_features
-from mmintent.jsonfiles import read_json
+from mmintent.core.errors import DataError
+from mmintent.core.geometry import scene_features
+from mmintent.core.jsonfiles import read_json
 
 SCHEMA_FILE = Path(__file__).parent / "schemas" / "scene.schema.json"
 SCHEMA_ID = "https://mmintent.invalid/schemas/scene.schema.json"
@@ -299,17 +299,17 @@ def schema_text() -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m mmintent.scene [--check]``: write (or check) schemas/scene.schema.json."""
+    """``python -m mmintent.serving.scene [--check]``: write (or check) schemas/scene.schema.json."""
     args = list(sys.argv[1:] if argv is None else argv)
     if args == ["--check"]:
         current = SCHEMA_FILE.read_text(encoding="utf-8") if SCHEMA_FILE.exists() else ""
         if current != schema_text():
-            print(f"{SCHEMA_FILE} is out of date: run python -m mmintent.scene", file=sys.stderr)
+            print(f"{SCHEMA_FILE} is out of date: run python -m mmintent.serving.scene", file=sys.stderr)
             return 1
         print(f"{SCHEMA_FILE} is up to date")
         return 0
     if args:
-        print("usage: python -m mmintent.scene [--check]", file=sys.stderr)
+        print("usage: python -m mmintent.serving.scene [--check]", file=sys.stderr)
         return 2
     SCHEMA_FILE.parent.mkdir(parents=True, exist_ok=True)
     SCHEMA_FILE.write_text(schema_text(), encoding="utf-8")

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mmintent.errors import DataError
-from mmintent.jsonfiles import read_json
+from mmintent.core.errors import DataError
+from mmintent.core.jsonfiles import read_json
 
 TRAJECTORY_FILE = "traj_data.json"
 GRID_STEP_M = 0.25  # one step of the grid of ``loc|gx|gz|rot|horizon`` strings

@@ -3,7 +3,7 @@
 The ``Trainer`` knows only that a model maps a ``Batch`` (and targets) to (scores, loss): it
 runs epochs of batches, evaluates validation accuracy after each, keeps the best state and stops
 early when validation accuracy has not improved for ``patience`` epochs. Batches
-(``mmintent.batching``) follow Rasa: the batch size grows linearly from ``batch_size_start`` to
+(``mmintent.training.batching``) follow Rasa: the batch size grows linearly from ``batch_size_start`` to
 ``batch_size_end`` over the epochs; "balanced" batches mix all intents in every batch, "texts"
 batches hold whole texts with all their rows.
 """
@@ -19,34 +19,15 @@ from typing import Any
 import numpy as np
 import torch
 
-from mmintent.batching import epoch_learning_rate, linear_batch_size, make_batches
-from mmintent.errors import DataError, ModelError
-from mmintent.features import FeatureConfig, SceneScaler, TextFeaturizer
-from mmintent.intents import INTENTS
-from mmintent.jsonfiles import read_json
+from mmintent.core.errors import DataError, ModelError
+from mmintent.core.intents import INTENTS
+from mmintent.core.jsonfiles import read_json
 from mmintent.models import MODELS
+from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
-from mmintent.optim import MaskedAdam
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """How a model is trained."""
-
-    epochs: int = 30  # maximum number of epochs
-    patience: int = 5  # stop after this many epochs without a better validation accuracy
-    optimizer: str = "adam"  # "adam" (DIET) or "sgd" (plain SGD, the MLPs)
-    learning_rate: float = 0.001  # step size [Rasa 0.001]
-    final_learning_rate: float | None = None  # None: constant [Rasa]; else linear decay per
-    # epoch from learning_rate to this at the last epoch
-    batch_size_start: int = 64  # batch size of the first epoch [Rasa 64]
-    batch_size_end: int = 256  # batch size of the last epoch, linear in between [Rasa 256]
-    batch_strategy: str = "balanced"  # "balanced" (all intents in every batch), "shuffled",
-    # or "texts" (whole texts with all their rows: the text encoder runs once per text)
-    length_buckets: int = 16  # sort rows by text length within runs of this many batches
-    eval_batch_size: int = 1024  # rows per batch when computing validation accuracy
-    threads: int = 1  # torch threads while training (0: torch's setting); on a shared 2-core
-    # machine one thread is several times faster than two that spin against other jobs
+from mmintent.models.optim import MaskedAdam
+from mmintent.training.batching import epoch_learning_rate, linear_batch_size, make_batches
+from mmintent.training.config import TrainConfig
 
 
 TRAIN_DEFAULTS: dict[str, TrainConfig] = {
@@ -195,7 +176,7 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     Settings: the model's defaults, then ``config_file`` (JSON with optional sections
     "features", "model", "training"), then ``overrides`` (same shape), then ``epochs``.
     """
-    from mmintent.classifier import IntentClassifier, resolved_config
+    from mmintent.models.classifier import IntentClassifier, resolved_config
 
     if model not in MODELS:
         raise ModelError(f"unknown model {model!r}: expected one of {', '.join(MODELS)}")
@@ -316,7 +297,7 @@ def _check_train_config(config: TrainConfig) -> None:
 def _read_split(data_dir: Path, split: str):
     """The rows of ``data_dir/<split>.parquet``, validated by the same reader as evaluation
     (DataError naming the file, column and row at fault)."""
-    from mmintent.evaluation import load_evaluation_data
+    from mmintent.evaluation.evaluate import load_evaluation_data
 
     path = data_dir / f"{split}.parquet"
     if not path.is_file():

@@ -18,9 +18,9 @@ from typing import Any, Protocol
 import numpy as np
 import pandas as pd
 
-from mmintent import metrics
-from mmintent.errors import DataError
-from mmintent.intents import INTENTS
+from mmintent.core.errors import DataError
+from mmintent.core.intents import INTENTS
+from mmintent.evaluation import metrics
 
 CHUNK_ROWS = 2048  # rows per predict_batch call: bounds memory on large files
 REQUIRED_COLUMNS = ("text", "features", "intent")
@@ -28,7 +28,7 @@ OPTIONAL_CONTEXT = ("id", "command", "condition")  # copied into errors.csv when
 
 
 class BatchPredictor(Protocol):
-    """What evaluation needs of a classifier (mmintent.classifier.IntentClassifier)."""
+    """What evaluation needs of a classifier (mmintent.models.classifier.IntentClassifier)."""
 
     name: str
 
@@ -254,7 +254,7 @@ def _errors_frame(data: EvaluationData, predicted: list[str], confidence: np.nda
 
 def write_outputs(report: EvaluationReport, out_dir: Path) -> list[Path]:
     """metrics.json, per_intent.csv, confusion_matrix.csv/.png and errors.csv in ``out_dir``."""
-    from mmintent.plots import plot_confusion
+    from mmintent.evaluation.plots import plot_confusion
 
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {name: out_dir / name for name in ("metrics.json", "per_intent.csv",
@@ -319,7 +319,7 @@ def evaluate(
     metrics; with ``out_dir``, write metrics.json, per_intent.csv, confusion_matrix.csv,
     confusion_matrix.png and errors.csv there. A missing or damaged model raises ModelError,
     a bad data file DataError."""
-    from mmintent.classifier import IntentClassifier
+    from mmintent.models.classifier import IntentClassifier
 
     data = load_evaluation_data(Path(data_file))  # fail on bad data before loading a model
     classifier = IntentClassifier.load(model_dir)

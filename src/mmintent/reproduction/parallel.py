@@ -11,18 +11,20 @@ import json
 import multiprocessing
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 from pathlib import Path
 
-from mmintent.reproduce import RunSpec
+from mmintent.reproduction.runs import RunSpec
 
 
-def _run_in_worker(spec: RunSpec, data_dir: Path, runs_dir: Path, label: str) -> str:
+RunOne = Callable[..., Path]  # run_one(spec, data_dir, runs_dir, progress=...) -> run folder
+
+
+def _run_in_worker(run_one: RunOne, spec: RunSpec, data_dir: Path, runs_dir: Path,
+                   label: str) -> str:
     """One run in a worker process: one torch thread, one log line at its start and end."""
     import torch
-
-    from mmintent.reproduce import run_one
 
     torch.set_num_threads(1)
     started = time.perf_counter()
@@ -34,12 +36,14 @@ def _run_in_worker(spec: RunSpec, data_dir: Path, runs_dir: Path, label: str) ->
     return spec.run_id
 
 
-def run_parallel(runs: Sequence[tuple[RunSpec, Path]], runs_dir: Path, jobs: int) -> None:
-    """Execute ``runs`` (spec, data folder), in this order, in ``jobs`` worker processes; the
+def run_parallel(runs: Sequence[tuple[RunSpec, Path]], runs_dir: Path, jobs: int,
+                 run_one: RunOne) -> None:
+    """Execute ``runs`` (spec, data folder), in this order, in ``jobs`` worker processes, each
+    with ``run_one`` (a module-level function, so that it reaches a spawned worker by name); the
     first failure cancels the runs not started and is raised."""
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-        futures = [pool.submit(_run_in_worker, spec, data_dir, runs_dir,
+        futures = [pool.submit(_run_in_worker, run_one, spec, data_dir, runs_dir,
                                f"[{number}/{len(runs)}]")
                    for number, (spec, data_dir) in enumerate(runs, start=1)]
         done, pending = wait(futures, return_when=FIRST_EXCEPTION)

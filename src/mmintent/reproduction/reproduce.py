@@ -19,75 +19,26 @@ import shutil
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from mmintent.errors import DataError, MmintentError
-from mmintent.machine import code_version
-
-MODELS: tuple[str, ...] = ("majority", "mlp", "mlp-m", "diet", "diet-m")
-AUGMENT_PCTS: tuple[float, ...] = (100.0, 50.0, 10.0, 0.0)  # built in this order
-ABLATED_MODEL = "diet-m"  # the model of Table 4
-FULL_AUGMENT = 100.0  # the ratio every Table 3 model trains on
-SPLITS = ("train", "valid", "test")
-
-
-@dataclass(frozen=True)
-class ReproduceSettings:
-    """What the sweep does; ``quick_settings`` gives the small version."""
-
-    seeds: int = 3  # seeds per setting: 0 .. seeds-1 (training seed; the data seed is fixed)
-    quick: bool = False  # a small, labelled-quick version of the report
-    data_seed: int = 0  # seed of ``prepare`` (scene split, conditions, augmentation choice)
-    epochs: int | None = None  # maximum epochs of every learned model; None: the model's default
-    overrides: dict[str, dict[str, Any]] = field(default_factory=dict)  # model -> train overrides
-    train_fraction: float = 1.0  # share of train annotations kept (seeded, same for all ratios)
-    eval_fraction: float = 1.0  # share of valid/test annotations kept (seeded)
-
-
-def quick_settings(seeds: int = 1) -> ReproduceSettings:
-    """The ``--quick`` sweep: one seed unless asked, a quarter of the train annotations, a
-    tenth of valid and test, at most 12 epochs; it finishes in minutes on 2 cores."""
-    return ReproduceSettings(seeds=seeds, quick=True, epochs=12, train_fraction=0.25,
-                             eval_fraction=0.1)
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    """One training run of the sweep."""
-
-    model: str  # "majority" | "mlp" | "mlp-m" | "diet" | "diet-m"
-    augment_pct: float  # share of train annotations with multi-intent commands
-    seed: int  # training seed
-    epochs: int | None = None  # maximum epochs; None: the model's default
-    overrides: dict[str, Any] = field(default_factory=dict)  # settings passed to train()
-
-    @property
-    def run_id(self) -> str:
-        return f"{self.model}-aug{self.augment_pct:g}-seed{self.seed}"
-
-    def to_json(self) -> dict[str, Any]:
-        return {**asdict(self), "run_id": self.run_id}
-
-
-def plan_runs(settings: ReproduceSettings) -> list[RunSpec]:
-    """Every run of the sweep: the five models at 100 % augmentation and DIET-M at the other
-    ratios, for seeds 0 .. settings.seeds-1, seed-major so that early stops still cover all
-    models."""
-    if settings.seeds < 1:
-        raise MmintentError(f"--seeds must be at least 1, got {settings.seeds}")
-    specs = []
-    for seed in range(settings.seeds):
-        settings_of = [(model, FULL_AUGMENT) for model in MODELS]
-        settings_of += [(ABLATED_MODEL, pct) for pct in AUGMENT_PCTS if pct != FULL_AUGMENT]
-        for model, pct in settings_of:
-            epochs = None if model == "majority" else settings.epochs
-            specs.append(RunSpec(model, pct, seed, epochs, dict(settings.overrides.get(model, {}))))
-    return specs
+from mmintent.core.errors import DataError, MmintentError
+from mmintent.reproduction.machine import code_version
+from mmintent.reproduction.runs import (
+    ABLATED_MODEL,
+    AUGMENT_PCTS,
+    FULL_AUGMENT,
+    MODELS,
+    SPLITS,
+    ReproduceSettings,
+    RunSpec,
+    plan_runs,
+    quick_settings,
+)
 
 
 def data_dir_for(data_root: Path, augment_pct: float) -> Path:
@@ -128,7 +79,7 @@ def build_datasets(
     """Build (or reuse) the dataset of every augmentation ratio with ``prepare`` and the fixed
     data seed, subsampled when the settings ask for it; check that valid and test are the
     same rows at every ratio. Returns ratio -> data folder."""
-    from mmintent.dataset import prepare
+    from mmintent.data.dataset import prepare
 
     folders = {}
     for pct in AUGMENT_PCTS:
@@ -186,7 +137,7 @@ def code_defaults(model: str) -> dict[str, Any]:
     """The default feature, model and training settings the code gives ``model`` now, so a
     finished run is not reused after the defaults have changed."""
     from mmintent.models import MODELS as SPECS
-    from mmintent.training import TRAIN_DEFAULTS, feature_defaults
+    from mmintent.training.training import TRAIN_DEFAULTS, feature_defaults
 
     spec = SPECS[model]
     defaults = {"features": asdict(feature_defaults(model)),
@@ -232,8 +183,8 @@ def run_one(spec: RunSpec, data_dir: Path, runs_dir: Path, progress: bool = True
     """Train ``spec`` on ``data_dir`` and evaluate it on ``data_dir/test.parquet``, into
     ``runs_dir/<run_id>/`` (settings.json, model/, train.json, eval/); reuse a finished run.
     Returns the run folder."""
-    from mmintent.evaluation import evaluate
-    from mmintent.training import train
+    from mmintent.evaluation.evaluate import evaluate
+    from mmintent.training.training import train
 
     folder = runs_dir / spec.run_id
     state = run_state(spec, data_dir, runs_dir)
@@ -340,7 +291,7 @@ def run_sweep(
     With ``jobs`` > 1 every run trains with one torch thread in its own process; its settings,
     and so its reuse, do not depend on ``jobs``. With ``report_only`` nothing is trained: the
     report is written from the runs finished so far and names the others."""
-    from mmintent.report import write_report
+    from mmintent.reproduction.report import write_report
 
     alfred_dir, out_dir = Path(alfred_dir), Path(out_dir)
     if not alfred_dir.is_dir():
@@ -356,10 +307,10 @@ def run_sweep(
         for spec in specs:  # refuses runs made with other settings
             run_state(spec, folders[spec.augment_pct], runs_dir)
     elif jobs > 1:
-        from mmintent.parallel import run_parallel
+        from mmintent.reproduction.parallel import run_parallel
 
         run_parallel([(spec, folders[spec.augment_pct]) for spec in execution_order(specs)],
-                     runs_dir, jobs)
+                     runs_dir, jobs, run_one)
     else:
         for number, spec in enumerate(specs, start=1):
             _log(f"[{number}/{len(specs)}] {spec.run_id}", progress)

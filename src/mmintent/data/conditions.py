@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mmintent.geometry import (
+from mmintent.core.geometry import (
     FAR, FIELD_OF_ACTION_DEG, NEAR_ANGLED, NEAR_FACING, RECEP_FAR, RECEP_NEAR, REACH_M,
     Point, command_holding, direction_deg, distance_m,
 )

@@ -37,10 +37,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from mmintent.errors import ModelError
-from mmintent.geometry import signed_turn_deg
-from mmintent.intents import GO_TO, PICK_UP, PUT, ROTATE, intent_actions
-from mmintent.scene import Scene
+from mmintent.core.errors import ModelError
+from mmintent.core.geometry import signed_turn_deg
+from mmintent.core.intents import GO_TO, PICK_UP, PUT, ROTATE, intent_actions
+from mmintent.serving.scene import Scene
 
 TARGET_ROLE = "target"  # the generic argument for the target when only features are known
 RECEPTACLE_ROLE = "receptacle"  # ... and for the receptacle

@@ -10,8 +10,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mmintent.conditions import PlacementSettings
-from mmintent.intents import INTENTS
+from mmintent.core.intents import INTENTS
+from mmintent.data.conditions import PlacementSettings
 
 # The paper's Table 5 (appendix): share of each intent, in percent, in INTENTS order.
 PAPER_SHARES_PCT: dict[str, tuple[float, ...]] = {

@@ -2,7 +2,7 @@
 its confidence, the ranking and the concrete plan out.
 
 ``interpret`` / ``interpret_batch`` are the one path from input to answer; both the
-``mmintent predict`` command and the HTTP service (``mmintent.server``) call them, so the
+``mmintent predict`` command and the HTTP service (``mmintent.serving.server``) call them, so the
 two always answer alike. ``Interpretation.to_dict`` is the answer's JSON shape, with
 ``intent`` and ``intent_ranking`` shaped as in Rasa's ``/model/parse``.
 """
@@ -17,12 +17,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from mmintent.errors import DataError
-from mmintent.plans import Plan, build_plan
-from mmintent.scene import FEATURE_NAMES, Scene, load_scene, parse_features, parse_features_text
+from mmintent.core.errors import DataError
+from mmintent.serving.plans import Plan, build_plan
+from mmintent.serving.scene import FEATURE_NAMES, Scene, load_scene, parse_features, parse_features_text
 
 if TYPE_CHECKING:
-    from mmintent.classifier import IntentClassifier, Prediction
+    from mmintent.models.classifier import IntentClassifier, Prediction
 
 RANKING_SHOWN = 5  # ranking entries printed by ``mmintent predict`` (JSON carries all)
 
@@ -144,7 +144,7 @@ def predict_command(
     """``mmintent predict``: print the intent, confidence, ranking and plan of ``text`` in
     the scene of ``scene_file`` (or with ``features``, "a,b,c,d"). Bad input raises a
     MmintentError naming what is wrong (the CLI prints it and exits 2); returns 0."""
-    from mmintent.classifier import IntentClassifier
+    from mmintent.models.classifier import IntentClassifier
 
     text = check_text(text, field="the command")
     if (scene_file is None) == (features is None):

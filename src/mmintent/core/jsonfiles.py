@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from mmintent.errors import DataError, MmintentError
+from mmintent.core.errors import DataError, MmintentError
 
 
 def read_json(path: str | Path, what: str = "",

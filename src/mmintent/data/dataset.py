@@ -22,18 +22,18 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from mmintent import geometry
-from mmintent.alfred import (
+from mmintent.core import geometry
+from mmintent.data.alfred import (
     PLAN_SPLITS, TEST_SPLITS, TRAJECTORY_FILE, ObjectId, Trajectory, find_trajectory_files,
     folder_task_type, read_trajectory,
 )
-from mmintent.conditions import (
+from mmintent.data.conditions import (
     PlacementError, PlacementSettings, RealScene, Room, annotation_rng, sample_annotation,
 )
-from mmintent.datacard import DataCard, SplitStats, build_notes
-from mmintent.errors import DataError, MmintentError
-from mmintent.intents import INTENTS, intent_name
-from mmintent.splits import SPLIT_NAMES, assign_scenes, choose_augmented
+from mmintent.core.errors import DataError, MmintentError
+from mmintent.core.intents import INTENTS, intent_name
+from mmintent.data.datacard import DataCard, SplitStats, build_notes
+from mmintent.data.splits import SPLIT_NAMES, assign_scenes, choose_augmented
 
 TASK_TYPE = "pick_and_place_simple"
 PLAN_SHAPE = ("GotoLocation", "PickupObject", "GotoLocation", "PutObject")

@@ -2,11 +2,11 @@
 
 Endpoints (OpenAPI at ``/docs``):
 - ``POST /parse``: ``{"text", "scene"}`` or ``{"text", "features"}`` -> the intent, its
-  ranking (Rasa ``/model/parse`` shape) and the plan (``mmintent.predict.Interpretation``);
+  ranking (Rasa ``/model/parse`` shape) and the plan (``mmintent.serving.predict.Interpretation``);
 - ``POST /parse/batch``: ``{"items": [...]}`` -> ``{"results": [...]}``, in order;
 - ``GET /health``, ``GET /version``.
 
-Concurrent requests share model calls (``mmintent.microbatching``); the model runs in one worker
+Concurrent requests share model calls (``mmintent.serving.microbatching``); the model runs in one worker
 thread with one torch thread (``serve``), so the event loop keeps reading requests meanwhile.
 
 Bad input never reaches the model and never gets a guess: 422 with a message naming the
@@ -30,9 +30,9 @@ from typing import Annotated, Any
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
 from mmintent import __version__
-from mmintent.microbatching import MicroBatcher
-from mmintent.errors import DataError, MmintentError
-from mmintent.scene import Scene, SceneFeatures, describe_errors, summarize_errors
+from mmintent.core.errors import DataError, MmintentError
+from mmintent.serving.microbatching import MicroBatcher
+from mmintent.serving.scene import Scene, SceneFeatures, describe_errors, summarize_errors
 
 LOG = logging.getLogger("mmintent.server")
 
@@ -98,7 +98,7 @@ class HealthResponse(BaseModel):
     uptime_s: float
     answered: int = Field(description="commands answered since start-up")
     model_calls: int = Field(description="model calls they took (concurrent requests share "
-                                         "calls: mmintent.microbatching)")
+                                         "calls: mmintent.serving.microbatching)")
 
 
 class ModelInfo(BaseModel):
@@ -209,7 +209,7 @@ def create_app(
     from fastapi.responses import JSONResponse
     from starlette.exceptions import HTTPException
 
-    from mmintent.predict import interpret_batch
+    from mmintent.serving.predict import interpret_batch
 
     check_limits(max_text_chars, max_batch)
     model_dir = Path(model_dir)
@@ -219,7 +219,7 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        from mmintent.classifier import IntentClassifier
+        from mmintent.models.classifier import IntentClassifier
 
         model = classifier if classifier is not None else IntentClassifier.load(model_dir)
 
@@ -377,7 +377,7 @@ def serve(
     import torch
     import uvicorn
 
-    from mmintent.classifier import IntentClassifier
+    from mmintent.models.classifier import IntentClassifier
 
     check_limits(max_text_chars, max_batch)
     if torch_threads < 1:

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mmintent.intents import INTENTS
+from mmintent.core.intents import INTENTS
 
 
 @dataclass(frozen=True)

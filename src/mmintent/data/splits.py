@@ -13,7 +13,7 @@ from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from mmintent.errors import DataError
+from mmintent.core.errors import DataError
 
 SPLIT_NAMES: tuple[str, ...] = ("train", "valid", "test")
 SPLIT_FRACTIONS: tuple[float, ...] = (0.70, 0.15, 0.15)  # of the instances (DATASET.md)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from mmintent.intents import GO_TO, PICK_UP, PUT, ROTATE
+from mmintent.core.intents import GO_TO, PICK_UP, PUT, ROTATE
 
 REACH_M = 0.5  # an object farther than this needs a GoToLocation first
 FIELD_OF_ACTION_DEG = 60.0  # an object within reach but at a larger bearing needs a RotateAgent

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mmintent.intents import INTENTS
+from mmintent.core.intents import INTENTS
 
 _SHORT_ACTIONS = {
     "GoToLocation": "Go",

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from mmintent.errors import ModelError
+from mmintent.core.errors import ModelError
 
 _TOKEN = re.compile(r"[^\W_]+|[^\w\s]|_")
 SCENE_DIM = 4  # [d(agent, target), d(agent, receptacle), d(target, receptacle), bearing]

@@ -22,11 +22,11 @@ import numpy as np
 import torch
 
 from mmintent import __version__
-from mmintent.errors import DataError, ModelError
-from mmintent.features import FeatureConfig, SceneScaler, TextFeaturizer, check_scene
-from mmintent.intents import INTENTS
-from mmintent.jsonfiles import read_json
+from mmintent.core.errors import DataError, ModelError
+from mmintent.core.intents import INTENTS
+from mmintent.core.jsonfiles import read_json
 from mmintent.models import MODELS
+from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer, check_scene
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
 
 FORMAT = "mmintent-model"

@@ -8,14 +8,10 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from mmintent.models.inputs import EncodedRows
-
-if TYPE_CHECKING:
-    from mmintent.training import TrainConfig
+from mmintent.training.config import TrainConfig
 
 
 def linear_batch_size(epoch: int, config: TrainConfig) -> int:

@@ -1,0 +1,1 @@
+"""The shared core: scene geometry and the labelling rules, the intents, errors, JSON files."""

@@ -1,0 +1,1 @@
+"""The dataset: the ALFRED reader, scene conditions, splits, the builder and its data card."""

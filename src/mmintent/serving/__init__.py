@@ -1,0 +1,1 @@
+"""Live use: the scene contract, action plans, prediction and the HTTP service."""

@@ -1,0 +1,25 @@
+"""How a model is trained: ``TrainConfig``, read by the training loop and the batching."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """How a model is trained."""
+
+    epochs: int = 30  # maximum number of epochs
+    patience: int = 5  # stop after this many epochs without a better validation accuracy
+    optimizer: str = "adam"  # "adam" (DIET) or "sgd" (plain SGD, the MLPs)
+    learning_rate: float = 0.001  # step size [Rasa 0.001]
+    final_learning_rate: float | None = None  # None: constant [Rasa]; else linear decay per
+    # epoch from learning_rate to this at the last epoch
+    batch_size_start: int = 64  # batch size of the first epoch [Rasa 64]
+    batch_size_end: int = 256  # batch size of the last epoch, linear in between [Rasa 256]
+    batch_strategy: str = "balanced"  # "balanced" (all intents in every batch), "shuffled",
+    # or "texts" (whole texts with all their rows: the text encoder runs once per text)
+    length_buckets: int = 16  # sort rows by text length within runs of this many batches
+    eval_batch_size: int = 1024  # rows per batch when computing validation accuracy
+    threads: int = 1  # torch threads while training (0: torch's setting); on a shared 2-core
+    # machine one thread is several times faster than two that spin against other jobs
