@@ -48,7 +48,7 @@ def test_vocabulary_state_round_trip_and_validation():
 
 def test_scene_scaler_uses_train_statistics():
     train = np.array([[1.0, 2.0, 3.0, 0.0], [3.0, 2.0, 5.0, 180.0]])
-    scaler = SceneScaler.fit(train)
+    scaler = SceneScaler().fit(train)
     scaled = scaler.transform(train)
     np.testing.assert_allclose(scaled.mean(axis=0), 0.0, atol=1e-6)
     assert scaled[:, 1].tolist() == [0.0, 0.0]  # a constant column keeps std 1
@@ -56,6 +56,17 @@ def test_scene_scaler_uses_train_statistics():
         scaler.transform(np.zeros((2, 3)))
     with pytest.raises(ModelError):
         SceneScaler.from_state({"mean": [0, 0, 0, 0], "std": [1, 1, 0, 1]}, "scene_stats.json")
+    again = SceneScaler.from_state(scaler.state(), "scene_stats.json")
+    np.testing.assert_array_equal(again.transform(train), scaled)
+
+
+def test_unfitted_scene_scaler_refuses():
+    scaler = SceneScaler()
+    assert not scaler.fitted
+    with pytest.raises(ModelError, match="not fitted"):
+        scaler.transform(np.zeros((1, 4)))
+    with pytest.raises(ModelError, match="not fitted"):
+        scaler.state()
 
 
 def test_dense_vectors_align_with_tokens():

@@ -21,7 +21,7 @@ def _setup(frame, name: str, rows: int = 8, distinct: bool = False):
     frame = (frame.drop_duplicates("text") if distinct else frame).head(rows)
     featurizer = TextFeaturizer().fit(frame["text"])
     features = np.stack(frame["features"].to_numpy())
-    scaler = SceneScaler.fit(features)
+    scaler = SceneScaler().fit(features)
     labels = frame["intent"].map(INTENTS.index).to_numpy()
     encoded = encode_rows(featurizer, scaler, list(frame["text"]), features, labels)
     spec = MODELS[name]

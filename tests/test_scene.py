@@ -6,20 +6,12 @@ from pathlib import Path
 import jsonschema
 import pytest
 
+from mmintent.cli import parse_features_option
 from mmintent.core import geometry
 from mmintent.core.errors import DataError
-from mmintent.serving.scene import (
-    SCHEMA_FILE,
-    Scene,
-    describe_errors,
-    field_path,
-    load_scene,
-    parse_features,
-    parse_features_text,
-    parse_scene,
-    scene_json_schema,
-    schema_text,
-)
+from mmintent.serving.messages import describe_errors, field_path
+from mmintent.serving.scene import Scene, load_scene, parse_features, parse_scene
+from mmintent.serving.schema import SCHEMA_FILE, scene_json_schema, schema_text
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "scene-format.md"
 
@@ -127,10 +119,12 @@ def test_parse_features():
         parse_features([1, 2, 3])
     with pytest.raises(DataError, match=r"features: expected exactly 4 numbers.*got 5"):
         parse_features([1, 2, 3, 4, 5])
-    with pytest.raises(DataError, match=r"features\[2\]: expected a finite number"):
+    with pytest.raises(DataError, match=r"features: target_receptacle_m must be a finite number"):
         parse_features([1, 2, float("inf"), 4])
-    with pytest.raises(DataError, match=r"features\[3\]: expected a number"):
+    with pytest.raises(DataError, match=r"features: bearing_deg must be a number, got '4'"):
         parse_features([1, 2, 3, "4"])
+    with pytest.raises(DataError, match=r"features: agent_target_m must be a number, got True"):
+        parse_features([True, 2, 3, 4])
     with pytest.raises(DataError, match="agent_receptacle_m is a distance"):
         parse_features([1, -2, 3, 4])
     with pytest.raises(DataError, match=r"bearing_deg must be in \[0, 180\]"):
@@ -149,15 +143,15 @@ def test_parse_features():
         (",,,", "agent_target_m must be a number"),
     ],
 )
-def test_parse_features_text_errors(text, expected):
+def test_parse_features_option_errors(text, expected):
     with pytest.raises(DataError) as caught:
-        parse_features_text(text)
+        parse_features_option(text)
     assert str(caught.value).startswith("--features")
     assert expected in str(caught.value)
 
 
-def test_parse_features_text():
-    assert parse_features_text(" 0.3, 2 ,2.0,95") == (0.3, 2.0, 2.0, 95.0)
+def test_parse_features_option():
+    assert parse_features_option(" 0.3, 2 ,2.0,95") == (0.3, 2.0, 2.0, 95.0)
 
 
 def test_field_path_and_described_errors():
@@ -169,7 +163,7 @@ def test_field_path_and_described_errors():
 
 def test_shipped_schema_is_generated_from_the_model():
     assert SCHEMA_FILE.read_text(encoding="utf-8") == schema_text(), (
-        "schemas/scene.schema.json is out of date: run python -m mmintent.serving.scene")
+        "schemas/scene.schema.json is out of date: run python -m mmintent.serving.schema")
 
 
 def test_schema_agrees_with_the_model():

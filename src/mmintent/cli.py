@@ -7,13 +7,26 @@ Each subcommand has a ``_run_<name>`` handler that imports what it needs when it
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from mmintent import __version__
-from mmintent.core.errors import MmintentError
+from mmintent.core.errors import DataError, MmintentError
+from mmintent.core.scene_features import (
+    FEATURE_NAMES,
+    SCENE_DIM,
+    SceneFeatureValues,
+    check_feature_values,
+)
+
+if TYPE_CHECKING:
+    from mmintent.serving.predict import Interpretation
+
+RANKING_SHOWN = 5  # ranking entries printed by ``mmintent predict`` (--json carries all)
 
 
 def _run_prepare(args: argparse.Namespace) -> int:
@@ -71,16 +84,59 @@ def _run_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_predict(args: argparse.Namespace) -> int:
-    from mmintent.serving.predict import predict_command
+def parse_features_option(text: str) -> SceneFeatureValues:
+    """``--features a,b,c,d``: the scene features as comma-separated finite numbers, in the
+    order of the feature table; MmintentError naming the feature otherwise."""
+    parts = [part.strip() for part in text.split(",")]
+    if len(parts) != SCENE_DIM:
+        raise DataError(f"--features: expected {SCENE_DIM} comma-separated numbers "
+                        f"({','.join(FEATURE_NAMES)}), got {len(parts)} in {text!r}")
+    values = []
+    for name, part in zip(FEATURE_NAMES, parts):
+        try:
+            values.append(float(part))
+        except ValueError:
+            raise DataError(f"--features: {name} must be a number, got {part!r}") from None
+    return check_feature_values(values, source="--features")
 
-    return predict_command(
-        model_dir=args.model,
-        text=args.text,
-        scene_file=args.scene,
-        features=args.features,
-        as_json=args.json,
-    )
+
+def render_interpretation(answer: Interpretation, ranking_shown: int = RANKING_SHOWN) -> str:
+    """``mmintent predict``'s readable report of one answer."""
+    named = "  ".join(f"{name}={value:.3f}" for name, value in zip(FEATURE_NAMES,
+                                                                    answer.features))
+    prediction = answer.prediction
+    lines = [
+        f"text:       {answer.text}",
+        f"features:   {named}",
+        f"intent:     {prediction.intent} (confidence {prediction.confidence:.3f})",
+        "ranking:",
+    ]
+    for rank, (name, confidence) in enumerate(prediction.ranking[:ranking_shown], 1):
+        lines.append(f"  {rank:2d}. {name:<48s} {confidence:.3f}")
+    lines.append("plan:")
+    for number, step in enumerate(answer.plan.actions, 1):
+        lines.append(f"  {number}. {step.text()}")
+    for note in answer.plan.notes:
+        lines.append(f"note: {note}")
+    return "\n".join(lines)
+
+
+def _run_predict(args: argparse.Namespace) -> int:
+    from mmintent.models.classifier import IntentClassifier
+    from mmintent.serving.predict import check_text, interpret
+    from mmintent.serving.scene import load_scene
+
+    text = check_text(args.text, field="the command")
+    scene = load_scene(args.scene) if args.scene is not None else None
+    features = parse_features_option(args.features) if args.features is not None else None
+    classifier = IntentClassifier.load(args.model)
+    answer = interpret(classifier, text, scene=scene, features=features)
+    if args.json:
+        print(json.dumps(answer.to_dict(), indent=2))
+    else:
+        print(render_interpretation(answer))
+        print(f"model:      {classifier.name} ({args.model})")
+    return 0
 
 
 def _run_serve(args: argparse.Namespace) -> int:
@@ -155,7 +211,8 @@ def build_parser() -> argparse.ArgumentParser:
     predict.add_argument("text", help="the command, e.g. \"pick up the book\"")
     scene = predict.add_mutually_exclusive_group(required=True)
     scene.add_argument("--scene", type=Path, help="scene JSON file")
-    scene.add_argument("--features", help="the 4 scene features, comma-separated")
+    scene.add_argument("--features", help=f"the {SCENE_DIM} scene features, comma-separated: "
+                                          f"{','.join(FEATURE_NAMES)}")
     predict.add_argument("--json", action="store_true", help="print JSON")
 
     serve = add("serve", _run_serve, "Serve a model over HTTP.")

@@ -13,6 +13,7 @@ import math
 from collections.abc import Sequence
 
 from mmintent.core.intents import GO_TO, PICK_UP, PUT, ROTATE
+from mmintent.core.scene_features import SCENE_DIM, SceneFeatureValues
 
 REACH_M = 0.5  # an object farther than this needs a GoToLocation first
 FIELD_OF_ACTION_DEG = 60.0  # an object within reach but at a larger bearing needs a RotateAgent
@@ -68,18 +69,18 @@ def bearing_deg(agent: Point, heading_deg: float, point: Point) -> float:
 
 def scene_features(
     agent: Point, heading_deg: float, target: Point, receptacle: Point, holding: bool
-) -> tuple[float, float, float, float]:
-    """The 4-d scene features [d(agent, target), d(agent, receptacle), d(target, receptacle),
-    bearing to the next object]; the next object is the receptacle when holding, else the
-    target. A held target is at the agent's position, whatever ``target`` says."""
+) -> SceneFeatureValues:
+    """The scene features of ``mmintent.core.scene_features`` for this scene; the next object
+    is the receptacle when holding, else the target. A held target is at the agent's
+    position, whatever ``target`` says."""
     if holding:
         target = agent
     next_object = receptacle if holding else target
-    return (
-        distance_m(agent, target),
-        distance_m(agent, receptacle),
-        distance_m(target, receptacle),
-        bearing_deg(agent, heading_deg, next_object),
+    return SceneFeatureValues(
+        agent_target_m=distance_m(agent, target),
+        agent_receptacle_m=distance_m(agent, receptacle),
+        target_receptacle_m=distance_m(target, receptacle),
+        bearing_deg=bearing_deg(agent, heading_deg, next_object),
     )
 
 
@@ -140,9 +141,11 @@ def command_segments(command: str) -> tuple[str, ...]:
 def command_actions(command: str, features: Sequence[float]) -> tuple[str, ...]:
     """The label rule of DATASET.md: the actions that ``command`` asks for in the scene that
     ``features`` describes (as returned by ``scene_features`` for the command's holding state)."""
-    if len(features) != 4:
-        raise ValueError(f"scene features must have 4 values, got {len(features)}")
-    agent_target_m, agent_receptacle_m, target_receptacle_m, next_bearing = features
+    if len(features) != SCENE_DIM:
+        raise ValueError(f"scene features must have {SCENE_DIM} values, got {len(features)}")
+    values = SceneFeatureValues(*features)
+    agent_target_m, agent_receptacle_m = values.agent_target_m, values.agent_receptacle_m
+    target_receptacle_m, next_bearing = values.target_receptacle_m, values.bearing_deg
     if command == "H":
         return (
             *pre_actions(agent_target_m, next_bearing),

@@ -32,6 +32,7 @@ from mmintent.data.conditions import (
 )
 from mmintent.core.errors import DataError, MmintentError
 from mmintent.core.intents import INTENTS, intent_name
+from mmintent.core.scene_features import SceneFeatureValues
 from mmintent.data.datacard import DataCard, SplitStats, build_notes
 from mmintent.data.splits import SPLIT_NAMES, assign_scenes, choose_augmented
 
@@ -322,15 +323,15 @@ def _annotation_problem(task_desc: str, high_descs: tuple[str, ...]) -> str | No
     return None
 
 
-def _check_condition(condition: str, features: tuple[float, ...], holding: bool) -> None:
+def _check_condition(condition: str, features: SceneFeatureValues, holding: bool) -> None:
     """The placement's condition must be what the geometry says (a bug otherwise)."""
     if condition == "random":
         return
     pre, _, carry = condition.partition("+")
-    next_distance = features[1] if holding else features[0]
-    ok = geometry.reach_condition(next_distance, features[3]) == pre
+    next_distance = features.agent_receptacle_m if holding else features.agent_target_m
+    ok = geometry.reach_condition(next_distance, features.bearing_deg) == pre
     if carry:
-        ok = ok and geometry.receptacle_condition(features[2]) == carry
+        ok = ok and geometry.receptacle_condition(features.target_receptacle_m) == carry
     if not ok:
         raise RuntimeError(f"placement for {condition} has features {features}")
 

@@ -25,8 +25,9 @@ from mmintent import __version__
 from mmintent.core.errors import DataError, ModelError
 from mmintent.core.intents import INTENTS
 from mmintent.core.jsonfiles import read_json
+from mmintent.core.scene_features import check_feature_matrix
 from mmintent.models import MODELS
-from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer, check_scene
+from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
 
 FORMAT = "mmintent-model"
@@ -86,12 +87,13 @@ class IntentClassifier:
         return result
 
     def predict_batch(self, texts: Sequence[str], features: np.ndarray) -> list[Prediction]:
-        """Predictions for ``texts`` (N,) in scenes ``features`` (N, 4)."""
+        """Predictions for ``texts`` (N,) in scenes ``features`` (N, SCENE_DIM)."""
         rows = self.encode(_check_texts(texts), _check_features(features, len(texts)))
         return [self._prediction(p) for p in self.probabilities(rows)]
 
     def predict(self, text: str, features: Sequence[float]) -> Prediction:
-        """The prediction for one command ``text`` in the scene ``features`` (4 values)."""
+        """The prediction for one command ``text`` in the scene ``features`` (SCENE_DIM
+        values)."""
         rows = self.encode(_check_texts([text]), _check_features([features], 1))
         with torch.inference_mode():
             scores, _ = self.model(collate(rows))
@@ -241,10 +243,7 @@ def _check_texts(texts: Sequence[str]) -> Sequence[str]:
 
 
 def _check_features(features: Any, count: int) -> np.ndarray:
-    try:
-        array = check_scene(features)
-    except (ValueError, TypeError) as error:
-        raise DataError(f"scene features: {error}") from None
+    array = check_feature_matrix(features, "scene features")
     if len(array) != count:
         raise DataError(f"scene features: {len(array)} rows for {count} texts")
     return array

@@ -7,7 +7,7 @@
   the train split. A token's sparse features are its word id plus the counts of its n-grams; the
   sentence's sparse features are the sum over its tokens. Optionally, dense spaCy tok2vec vectors
   per token, computed on *our* tokens so that sparse and dense tokens align one-to-one.
-- ``SceneScaler``: standardises the 4 scene features with train mean and std.
+- ``SceneScaler``: standardises the scene features with train mean and std.
 
 Featurisation is cached per word and per text: the dataset repeats each text under several scenes.
 """
@@ -18,15 +18,15 @@ import math
 import re
 from collections import Counter
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
 from mmintent.core.errors import ModelError
+from mmintent.core.scene_features import SCENE_DIM, features_text
 
 _TOKEN = re.compile(r"[^\W_]+|[^\w\s]|_")
-SCENE_DIM = 4  # [d(agent, target), d(agent, receptacle), d(target, receptacle), bearing]
 _CACHE_LIMIT = 200_000  # texts kept in the featurisation cache before it is cleared
 _DENSE_BATCH = 256  # texts per spaCy tok2vec call
 
@@ -244,29 +244,39 @@ def load_spacy(package: str) -> Any:
     return nlp
 
 
-@dataclass
 class SceneScaler:
-    """Standardise the 4 scene features: (x - mean_) / std_, statistics of the train split."""
+    """Standardise the scene features: (x - mean_) / std_, with the statistics of the train
+    split. ``fit`` learns them; an unfitted scaler refuses to transform."""
 
-    mean_: list[float] = field(default_factory=lambda: [0.0] * SCENE_DIM)
-    std_: list[float] = field(default_factory=lambda: [1.0] * SCENE_DIM)
+    def __init__(self) -> None:
+        self.mean_: list[float] | None = None  # (SCENE_DIM,) after fit
+        self.std_: list[float] | None = None  # (SCENE_DIM,) after fit; a constant column keeps 1
 
-    @classmethod
-    def fit(cls, features: np.ndarray) -> SceneScaler:
-        """Statistics of ``features`` (N, 4); a constant column keeps std 1."""
-        features = check_scene(features)
+    def fit(self, features: np.ndarray) -> SceneScaler:
+        """Learn mean and std of ``features`` (N, SCENE_DIM); returns self."""
+        features = _scene_matrix(features)
         std = features.std(axis=0)
         std = np.where(std > 1e-8, std, 1.0)
-        return cls(features.mean(axis=0).tolist(), std.tolist())
+        self.mean_, self.std_ = features.mean(axis=0).tolist(), std.tolist()
+        return self
+
+    @property
+    def fitted(self) -> bool:
+        return self.mean_ is not None and self.std_ is not None
 
     def transform(self, features: np.ndarray) -> np.ndarray:
-        """(N, 4) float64 -> (N, 4) float32 standardised."""
-        features = check_scene(features)
+        """(N, SCENE_DIM) float64 -> (N, SCENE_DIM) float32 standardised."""
+        if not self.fitted:
+            raise ModelError("SceneScaler.transform: the scaler is not fitted (call fit with "
+                             "the train split's scene features, or load a model folder)")
+        features = _scene_matrix(features)
         mean = np.asarray(self.mean_)
         std = np.asarray(self.std_)
         return ((features - mean) / std).astype(np.float32)
 
     def state(self) -> dict[str, Any]:
+        if not self.fitted:
+            raise ModelError("SceneScaler.state: the scaler is not fitted")
         return {"mean": self.mean_, "std": self.std_}
 
     @classmethod
@@ -276,18 +286,20 @@ class SceneScaler:
         except (KeyError, TypeError, ValueError) as error:
             raise ModelError(f"{source}: not a scene statistics file ({error})") from None
         if len(mean) != SCENE_DIM or len(std) != SCENE_DIM:
-            raise ModelError(f"{source}: 'mean' and 'std' must have {SCENE_DIM} values")
+            raise ModelError(f"{source}: 'mean' and 'std' must have {SCENE_DIM} values "
+                             f"{features_text()}")
         if not all(math.isfinite(v) for v in mean) or not all(math.isfinite(v) and v > 0
                                                                for v in std):
             raise ModelError(f"{source}: statistics must be finite and std positive")
-        return cls(mean, std)
+        scaler = cls()
+        scaler.mean_, scaler.std_ = mean, std
+        return scaler
 
 
-def check_scene(features: Sequence[Sequence[float]] | np.ndarray) -> np.ndarray:
-    """``features`` as a finite (N, 4) float64 array, or ValueError saying what is wrong."""
+def _scene_matrix(features: Sequence[Sequence[float]] | np.ndarray) -> np.ndarray:
+    """``features`` as an (N, SCENE_DIM) float64 array. Values are validated where they enter
+    (``mmintent.core.scene_features``); this only guards the shape."""
     array = np.asarray(features, dtype=np.float64)
     if array.ndim != 2 or array.shape[1] != SCENE_DIM:
         raise ValueError(f"scene features must have shape (N, {SCENE_DIM}), got {array.shape}")
-    if not np.isfinite(array).all():
-        raise ValueError("scene features must be finite numbers")
     return array

@@ -16,7 +16,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from mmintent.models.features import SCENE_DIM
+from mmintent.core.scene_features import SCENE_DIM
 from mmintent.models.inputs import Batch
 
 

@@ -40,6 +40,7 @@ from typing import Any
 from mmintent.core.errors import ModelError
 from mmintent.core.geometry import signed_turn_deg
 from mmintent.core.intents import GO_TO, PICK_UP, PUT, ROTATE, intent_actions
+from mmintent.core.scene_features import SceneFeatureValues
 from mmintent.serving.scene import Scene
 
 TARGET_ROLE = "target"  # the generic argument for the target when only features are known
@@ -168,17 +169,18 @@ def plan_for_scene(intent: str, scene: Scene) -> Plan:
 def features_holding(features: Sequence[float]) -> bool:
     """Whether 4 scene features describe an agent holding the target: then d(agent, target)
     is exactly 0 (``geometry.scene_features`` puts a held target at the agent)."""
-    return features[0] == 0.0
+    return SceneFeatureValues(*features).agent_target_m == 0.0
 
 
 def plan_for_features(intent: str, features: Sequence[float]) -> Plan:
     """The plan of ``intent`` when only the 4 scene features are known: generic arguments,
     and RotateAgent's degrees unknown (its size is the bearing when it is to that object)."""
-    holding = features_holding(features)
+    values = SceneFeatureValues(*features)
+    holding = features_holding(values)
     bearing_role = RECEPTACLE_ROLE if holding else TARGET_ROLE
 
     def rotate_args(role: str) -> dict[str, Any]:
-        bearing = int(round(features[3])) if role == bearing_role else None
+        bearing = int(round(values.bearing_deg)) if role == bearing_role else None
         return {"degrees": None, "bearing_deg": bearing}
 
     actions, notes = _walk(intent, holding, TARGET_ROLE, RECEPTACLE_ROLE, rotate_args)

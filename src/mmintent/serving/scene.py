@@ -1,39 +1,40 @@
-"""The scene a robot perceives, as a validated contract, and its 4-d scene features.
+"""The scene a robot perceives, as a validated contract, and its scene features.
 
 A scene is the agent's pose, whether it holds the target, and the target and receptacle with
 their ALFRED types and positions, all in ALFRED's horizontal plane (x, z in metres, heading in
-degrees, 0 facing +z, 90 facing +x; see ``mmintent.core.geometry``). ``Scene.features()`` turns it
-into the model's 4 scene features with the same ``geometry.scene_features`` as the dataset, so
-training and serving cannot drift apart.
+degrees, 0 facing +z, 90 facing +x; see ``mmintent.core.geometry``). ``Scene.features()``
+turns it into the model's scene features (``mmintent.core.scene_features``) with the same
+``geometry.scene_features`` as the dataset, so training and serving cannot drift apart.
 
 The pydantic models here are the single source of the format: the HTTP service validates
 request bodies with them, ``load_scene`` validates files with them, and the shipped JSON
-Schema (``schemas/scene.schema.json``) is generated from them (``python -m mmintent.serving.scene``).
+Schema (``schemas/scene.schema.json``) is generated from them (``mmintent.serving.schema``).
 Numbers must be finite JSON numbers (no NaN, no infinity, no strings, no booleans); unknown
 fields are refused so that a misspelt field never passes silently.
 """
 
 from __future__ import annotations
 
-import json
-import math
-import sys
-from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Annotated, Any
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
 
 from mmintent.core.errors import DataError
 from mmintent.core.geometry import scene_features
 from mmintent.core.jsonfiles import read_json
-
-SCHEMA_FILE = Path(__file__).parent / "schemas" / "scene.schema.json"
-SCHEMA_ID = "https://mmintent.invalid/schemas/scene.schema.json"
-
-FEATURE_NAMES: tuple[str, ...] = (
-    "agent_target_m", "agent_receptacle_m", "target_receptacle_m", "bearing_deg",
+from mmintent.core.scene_features import (
+    FEATURE_NAMES,
+    SCENE_DIM,
+    SceneFeatureValues,
+    check_feature_values,
+    features_text,
+    range_problem,
 )
+from mmintent.serving.messages import describe_errors, summarize_errors
+
+__all__ = ["FEATURE_NAMES", "Agent", "FiniteNumber", "ObjectType", "Scene", "SceneFeatures",
+           "SceneObject", "load_scene", "parse_features", "parse_scene"]
 
 # A finite JSON number: an int or a float, never NaN, an infinity, a string or a boolean.
 FiniteNumber = Annotated[float, Field(strict=True, allow_inf_nan=False)]
@@ -52,31 +53,27 @@ ObjectType = Annotated[
 ]
 
 
-def check_features(values: list[float]) -> list[float]:
-    """Refuse feature vectors that no scene can produce: negative distances, a bearing
-    outside [0, 180] degrees."""
-    for name, value in zip(FEATURE_NAMES[:3], values[:3]):
-        if value < 0.0:
-            raise ValueError(f"{name} is a distance and cannot be negative, got {value}")
-    if not 0.0 <= values[3] <= 180.0:
-        raise ValueError(f"bearing_deg must be in [0, 180], got {values[3]}")
-    return values
+def _in_range(values: list[float]) -> SceneFeatureValues:
+    """Refuse feature vectors that no scene can produce (the ranges of the feature table);
+    the checked vector goes on by name, so nothing after the entry checks it again."""
+    problem = range_problem(values)
+    if problem is not None:
+        raise ValueError(problem)
+    return SceneFeatureValues(*values)
 
 
-# The 4 scene features given directly: [d(agent, target), d(agent, receptacle),
-# d(target, receptacle), bearing to the next object], metres and degrees.
+# The scene features given directly, in the order of the feature table.
 SceneFeatures = Annotated[
     list[FiniteNumber],
     Field(
         strict=True,
-        min_length=4,
-        max_length=4,
-        description="[agent_target_m, agent_receptacle_m, target_receptacle_m, bearing_deg]",
+        min_length=SCENE_DIM,
+        max_length=SCENE_DIM,
+        description=features_text(),
         examples=[[0.3, 2.1, 2.0, 95.0]],
     ),
-    AfterValidator(check_features),
+    AfterValidator(_in_range),
 ]
-_FEATURES = TypeAdapter(SceneFeatures)
 
 
 class _Strict(BaseModel):
@@ -139,9 +136,9 @@ class Scene(_Strict):
     target: SceneObject = Field(description="the object to pick up (or being carried)")
     receptacle: SceneObject = Field(description="the object to put the target on or in")
 
-    def features(self) -> tuple[float, float, float, float]:
-        """The 4 scene features of the dataset (DATASET.md): distances agent-target,
-        agent-receptacle, target-receptacle, and the bearing to the next object."""
+    def features(self) -> SceneFeatureValues:
+        """The scene features of the dataset (``mmintent.core.scene_features``), computed by
+        the same ``geometry.scene_features`` as the dataset builder."""
         return scene_features(
             self.agent.position,
             self.agent.heading_deg,
@@ -149,80 +146,6 @@ class Scene(_Strict):
             self.receptacle.position,
             self.holding,
         )
-
-
-def field_path(loc: Iterable[Any]) -> str:
-    """A pydantic error location as a dotted field path: ``("scene", "agent", "x")`` ->
-    ``scene.agent.x``, list indices in brackets: ``items[2].text``."""
-    path = ""
-    for part in loc:
-        if isinstance(part, int):
-            path += f"[{part}]"
-        else:
-            path += f".{part}" if path else str(part)
-    return path
-
-
-def _shown(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
-# Plain-words messages for pydantic's error types; the rest keep pydantic's message.
-_MESSAGES = {
-    "missing": "field required",
-    "extra_forbidden": "unknown field (not part of the format)",
-    "float_type": "expected a number",
-    "finite_number": "expected a finite number (not NaN or infinity)",
-    "bool_type": "expected true or false",
-    "string_type": "expected a string",
-    "int_type": "expected an integer",
-    "list_type": "expected a list",
-    "model_type": "expected a JSON object",
-    "model_attributes_type": "expected a JSON object",
-    "dict_type": "expected a JSON object",
-    "string_pattern_mismatch": "expected an ALFRED object type such as Book or CounterTop "
-                               "(a letter, then letters, digits or _)",
-}
-
-
-def describe_errors(
-    errors: Sequence[Mapping[str, Any]], skip_prefix: int = 0, root: str = "body"
-) -> list[dict[str, str]]:
-    """Turn pydantic's errors into ``{"field", "message", "type"}`` items a person can act
-    on: the dotted field, what was expected and the offending value. ``skip_prefix`` drops
-    leading location parts (FastAPI's ``body``); ``root`` names the whole input."""
-    described = []
-    for error in errors:
-        loc = tuple(error.get("loc", ()))[skip_prefix:]
-        # pydantic puts union branch names in the location (e.g. ``list[...]``); drop them
-        loc = tuple(p for p in loc if not (isinstance(p, str) and ("[" in p or "(" in p)))
-        field = field_path(loc) or root
-        kind = str(error.get("type", ""))
-        message = _MESSAGES.get(kind) or str(error.get("msg", "invalid value"))
-        message = message.removeprefix("Value error, ").replace(" after validation", "")
-        given = error.get("input")
-        ctx = error.get("ctx") or {}
-        if kind in ("too_short", "too_long") and field.endswith("features"):
-            count = len(given) if isinstance(given, (list, tuple)) else "?"
-            message = (f"expected exactly 4 numbers [{', '.join(FEATURE_NAMES)}], "
-                       f"got {count}")
-        elif kind == "string_too_long" and isinstance(given, str):
-            message = (f"has {len(given)} characters, at most {ctx.get('max_length')} "
-                       f"are accepted")
-        elif kind not in ("missing", "extra_forbidden", "value_error", "too_short",
-                          "too_long") and "input" in error:
-            message = f"{message}, got {_shown(given)}"
-        described.append({"field": field, "message": message, "type": kind})
-    return described
-
-
-def summarize_errors(described: Sequence[Mapping[str, str]]) -> str:
-    """One line for a list of described errors: ``field: message; field: message``."""
-    return "; ".join(
-        f"{item['field']}: {item['message']}" if item["field"] else item["message"]
-        for item in described
-    )
 
 
 def parse_scene(data: Any, source: str = "scene") -> Scene:
@@ -243,79 +166,11 @@ def load_scene(path: str | Path) -> Scene:
     return parse_scene(data, source=f"scene file {path}")
 
 
-def parse_features(values: Sequence[Any], source: str = "features") -> tuple[float, ...]:
-    """Validate 4 scene features given directly (finite, distances >= 0, bearing in
-    [0, 180]); DataError names ``source``."""
-    try:
-        data = list(values) if isinstance(values, (list, tuple)) else values
-        checked = _FEATURES.validate_python(data)
-    except ValidationError as error:
-        described = describe_errors(error.errors(), root=source)
-        for item in described:
-            if item["field"].startswith("["):
-                item["field"] = source + item["field"]
-        raise DataError(summarize_errors(described)) from None
-    return tuple(checked)
 
 
-def parse_features_text(text: str) -> tuple[float, ...]:
-    """Parse ``--features a,b,c,d``: 4 comma-separated finite numbers."""
-    parts = [part.strip() for part in text.split(",")]
-    if len(parts) != 4:
-        raise DataError(
-            f"--features: expected 4 comma-separated numbers "
-            f"({','.join(FEATURE_NAMES)}), got {len(parts)} in {text!r}"
-        )
-    values = []
-    for name, part in zip(FEATURE_NAMES, parts):
-        try:
-            value = float(part)
-        except ValueError:
-            raise DataError(f"--features: {name} must be a number, got {part!r}") from None
-        if not math.isfinite(value):
-            raise DataError(f"--features: {name} must be a finite number, got {part!r}")
-        values.append(value)
-    return parse_features(values, source="--features")
-
-
-def scene_json_schema() -> dict[str, Any]:
-    """The JSON Schema (draft 2020-12) of the scene format, generated from ``Scene``."""
-    schema = Scene.model_json_schema()
-    return {
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "$id": SCHEMA_ID,
-        **schema,
-        "description": (
-            "The scene a robot perceives when a command is given, in ALFRED's horizontal "
-            "plane: positions (x, z) in metres, heading in degrees (0 faces +z, 90 faces +x). "
-            "Numbers must be finite. See docs/scene-format.md."
-        ),
-    }
-
-
-def schema_text() -> str:
-    """The shipped schema file's exact content."""
-    return json.dumps(scene_json_schema(), indent=2, sort_keys=False) + "\n"
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m mmintent.serving.scene [--check]``: write (or check) schemas/scene.schema.json."""
-    args = list(sys.argv[1:] if argv is None else argv)
-    if args == ["--check"]:
-        current = SCHEMA_FILE.read_text(encoding="utf-8") if SCHEMA_FILE.exists() else ""
-        if current != schema_text():
-            print(f"{SCHEMA_FILE} is out of date: run python -m mmintent.serving.scene", file=sys.stderr)
-            return 1
-        print(f"{SCHEMA_FILE} is up to date")
-        return 0
-    if args:
-        print("usage: python -m mmintent.serving.scene [--check]", file=sys.stderr)
-        return 2
-    SCHEMA_FILE.parent.mkdir(parents=True, exist_ok=True)
-    SCHEMA_FILE.write_text(schema_text(), encoding="utf-8")
-    print(f"wrote {SCHEMA_FILE}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+def parse_features(values: Any, source: str = "features") -> SceneFeatureValues:
+    """Validate scene features given directly (``SCENE_DIM`` finite numbers, each in the range
+    of the feature table); DataError names ``source``, the feature and the value."""
+    if isinstance(values, SceneFeatureValues):
+        return values
+    return check_feature_values(values, source)

@@ -32,7 +32,8 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validat
 from mmintent import __version__
 from mmintent.core.errors import DataError, MmintentError
 from mmintent.serving.microbatching import MicroBatcher
-from mmintent.serving.scene import Scene, SceneFeatures, describe_errors, summarize_errors
+from mmintent.serving.messages import describe_errors, summarize_errors
+from mmintent.serving.scene import Scene, SceneFeatures
 
 LOG = logging.getLogger("mmintent.server")
 

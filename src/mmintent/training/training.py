@@ -197,7 +197,7 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     _seed_everything(seed)
     train_data, valid_data = _read_split(Path(data_dir), "train"), _read_split(Path(data_dir), "valid")
     featurizer = TextFeaturizer(features_config).fit(train_data.texts)
-    scaler = SceneScaler.fit(train_data.features)
+    scaler = SceneScaler().fit(train_data.features)
     for key, value in spec.fixed.items():
         if model_updates[key] != value:
             raise ModelError(f"model.{key}: model {model!r} needs {key} = {value}")
