@@ -82,7 +82,7 @@ def train_default_model(model_dir: Path) -> Path:
     """A small MLP-M on the synthetic dataset (once; reused when the folder exists)."""
     if (model_dir / "config.json").is_file():
         return model_dir
-    from mmintent.data.synthetic import write_synthetic_dataset
+    from mmintent.data.sources.synthetic import write_synthetic_dataset
     from mmintent.training.training import train
 
     print(f"training a small mlp-m into {model_dir} ...", flush=True)

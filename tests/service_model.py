@@ -1,7 +1,7 @@
 """A real trained model for the service tests, and the scenes they use.
 
 ``service_model_dir`` trains a small MLP-M once per test session (a few seconds) on the
-synthetic dataset of ``mmintent.data.synthetic``, whose labels come from the dataset's geometry and
+synthetic dataset of ``mmintent.data.sources.synthetic``, whose labels come from the dataset's geometry and
 label rule, so the predictions of the service tests are real predictions that depend on the
 scene. Imported by test_predict.py and test_server.py (pytest puts tests/ on sys.path).
 """
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from mmintent.data.synthetic import write_synthetic_dataset
+from mmintent.data.sources.synthetic import write_synthetic_dataset
 from mmintent.training.training import train
 
 _TRAINED: dict[str, Path] = {}

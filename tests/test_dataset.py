@@ -12,7 +12,9 @@ from mmintent.core import geometry
 from mmintent.core.errors import DataError, MmintentError
 from mmintent.core.intents import INTENTS, intent_name
 from mmintent.data.datacard import PAPER_SHARES_PCT
-from mmintent.data.dataset import COLUMNS, command_text, prepare, segment_text
+from mmintent.data.dataset import prepare
+from mmintent.data.rows import COLUMN_NAMES as COLUMNS
+from mmintent.data.sources.alfred import command_text, segment_text
 
 FIXTURES = Path(__file__).parent / "fixtures"
 ROOT = FIXTURES / "alfred" / "json_2.1.0"

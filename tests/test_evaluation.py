@@ -141,7 +141,10 @@ def test_majority_class_ties_follow_table5_order(tmp_path):
 @pytest.mark.parametrize("change, message", [
     (lambda f: f.drop(columns=["features"]), "missing column(s) features"),
     (lambda f: f.assign(features=[[1.0, 2.0, 3.0]] * len(f)), "column 'features', row 0"),
-    (lambda f: f.assign(features=[[1.0, 2.0, float("nan"), 3.0]] * len(f)), "4 finite numbers"),
+    (lambda f: f.assign(features=[[1.0, 2.0, float("nan"), 3.0]] * len(f)),
+     "column 'features', row 0 (id 'row-0'): target_receptacle_m must be a finite number"),
+    (lambda f: f.assign(features=[[1.0, 2.0, 3.0, 270.0]] * len(f)),
+     "column 'features', row 0 (id 'row-0'): bearing_deg must be in [0, 180]"),
     (lambda f: f.assign(intent=["Dance"] * len(f)), "column 'intent', row 0 (id 'row-0')"),
     (lambda f: f.assign(intent=[["GoToLocation"]] * len(f)), "column 'intent', row 0"),
     (lambda f: f.assign(text=[None] * len(f)), "column 'text', row 0"),

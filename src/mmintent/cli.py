@@ -30,16 +30,19 @@ RANKING_SHOWN = 5  # ranking entries printed by ``mmintent predict`` (--json car
 
 
 def _run_prepare(args: argparse.Namespace) -> int:
-    from mmintent.data.dataset import prepare
+    from mmintent.data.dataset import build_dataset
+    from mmintent.data.sources.alfred import AlfredSource
+    from mmintent.data.sources.synthetic import SyntheticSource
 
-    card = prepare(
-        alfred_dir=args.alfred,
-        out_dir=args.out,
-        seed=args.seed,
-        augment_pct=args.augment,
-        single_split=args.single_split,
-        progress=not args.quiet,
-    )
+    if args.alfred is not None:
+        source = AlfredSource(args.alfred, args.single_split)
+    elif args.synthetic < 3:
+        raise DataError(f"--synthetic: at least 3 annotations (one scene per split), "
+                        f"got {args.synthetic}")
+    else:
+        source = SyntheticSource(args.synthetic, args.seed)
+    card = build_dataset(source, args.out, seed=args.seed, augment_pct=args.augment,
+                         single_split=args.single_split, progress=not args.quiet)
     print(card.summary())
     return 0
 
@@ -161,9 +164,13 @@ def build_parser() -> argparse.ArgumentParser:
         return sub
 
     prepare = add("prepare", _run_prepare, "Build the situated intent dataset from ALFRED.")
-    prepare.add_argument("--alfred", type=Path, required=True,
-                         help="ALFRED json_2.1.0 folder (or, with --single-split, any folder "
-                              "of trajectories, e.g. one split folder of it)")
+    source = prepare.add_mutually_exclusive_group(required=True)
+    source.add_argument("--alfred", type=Path,
+                        help="ALFRED json_2.1.0 folder (or, with --single-split, any folder "
+                             "of trajectories, e.g. one split folder of it)")
+    source.add_argument("--synthetic", type=int, metavar="ANNOTATIONS",
+                        help="build from the synthetic source instead: this many made-up "
+                             "annotations, one room each")
     prepare.add_argument("--out", type=Path, required=True, help="output folder")
     prepare.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     prepare.add_argument("--augment", type=float, default=100.0, metavar="PERCENT",

@@ -57,7 +57,7 @@ class SplitStats:
 class DataCard:
     """Everything about one ``mmintent prepare`` build."""
 
-    alfred_dir: str  # the ALFRED folder read
+    alfred_dir: str  # where the source read from: the ALFRED folder, or the synthetic set
     out_dir: str  # where the files were written
     seed: int  # the seed of every random choice
     augment_pct: float  # percent of train annotations that give multi-intent commands
@@ -81,6 +81,8 @@ class DataCard:
     skipped_annotation_list: list[dict[str, Any]] = field(default_factory=list)  # path, ann, why
     ignored_folders: list[str] = field(default_factory=list)  # not ALFRED splits, not read
     notes: list[str] = field(default_factory=list)  # decisions worth knowing about the build
+    source: str = "alfred"  # the source's name (mmintent.data.sources)
+    title: str = "situated pick-and-place intents from ALFRED"  # what the data is made from
 
     def to_dict(self) -> dict[str, Any]:
         data = asdict(self)
@@ -144,7 +146,7 @@ class DataCard:
     def to_markdown(self) -> str:
         settings = self.settings
         out = [
-            "# Data card: situated pick-and-place intents from ALFRED", "",
+            f"# Data card: {self.title}", "",
             f"- source: `{self.alfred_dir}`",
             f"- seed: {self.seed}; augmentation ratio: {self.augment_pct:g} % of the train "
             "annotations give multi-intent commands (valid, test and other splits are complete)",

@@ -1,103 +1,42 @@
-"""The situated intent dataset (DATASET.md): ALFRED pick-and-place annotations, each turned
-into 28 instances (command, scene placement, label), split by environment into train / valid /
-test (or written into one named split), as Parquet files with a data card.
+"""The situated intent dataset: the annotations of a source (``mmintent.data.sources``: ALFRED
+pick-and-place trajectories, or the synthetic set), each turned into 28 instances (command,
+scene placement, label), split by environment into train / valid / test (or written into one
+named split), as Parquet files of ``mmintent.data.rows`` with a data card. ``docs/dataset.md``
+describes the whole recipe.
 
-``prepare`` is what ``mmintent prepare`` runs. Labels are ``geometry.command_actions`` of each
-row's own features, and the features ``geometry.scene_features`` of its own stored positions.
+``build_dataset`` does this for any source; ``prepare`` (what ``mmintent prepare`` runs) for
+ALFRED. Labels are ``geometry.command_actions`` of each row's own features, and the features
+``geometry.scene_features`` of its own stored positions.
 """
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
 import re
-import sys
 import time
-import unicodedata
 from collections import Counter, defaultdict
-from dataclasses import asdict, dataclass
+from collections.abc import Sequence
+from dataclasses import asdict
 from pathlib import Path
 
-import pyarrow as pa
-import pyarrow.parquet as pq
-
 from mmintent.core import geometry
-from mmintent.data.alfred import (
-    PLAN_SPLITS, TEST_SPLITS, TRAJECTORY_FILE, ObjectId, Trajectory, find_trajectory_files,
-    folder_task_type, read_trajectory,
-)
-from mmintent.data.conditions import (
-    PlacementError, PlacementSettings, RealScene, Room, annotation_rng, sample_annotation,
-)
 from mmintent.core.errors import DataError, MmintentError
-from mmintent.core.intents import INTENTS, intent_name
+from mmintent.core.intents import INTENTS
 from mmintent.core.scene_features import SceneFeatureValues
+from mmintent.data.conditions import (
+    PlacementError,
+    PlacementSettings,
+    annotation_rng,
+    sample_annotation,
+)
 from mmintent.data.datacard import DataCard, SplitStats, build_notes
-from mmintent.data.splits import SPLIT_NAMES, assign_scenes, choose_augmented
+from mmintent.data.rows import Row, build_row, write_rows
+from mmintent.data.sources import DatasetSource, Skip, SourceItem
+from mmintent.data.sources.alfred import AlfredSource
+from mmintent.data.splits import SPLIT_FRACTIONS, SPLIT_NAMES, assign_scenes, choose_augmented
 
-TASK_TYPE = "pick_and_place_simple"
-PLAN_SHAPE = ("GotoLocation", "PickupObject", "GotoLocation", "PutObject")
-SEGMENT_INDEX = {"G1": 0, "P": 1, "G2": 2, "U": 3}  # position of each segment in high_descs
-MULTI_INTENT = frozenset(c for c in geometry.COMMANDS if len(geometry.command_segments(c)) > 1)
 _COMMAND_ORDER = {command: i for i, command in enumerate(geometry.COMMANDS)}
 _SPLIT_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
-
-# The row schema (DATASET.md, "What a row holds"); fixed, so that files are byte-identical.
-SCHEMA = pa.schema([
-    ("id", pa.string()), ("split", pa.string()), ("scene", pa.string()),
-    ("trial_id", pa.string()), ("ann_idx", pa.int64()), ("command", pa.string()),
-    ("multi_intent", pa.bool_()), ("text", pa.string()), ("condition", pa.string()),
-    ("holding", pa.bool_()), ("agent_x", pa.float64()), ("agent_z", pa.float64()),
-    ("agent_heading", pa.float64()), ("target_type", pa.string()), ("target_x", pa.float64()),
-    ("target_z", pa.float64()), ("receptacle_type", pa.string()),
-    ("receptacle_x", pa.float64()), ("receptacle_z", pa.float64()),
-    ("features", pa.list_(pa.float64())), ("intent", pa.string()),
-    ("actions", pa.list_(pa.string())), ("augmented", pa.bool_()),
-])
-COLUMNS: tuple[str, ...] = tuple(SCHEMA.names)
-# A row under construction is a list: the SCHEMA's columns in order, then whether the agent is
-# at its real start pose (counted in the card, not written). Positions of the columns used:
-_SPLIT, _SCENE, _TRIAL, _ANN, _COMMAND, _MULTI, _INTENT = (
-    COLUMNS.index(name)
-    for name in ("split", "scene", "trial_id", "ann_idx", "command", "multi_intent", "intent"))
-_START_POSE = len(COLUMNS)
-
-
-class _Skip(Exception):
-    """A trajectory that cannot be used; ``category`` is the data card's reason."""
-
-    def __init__(self, category: str, detail: str = ""):
-        super().__init__(detail or category)
-        self.category, self.detail = category, detail
-
-
-@dataclass(frozen=True)
-class _Source:
-    """The usable content of one pick-and-place trajectory."""
-
-    trajectory: Trajectory
-    target: ObjectId  # the PickupObject objectId
-    receptacle: ObjectId  # the PutObject receptacleObjectId
-    real: RealScene
-
-
-def segment_text(text: str) -> str:
-    """One piece of a command: whitespace runs collapsed, stripped, and a final '.' added if
-    it does not end with punctuation."""
-    piece = " ".join(text.split())
-    if piece and not unicodedata.category(piece[-1]).startswith("P"):
-        piece += "."
-    return piece
-
-
-def command_text(command: str, task_desc: str, high_descs: tuple[str, ...]) -> str:
-    """The text of ``command``: H is the task description, a run the segments' texts joined
-    with single spaces."""
-    if command == "H":
-        return segment_text(task_desc)
-    return " ".join(
-        segment_text(high_descs[SEGMENT_INDEX[s]]) for s in geometry.command_segments(command))
 
 
 def prepare(
@@ -108,39 +47,51 @@ def prepare(
     """Build the dataset from ``alfred_dir`` (the json_2.1.0 folder, or with ``single_split``
     any folder of trajectories) into ``out_dir``: train/valid/test.parquet (or
     ``<single_split>.parquet``), datacard.json and datacard.md. Returns the data card."""
+    return build_dataset(AlfredSource(Path(alfred_dir), single_split), out_dir, seed,
+                         augment_pct, single_split, progress, settings)
+
+
+def build_dataset(
+    source: DatasetSource, out_dir: Path, seed: int = 0, augment_pct: float = 100.0,
+    single_split: str | None = None, progress: bool = True,
+    settings: PlacementSettings = PlacementSettings(),
+    fractions: Sequence[float] = SPLIT_FRACTIONS,
+) -> DataCard:
+    """Build the dataset of ``source`` into ``out_dir``: the 28 instances of every usable
+    annotation, scenes assigned to train / valid / test in ``fractions`` of the instances (or
+    everything into ``single_split``), multi-intent train rows kept for ``augment_pct`` % of
+    the train annotations; the Parquet files and datacard.json / datacard.md. Returns the
+    data card."""
     started = time.perf_counter()
-    alfred_dir, out_dir = Path(alfred_dir), Path(out_dir)
+    out_dir = Path(out_dir)
     _check_settings(seed, augment_pct, single_split)
-    files, card = _discover(alfred_dir, single_split)
-    card.seed, card.augment_pct, card.out_dir = seed, float(augment_pct), str(out_dir)
-    card.settings = asdict(settings)
+    card = DataCard(
+        alfred_dir=source.location(), out_dir=str(out_dir), seed=seed,
+        augment_pct=float(augment_pct), single_split=single_split, settings=asdict(settings),
+        splits=[], files={}, trajectories_found=0, trajectories_used=0, annotations_used=0,
+        built_instances=0, written_instances=0, start_pose_instances=0, build_seconds=0.0,
+        source=source.name, title=source.title)
     card.notes = build_notes(settings)
 
-    rows: list[list] = []
-    seen_trials: dict[str, Path] = {}
-    skipped: Counter = Counter({  # counted from the folders, not read
-        "no plan": sum(card.no_plan.values()),
-        "other task type": sum(card.other_task_types.values())})
-    if progress:
-        from tqdm import tqdm
-        files_iter = tqdm(files, desc="reading ALFRED", unit="traj", file=sys.stderr)
-    else:
-        files_iter = files
-    for split_folder, path in files_iter:
-        try:
-            source = _source(path, split_folder, seen_trials, settings, card)
-        except _Skip as skip:
-            skipped[skip.category] += 1
-            if skip.detail:
-                card.skipped_files.append({"path": str(path), "reason": skip.detail})
+    rows: list[Row] = []
+    seen_trials: dict[str, str] = {}
+    skipped: Counter = Counter()
+    for entry in source.items(card, settings, progress):
+        if isinstance(entry, SourceItem) and entry.trial_id in seen_trials:
+            entry = Skip("duplicate trial id", f"trial {entry.trial_id} is also in "
+                         f"{seen_trials[entry.trial_id]}", entry.path)
+        if isinstance(entry, Skip):
+            skipped[entry.category] += entry.count
+            if entry.detail:
+                card.skipped_files.append({"path": entry.path, "reason": entry.detail})
             continue
         before = len(rows)
-        _build_rows(source, seed, settings, rows, card)
+        _build_rows(entry, seed, settings, rows, card)
         if len(rows) == before:
             skipped["no usable annotation"] += 1
         else:
             card.trajectories_used += 1
-            seen_trials[source.trajectory.task_id] = path
+            seen_trials[entry.trial_id] = entry.path
     card.skipped_trajectories = dict(sorted((k, n) for k, n in skipped.items() if n))
     card.skipped_annotations = dict(sorted(Counter(
         entry["category"] for entry in card.skipped_annotation_list).items()))
@@ -148,15 +99,15 @@ def prepare(
         del entry["category"]
     if not rows:
         raise DataError(
-            f"{alfred_dir}: no usable pick-and-place trajectories among "
+            f"{source.location()}: no usable pick-and-place trajectories among "
             f"{card.trajectories_found} trajectory files ({_skip_text(card)})")
     card.built_instances = len(rows)
 
-    split_names = _assign_splits(rows, seed, single_split, card)
+    split_names = _assign_splits(rows, seed, single_split, fractions)
     rows = _drop_unaugmented(rows, seed, augment_pct)
     _write(rows, split_names, out_dir, card)
     card.written_instances = len(rows)
-    card.start_pose_instances = sum(row[_START_POSE] for row in rows)
+    card.start_pose_instances = sum(row.start_pose for row in rows)
     card.build_seconds = round(time.perf_counter() - started, 3)
     try:
         card.write(out_dir)
@@ -175,152 +126,37 @@ def _check_settings(seed: int, augment_pct: float, single_split: str | None) -> 
             f"single split name {single_split!r} must be letters, digits, '_', '-' or '.'")
 
 
-def _discover(
-    alfred_dir: Path, single_split: str | None
-) -> tuple[list[tuple[str, Path]], DataCard]:
-    """The trajectory files to read, as (split folder, path), and a card that counts what is
-    not worth reading: the test splits (they carry no plan) and the task folders of other
-    task types (their name says so in the official layout)."""
-    if not alfred_dir.exists():
-        raise DataError(f"ALFRED folder {alfred_dir} does not exist")
-    if not alfred_dir.is_dir():
-        raise DataError(f"ALFRED folder {alfred_dir} is not a folder")
-    if (alfred_dir / "json_2.1.0").is_dir():
-        alfred_dir = alfred_dir / "json_2.1.0"
-    card = DataCard(
-        alfred_dir=str(alfred_dir), out_dir="", seed=0, augment_pct=100.0,
-        single_split=single_split, settings={}, splits=[], files={}, trajectories_found=0,
-        trajectories_used=0, annotations_used=0, built_instances=0, written_instances=0,
-        start_pose_instances=0, build_seconds=0.0)
-    children = sorted(p for p in alfred_dir.iterdir() if p.is_dir())
-    split_folders = [p for p in children if p.name in PLAN_SPLITS + TEST_SPLITS]
-    files: list[tuple[str, Path]] = []
-    if split_folders:
-        card.ignored_folders = [p.name for p in children if p not in split_folders]
-        for folder in split_folders:
-            found = list(find_trajectory_files(folder))
-            card.trajectories_found += len(found)
-            if folder.name in TEST_SPLITS:
-                if found:
-                    card.no_plan[folder.name] = len(found)
-            else:
-                files.extend((folder.name, path) for path in found)
-    elif single_split is not None:
-        found = list(find_trajectory_files(alfred_dir))
-        card.trajectories_found = len(found)
-        split_name = alfred_dir.name
-        files = [(split_name, path) for path in found]
-    else:
-        raise DataError(
-            f"{alfred_dir} has no ALFRED split folders ({', '.join(PLAN_SPLITS + TEST_SPLITS)}): "
-            "give the json_2.1.0 folder, or use --single-split NAME to build one split "
-            "from any folder of trajectories")
-    if card.trajectories_found == 0:
-        raise DataError(f"no {TRAJECTORY_FILE} files under {alfred_dir}")
-    to_read = []
-    for split_folder, path in files:
-        task_type = folder_task_type(path)
-        if task_type is None or task_type == TASK_TYPE:
-            to_read.append((split_folder, path))
-        else:
-            card.other_task_types[task_type] = card.other_task_types.get(task_type, 0) + 1
-    return to_read, card
-
-
-def _source(
-    path: Path, split_folder: str, seen_trials: dict[str, Path], settings: PlacementSettings,
-    card: DataCard,
-) -> _Source:
-    try:
-        trajectory = read_trajectory(path, split_folder)
-    except DataError as error:
-        raise _Skip("unreadable or malformed file", str(error).removeprefix(f"{path}: ")) from None
-    if trajectory.plan is None:
-        card.no_plan[split_folder] = card.no_plan.get(split_folder, 0) + 1
-        raise _Skip("no plan")
-    if trajectory.task_type != TASK_TYPE:
-        card.other_task_types[trajectory.task_type] = (
-            card.other_task_types.get(trajectory.task_type, 0) + 1)
-        raise _Skip("other task type")
-    shape = trajectory.plan_actions()
-    if shape != PLAN_SHAPE:
-        key = ", ".join(shape) or "(empty)"
-        card.plan_shapes[key] = card.plan_shapes.get(key, 0) + 1
-        raise _Skip("plan of another shape")
-    if trajectory.task_id in seen_trials:
-        raise _Skip("duplicate trial id", f"trial {trajectory.task_id} is also in "
-                                         f"{seen_trials[trajectory.task_id]}")
-    steps = [step for step in trajectory.plan if step.action != "NoOp"]
-    target, receptacle = steps[1].object_id, steps[3].receptacle_id
-    if target is None:
-        raise _Skip("object position missing",
-                    f"plan step {steps[1].high_idx} (PickupObject) has no planner_action.objectId")
-    if receptacle is None:
-        raise _Skip("object position missing", f"plan step {steps[3].high_idx} (PutObject) has "
-                                               "no planner_action.receptacleObjectId")
-    start = trajectory.scene.agent_start
-    known = [start.point, target.point, receptacle.point]
-    known += [pose.point for pose in trajectory.scene.object_poses]
-    known += [step.location.point for step in steps if step.location is not None]
-    room = Room.around(known, settings.room_pad_m, settings.min_room_side_m)
-    real = RealScene(start.point, start.rotation_deg, target.point, receptacle.point, room)
-    return _Source(trajectory, target, receptacle, real)
-
-
 def _build_rows(
-    source: _Source, seed: int, settings: PlacementSettings, rows: list[list], card: DataCard
+    item: SourceItem, seed: int, settings: PlacementSettings, rows: list[Row], card: DataCard
 ) -> None:
-    """Append the 28 rows of each usable annotation of ``source``. A row is the SCHEMA's
-    columns (split left empty) and, last, whether the agent is at its start pose."""
-    trajectory = source.trajectory
-    scene, trial = trajectory.scene.floor_plan, trajectory.task_id
+    """Append the 28 rows of each usable annotation of ``item`` (split left empty)."""
     used = 0
-    for ann in trajectory.annotations:
-        reason = _annotation_problem(ann.task_desc, ann.high_descs)
+    for ann in item.annotations:
+        reason = ann.problem
         if reason is None:
             try:
-                pairs = sample_annotation(annotation_rng(seed, trial, ann.index), source.real,
-                                          settings)
+                pairs = sample_annotation(annotation_rng(seed, item.trial_id, ann.index),
+                                          item.real, settings)
             except PlacementError as error:
                 reason = f"no placement in the room: {error}"
         if reason is not None:
             category = reason.split(":")[0]
             card.skipped_annotation_list.append(
-                {"path": str(trajectory.path), "ann_idx": ann.index, "reason": reason,
+                {"path": item.path, "ann_idx": ann.index, "reason": reason,
                  "category": category})
             continue
         used += 1
-        texts = {c: command_text(c, ann.task_desc, ann.high_descs) for c in geometry.COMMANDS}
         per_command: Counter = Counter()
         for command, placement in pairs:
             k = per_command[command]
             per_command[command] += 1
-            features = geometry.scene_features(
-                placement.agent, placement.heading_deg, placement.target, placement.receptacle,
-                placement.holding)
-            actions = geometry.command_actions(command, features)
-            _check_condition(placement.condition, features, placement.holding)
-            rows.append([
-                f"{trial}:{ann.index}:{command}:{k}", "", scene, trial, ann.index, command,
-                command in MULTI_INTENT, texts[command],
-                placement.condition, placement.holding, placement.agent[0], placement.agent[1],
-                placement.heading_deg, source.target.kind, placement.target[0],
-                placement.target[1], source.receptacle.kind, placement.receptacle[0],
-                placement.receptacle[1], list(features), intent_name(actions), list(actions),
-                command in MULTI_INTENT, placement.start_pose,
-            ])
+            row = build_row(f"{item.trial_id}:{ann.index}:{command}:{k}", item.scene,
+                            item.trial_id, ann.index, command, ann.texts[command], placement,
+                            item.target_type, item.receptacle_type)
+            _check_condition(placement.condition, SceneFeatureValues(*row.features),
+                             placement.holding)
+            rows.append(row)
     card.annotations_used += used
-
-
-def _annotation_problem(task_desc: str, high_descs: tuple[str, ...]) -> str | None:
-    if len(high_descs) != len(SEGMENT_INDEX):
-        return f"high_descs has {len(high_descs)} entries: expected 4"
-    for i, text in enumerate(high_descs):
-        if not text.strip():
-            return f"empty instruction: high_descs[{i}] is empty"
-    if not task_desc.strip():
-        return "empty task_desc: the high-level task has no text"
-    return None
 
 
 def _check_condition(condition: str, features: SceneFeatureValues, holding: bool) -> None:
@@ -337,63 +173,52 @@ def _check_condition(condition: str, features: SceneFeatureValues, holding: bool
 
 
 def _assign_splits(
-    rows: list[list], seed: int, single_split: str | None, card: DataCard
+    rows: list[Row], seed: int, single_split: str | None, fractions: Sequence[float]
 ) -> list[str]:
     """Fill in each row's split; returns the split names in file order."""
     if single_split is not None:
         for row in rows:
-            row[_SPLIT] = single_split
+            row.split = single_split
         return [single_split]
-    sizes = Counter(row[_SCENE] for row in rows)
-    scene_split = assign_scenes(sizes, seed)
+    sizes = Counter(row.scene for row in rows)
+    scene_split = assign_scenes(sizes, seed, fractions)
     for row in rows:
-        row[_SPLIT] = scene_split[row[_SCENE]]
+        row.split = scene_split[row.scene]
     return list(SPLIT_NAMES)
 
 
-def _drop_unaugmented(rows: list[list], seed: int, augment_pct: float) -> list[list]:
+def _drop_unaugmented(rows: list[Row], seed: int, augment_pct: float) -> list[Row]:
     """In train, keep multi-intent rows only of the seeded ``augment_pct`` % of annotations."""
     if augment_pct >= 100.0:
         return rows
-    train = {(row[_TRIAL], row[_ANN]) for row in rows if row[_SPLIT] == "train"}
+    train = {(row.trial_id, row.ann_idx) for row in rows if row.split == "train"}
     chosen = choose_augmented(train, augment_pct, seed)
     return [row for row in rows
-            if not (row[_SPLIT] == "train" and row[_MULTI]
-                    and (row[_TRIAL], row[_ANN]) not in chosen)]
+            if not (row.split == "train" and row.multi_intent
+                    and (row.trial_id, row.ann_idx) not in chosen)]
 
 
-def _write(rows: list[list], split_names: list[str], out_dir: Path, card: DataCard) -> None:
-    """One Parquet file per split, rows sorted, each written to a temporary name and then
-    renamed, so that a reader never sees half a file."""
+def _write(rows: list[Row], split_names: list[str], out_dir: Path, card: DataCard) -> None:
+    """One Parquet file per split, rows sorted by scene, trial, annotation and command."""
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise DataError(f"cannot create output folder {out_dir}: {error}") from None
-    by_split: dict[str, list[list]] = defaultdict(list)
+    by_split: dict[str, list[Row]] = defaultdict(list)
     for row in rows:
-        by_split[row[_SPLIT]].append(row)
+        by_split[row.split].append(row)
     for name in split_names:
         split_rows = sorted(by_split[name], key=lambda r: (
-            r[_SCENE], r[_TRIAL], r[_ANN], _COMMAND_ORDER[r[_COMMAND]], r[0]))
-        columns = list(zip(*split_rows, strict=True)) if split_rows else [()] * (len(COLUMNS) + 1)
-        table = pa.table(
-            [pa.array(list(values), type=SCHEMA.field(i).type)
-             for i, values in enumerate(columns[:len(COLUMNS)])], schema=SCHEMA)
+            r.scene, r.trial_id, r.ann_idx, _COMMAND_ORDER[r.command], r.id))
         path = out_dir / f"{name}.parquet"
-        temporary = out_dir / f".{name}.parquet.tmp"
-        try:
-            pq.write_table(table, temporary, compression="zstd")
-            os.replace(temporary, path)
-        except OSError as error:
-            raise DataError(f"cannot write {path}: {error}") from None
-        card.files[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
-        intents = Counter(row[_INTENT] for row in split_rows)
+        card.files[path.name] = write_rows(split_rows, path)
+        intents = Counter(row.intent for row in split_rows)
         card.splits.append(SplitStats(
             name=name, instances=len(split_rows),
-            annotations=len({(row[_TRIAL], row[_ANN]) for row in split_rows}),
-            trajectories=len({row[_TRIAL] for row in split_rows}),
-            multi_intent=sum(1 for row in split_rows if row[_MULTI]),
-            scenes=sorted({row[_SCENE] for row in split_rows}, key=_scene_order),
+            annotations=len({(row.trial_id, row.ann_idx) for row in split_rows}),
+            trajectories=len({row.trial_id for row in split_rows}),
+            multi_intent=sum(1 for row in split_rows if row.multi_intent),
+            scenes=sorted({row.scene for row in split_rows}, key=_scene_order),
             intent_counts={intent: intents.get(intent, 0) for intent in INTENTS},
         ))
 

@@ -1,8 +1,10 @@
 """Evaluate a trained classifier on a Parquet file of the dataset's rows.
 
-Any Parquet file with the columns ``text``, ``features`` (4 finite numbers per row) and
-``intent`` (one of the 16) works, not only the files ``prepare`` writes; ``multi_intent``
-(bool) is optional and, without it, the multi-intent figures are reported as not available.
+Any Parquet file with the columns ``text``, ``features`` (the scene features of
+``mmintent.core.scene_features`` per row) and ``intent`` (one of the 16) works, not only the
+files ``prepare`` writes (``mmintent.data.rows.read_labelled_rows`` reads and checks it);
+``multi_intent`` (bool) is optional and, without it, the multi-intent figures are reported as
+not available.
 """
 
 from __future__ import annotations
@@ -18,13 +20,11 @@ from typing import Any, Protocol
 import numpy as np
 import pandas as pd
 
-from mmintent.core.errors import DataError
 from mmintent.core.intents import INTENTS
+from mmintent.data.rows import LabelledRows, read_labelled_rows
 from mmintent.evaluation import metrics
 
 CHUNK_ROWS = 2048  # rows per predict_batch call: bounds memory on large files
-REQUIRED_COLUMNS = ("text", "features", "intent")
-OPTIONAL_CONTEXT = ("id", "command", "condition")  # copied into errors.csv when present
 
 
 class BatchPredictor(Protocol):
@@ -35,16 +35,9 @@ class BatchPredictor(Protocol):
     def predict_batch(self, texts: Sequence[str], features: np.ndarray) -> list: ...
 
 
-@dataclass(frozen=True)
-class EvaluationData:
-    """The validated rows of one data file."""
-
-    data_file: Path  # the Parquet file they came from
-    texts: list[str]  # N commands
-    features: np.ndarray  # (N, 4) float64 scene features
-    intents: list[str]  # N true intent names
-    multi_intent: np.ndarray | None  # (N,) bool, or None when the file has no such column
-    context: pd.DataFrame  # N rows of the optional columns id / command / condition
+# The validated rows of one data file, read by ``mmintent.data.rows``.
+EvaluationData = LabelledRows
+load_evaluation_data = read_labelled_rows
 
 
 @dataclass
@@ -94,81 +87,6 @@ class EvaluationReport:
             lines.append(f"files written to {self.out_dir}: "
                          + ", ".join(path.name for path in self.files))
         return "\n".join(lines)
-
-
-def _row_name(frame: pd.DataFrame, position: int) -> str:
-    """'row 12 (id abc)' for error messages."""
-    if "id" in frame.columns:
-        return f"row {position} (id {frame['id'].iloc[position]!r})"
-    return f"row {position}"
-
-
-def _features_matrix(frame: pd.DataFrame, data_file: Path) -> np.ndarray:
-    """The ``features`` column as an (N, 4) float64 array; DataError naming the first bad row."""
-    out = np.empty((len(frame), 4), dtype=np.float64)
-    for position, value in enumerate(frame["features"].to_numpy()):
-        try:
-            vector = np.asarray(value, dtype=np.float64)
-        except (TypeError, ValueError):
-            vector = None
-        if vector is None or vector.shape != (4,):
-            raise DataError(
-                f"{data_file}: column 'features', {_row_name(frame, position)}: expected a "
-                f"list of 4 numbers, got {value!r}"
-            )
-        if not np.all(np.isfinite(vector)):
-            raise DataError(
-                f"{data_file}: column 'features', {_row_name(frame, position)}: expected 4 "
-                f"finite numbers, got {vector.tolist()!r}"
-            )
-        out[position] = vector
-    return out
-
-
-def load_evaluation_data(data_file: Path) -> EvaluationData:
-    """Read and validate ``data_file``; every problem is a DataError naming the file and the
-    column (and row) at fault."""
-    data_file = Path(data_file)
-    if not data_file.is_file():
-        raise DataError(f"{data_file}: no such file (expected a Parquet file of dataset rows)")
-    try:
-        frame = pd.read_parquet(data_file)
-    except Exception as error:  # pyarrow raises several types for damaged files
-        raise DataError(f"{data_file}: not a readable Parquet file ({error})") from None
-    missing = [column for column in REQUIRED_COLUMNS if column not in frame.columns]
-    if missing:
-        raise DataError(
-            f"{data_file}: missing column(s) {', '.join(missing)}; expected at least "
-            f"{', '.join(REQUIRED_COLUMNS)} (and optionally multi_intent)"
-        )
-    if len(frame) == 0:
-        raise DataError(f"{data_file}: holds no rows")
-    frame = frame.reset_index(drop=True)
-    texts = frame["text"].to_numpy()
-    for position, text in enumerate(texts):
-        if not isinstance(text, str):
-            raise DataError(f"{data_file}: column 'text', {_row_name(frame, position)}: "
-                            f"expected a string, got {text!r}")
-    known = set(INTENTS)
-    intents = frame["intent"].to_numpy()
-    for position, intent in enumerate(intents):
-        if not isinstance(intent, str) or intent not in known:
-            raise DataError(
-                f"{data_file}: column 'intent', {_row_name(frame, position)}: {intent!r} is "
-                f"not one of the 16 intents (e.g. {INTENTS[0]!r}, {INTENTS[3]!r})"
-            )
-    multi = None
-    if "multi_intent" in frame.columns:
-        values = frame["multi_intent"].to_numpy()
-        for position, value in enumerate(values):
-            if not isinstance(value, (bool, np.bool_)):
-                raise DataError(f"{data_file}: column 'multi_intent', "
-                                f"{_row_name(frame, position)}: expected true or false, "
-                                f"got {value!r}")
-        multi = values.astype(bool)
-    context = frame[[c for c in OPTIONAL_CONTEXT if c in frame.columns]].copy()
-    return EvaluationData(data_file, list(texts), _features_matrix(frame, data_file),
-                          list(intents), multi, context)
 
 
 def predict_intents(

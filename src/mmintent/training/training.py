@@ -22,6 +22,7 @@ import torch
 from mmintent.core.errors import DataError, ModelError
 from mmintent.core.intents import INTENTS
 from mmintent.core.jsonfiles import read_json
+from mmintent.data.rows import LabelledRows, read_labelled_rows
 from mmintent.models import MODELS
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
@@ -294,15 +295,13 @@ def _check_train_config(config: TrainConfig) -> None:
         raise ModelError("training: batch sizes must be >= 1")
 
 
-def _read_split(data_dir: Path, split: str):
+def _read_split(data_dir: Path, split: str) -> LabelledRows:
     """The rows of ``data_dir/<split>.parquet``, validated by the same reader as evaluation
     (DataError naming the file, column and row at fault)."""
-    from mmintent.evaluation.evaluate import load_evaluation_data
-
     path = data_dir / f"{split}.parquet"
     if not path.is_file():
         raise DataError(f"{path}: missing (run 'mmintent prepare' to build the dataset)")
-    return load_evaluation_data(path)
+    return read_labelled_rows(path)
 
 
 def _labels(intents: list[str]) -> np.ndarray:
