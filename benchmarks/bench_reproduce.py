@@ -22,7 +22,7 @@ import pandas as pd
 
 from mmintent.evaluation.evaluate import evaluate
 from mmintent.reproduction.reproduce import ReproduceSettings, plan_runs
-from mmintent.training.training import TRAIN_DEFAULTS, train
+from mmintent.training.training import train, train_defaults
 
 
 def main() -> None:
@@ -51,12 +51,12 @@ def main() -> None:
             continue
         rows = rows_full - multi_rows * (1 - spec.augment_pct / 100)
         epoch_s, eval_s = measured[family[spec.model]]
-        seconds = TRAIN_DEFAULTS[spec.model].epochs * epoch_s * rows / rows_full + eval_s
+        seconds = train_defaults(spec.model).epochs * epoch_s * rows / rows_full + eval_s
         per_setting[(spec.model, spec.augment_pct)] = seconds
         total += seconds
     print("\nupper bound per run (all default epochs):")
     for (model, pct), seconds in per_setting.items():
-        print(f"  {model:7} {pct:5g} %: {TRAIN_DEFAULTS[model].epochs:3d} epochs, "
+        print(f"  {model:7} {pct:5g} %: {train_defaults(model).epochs:3d} epochs, "
               f"{seconds / 60:6.1f} min")
     print(f"\nfull sweep, {args.seeds} seed(s), {len(per_setting) * args.seeds} learned runs: "
           f"at most {total / 3600:.1f} h on this machine (early stopping shortens it)")

@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from mmintent.core.intents import INTENTS
-from mmintent.models import MODELS, DIETConfig
+from mmintent.models.diet import DIETConfig
+from mmintent.models.registry import MODELS
 from mmintent.models.classifier import IntentClassifier, build_model, resolved_config
 from mmintent.models.diet import DIET, EncoderLayer, connection_mask
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 from mmintent import __version__
 from mmintent.core.errors import DataError, MmintentError
+from mmintent.models.registry import model_names
 from mmintent.core.scene_features import (
     FEATURE_NAMES,
     SCENE_DIM,
@@ -181,8 +182,8 @@ def build_parser() -> argparse.ArgumentParser:
     prepare.add_argument("--quiet", action="store_true", help="no progress bar")
 
     train = add("train", _run_train, "Train a classifier on a prepared dataset.")
-    train.add_argument("--model", required=True,
-                       choices=["majority", "mlp", "mlp-m", "diet", "diet-m"])
+    train.add_argument("--model", required=True, choices=model_names(),
+                       help="the model to train: " + ", ".join(model_names()))
     train.add_argument("--data", type=Path, required=True,
                        help="folder with train.parquet and valid.parquet")
     train.add_argument("--out", type=Path, required=True, help="model folder to write")

@@ -26,9 +26,9 @@ from mmintent.core.errors import DataError, ModelError
 from mmintent.core.intents import INTENTS
 from mmintent.core.jsonfiles import read_json
 from mmintent.core.scene_features import check_feature_matrix
-from mmintent.models import MODELS
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
+from mmintent.models.registry import MODELS, get_model
 
 FORMAT = "mmintent-model"
 FORMAT_VERSION = 1
@@ -63,7 +63,7 @@ class IntentClassifier:
         self.featurizer = featurizer
         self.scaler = scaler
         self.model = model.eval()
-        self.uses_scene = MODELS[name].uses_scene
+        self.uses_scene = get_model(name).uses_scene
         self.intents: tuple[str, ...] = tuple(config["intents"])
 
     # -- prediction ----------------------------------------------------------------------------
@@ -140,8 +140,7 @@ class IntentClassifier:
 
 def build_model(name: str, model_config: dict[str, Any]) -> torch.nn.Module:
     """The untrained module of model ``name`` with settings ``model_config``."""
-    spec = MODELS[name]
-    return spec.module_class(spec.config_class(**model_config))
+    return get_model(name).build(model_config)
 
 
 def resolved_config(name: str, features: FeatureConfig, model_config: Any,

@@ -23,13 +23,16 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import torch
 from torch import nn
 from torch.nn import functional as F
 
 from mmintent.core.scene_features import SCENE_DIM
+from mmintent.models.base import IntentModel
 from mmintent.models.inputs import Batch
+from mmintent.models.optim import make_optimizer
 
 
 @dataclass
@@ -212,7 +215,7 @@ class EncoderLayer(nn.Module):
         return x + self.dropout(self.ffn_out(hidden))  # (U, Lq, C)
 
 
-class DIET(nn.Module):
+class DIET(IntentModel):
     """DIET / DIET-M over a ``Batch``: scores (B, K) are text-intent similarities."""
 
     def __init__(self, config: DIETConfig) -> None:
@@ -301,6 +304,19 @@ class DIET(nn.Module):
                    self.input_projection.linear.weight * self.input_projection.mask,
                    self.text_embed[-1].weight, self.intent_embed.weight]
         return sum(k.pow(2).sum() for k in kernels)
+
+    @classmethod
+    def data_settings(cls, num_features: int, dense_dim: int, seed: int,
+                      given: dict[str, Any]) -> dict[str, Any]:
+        """The featurizer's sizes; the connection masks follow the training seed unless a
+        mask_seed is given."""
+        return {"num_features": num_features, "dense_dim": dense_dim,
+                "mask_seed": given.get("mask_seed", seed)}
+
+    def configure_optimizer(self, name: str, learning_rate: float) -> torch.optim.Optimizer:
+        """As every model, and Adam skips the entries its connection masks hold at 0."""
+        return make_optimizer(self.trainable_parameters(), name, learning_rate,
+                              self.connection_masks() if name == "adam" else None)
 
     def connection_masks(self) -> dict[nn.Parameter, torch.Tensor]:
         """Each masked weight with its fixed 0/1 mask: entries where the mask is 0 never get a

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from mmintent.models.base import IntentModel
 from mmintent.models.inputs import Batch
 
 
@@ -21,7 +22,7 @@ class MajorityConfig:
     num_intents: int = 16  # size of the label space
 
 
-class Majority(nn.Module):
+class Majority(IntentModel):
     """Scores every row with log(train share of each intent)."""
 
     def __init__(self, config: MajorityConfig) -> None:

@@ -1,7 +1,7 @@
 """MLP and MLP-M: one hidden ReLU layer over the sentence-level language features (MODELS.md).
 
 Input: the mean over tokens of the sparse token features (word + char n-gram counts), the mean
-of the dense tok2vec vectors when the featurizer has them, and for MLP-M the 4 standardised
+of the dense tok2vec vectors when the featurizer has them, and for MLP-M the standardised
 scene features, all concatenated. The first layer is an ``EmbeddingBag`` over the sparse ids,
 which is the same linear map as a dense layer on the (huge, mostly zero) count vector.
 Softmax output, cross-entropy; the trainer uses plain SGD.
@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import nn
 from torch.nn import functional as F
 
 from mmintent.core.scene_features import SCENE_DIM
+from mmintent.models.base import IntentModel
 from mmintent.models.inputs import Batch
 
 
@@ -31,8 +33,13 @@ class MLPConfig:
     hidden_size: int = 256  # width of the hidden ReLU layer
 
 
-class MLP(nn.Module):
+class MLP(IntentModel):
     """input (B, F) -> hidden ReLU (B, H) -> logits (B, K)."""
+
+    @classmethod
+    def data_settings(cls, num_features: int, dense_dim: int, seed: int,
+                      given: dict[str, Any]) -> dict[str, Any]:
+        return {"num_features": num_features, "dense_dim": dense_dim}
 
     def __init__(self, config: MLPConfig) -> None:
         super().__init__()

@@ -17,6 +17,8 @@ from collections.abc import Iterable, Mapping
 
 import torch
 
+from mmintent.core.errors import ModelError
+
 
 class MaskedAdam(torch.optim.Optimizer):
     """Adam; ``masks`` maps a parameter to its fixed 0/1 mask (entries at 0 have no gradient)."""
@@ -66,3 +68,15 @@ class MaskedAdam(torch.optim.Optimizer):
                 denom = (root / bias_correction2_sqrt).add_(eps)
                 param.addcdiv_(exp_avg, denom, value=-step_size)
         return loss
+
+
+def make_optimizer(parameters: list[torch.nn.Parameter], name: str, learning_rate: float,
+                   masks: Mapping[torch.nn.Parameter, torch.Tensor] | None = None
+                   ) -> torch.optim.Optimizer:
+    """The optimiser called ``name``: "adam" (``MaskedAdam``, torch's Adam in numbers, faster
+    on weights behind ``masks``) or "sgd" (plain SGD)."""
+    if name == "adam":
+        return MaskedAdam(parameters, lr=learning_rate, masks=masks or {})
+    if name == "sgd":
+        return torch.optim.SGD(parameters, lr=learning_rate)
+    raise ModelError(f"training.optimizer: unknown optimizer {name!r} (expected 'adam' or 'sgd')")

@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from mmintent.core.intents import INTENTS
+from mmintent.models.registry import MODELS
 from mmintent.evaluation.plots import plot_augmentation, plot_confusion, short_intent
 from mmintent.reproduction.machine import machine_info
 
@@ -22,12 +23,18 @@ if TYPE_CHECKING:
 
 METRICS = ("accuracy", "precision", "recall", "f1")
 SHORT = {"accuracy": "Ac", "precision": "Pr", "recall": "Re", "f1": "F1"}
-LABELS = {"majority": "Majority", "mlp": "MLP", "diet": "DIET", "mlp-m": "MLP-M",
-          "diet-m": "DIET-M"}
 TABLE3_ORDER = ("majority", "mlp", "diet", "mlp-m", "diet-m")  # the paper's row order
 FINDING_ORDER = ("diet-m", "mlp-m", "diet", "mlp", "majority")  # the claimed ranking
-TEXT_ONLY = ("mlp", "diet")
-TEXT_ONLY_CEILING = 0.500  # MODELS.md, "What text alone can reach here"
+TEXT_ONLY_CEILING = 0.500  # docs/dataset.md, "What text alone can reach here"
+
+
+def _label(model: str) -> str:
+    """The registry's label of ``model`` (its name, for a model no longer registered)."""
+    return MODELS[model].label if model in MODELS else model
+
+
+def _text_only(model: str) -> bool:
+    return model in MODELS and MODELS[model].text_only
 
 # The paper's Table 3 (Ac, Pr, Re, F1); its Majority row is the class's own P/R/F1.
 PAPER_TABLE3 = {
@@ -78,12 +85,14 @@ def _std(results: pd.DataFrame, model: str, pct: float, column: str = "accuracy"
     return float(rows[column].std(ddof=1)) if len(rows) > 1 else 0.0
 
 
-def _paired_table(rows: list[tuple[str, pd.DataFrame, tuple[float, ...], str]],
+def _paired_table(rows: list[tuple[str, pd.DataFrame, tuple[float, ...] | None, str]],
                   columns: Sequence[str] = METRICS) -> list[str]:
     head = "| | " + " | ".join(f"{SHORT[c]} ours | {SHORT[c]} paper" for c in columns)
     lines = [head + " | note |", "|---|" + "---|---|" * len(columns) + "---|"]
     for label, runs, paper, note in rows:
-        cells = [f"{_cell(runs[c])} | {p:.3f}" for c, p in zip(columns, paper)]
+        paper = paper if paper is not None else (None,) * len(columns)
+        cells = [f"{_cell(runs[c])} | {'-' if p is None else f'{p:.3f}'}"
+                 for c, p in zip(columns, paper)]
         lines.append(f"| {label} | " + " | ".join(cells) + f" | {note} |")
     return lines
 
@@ -91,14 +100,17 @@ def _paired_table(rows: list[tuple[str, pd.DataFrame, tuple[float, ...], str]],
 def _table3(results: pd.DataFrame) -> list[str]:
     full = results[results["augment_pct"] == 100.0]
     rows = []
-    for model in TABLE3_ORDER:
+    others = [m for m in dict.fromkeys(full["model"]) if m not in TABLE3_ORDER]
+    for model in (*TABLE3_ORDER, *others):
         runs = full[full["model"] == model]
         note = ""
-        if model in TEXT_ONLY:
+        if _text_only(model):
             note = f"text only: ceiling {TEXT_ONLY_CEILING:.3f} on this data"
         if model == "majority":
             note = "ours macro over 16 intents; paper: the class's own P/R/F1 (below)"
-        rows.append((LABELS[model], runs, PAPER_TABLE3[model], note))
+        if model not in PAPER_TABLE3:
+            note = (note + "; " if note else "") + "not a model of the paper"
+        rows.append((_label(model), runs, PAPER_TABLE3.get(model), note))
     lines = _paired_table(rows)
     majority = full[full["model"] == "majority"]
     if len(majority):
@@ -109,7 +121,8 @@ def _table3(results: pd.DataFrame) -> list[str]:
                       f"one it always predicts), paper 0.142 / 1.0 / 0.248."]
     lines += ["", f"MLP and DIET see the text only. On this dataset the same words occur in "
                   f"several scenes with different intents, so no text-only model can beat "
-                  f"{TEXT_ONLY_CEILING:.3f} on a complete split (MODELS.md); the paper's 0.451 "
+                  f"{TEXT_ONLY_CEILING:.3f} on a complete split (docs/dataset.md); the paper's "
+                  f"0.451 "
                   f"and 0.591 came from data that depended less on the scene, so compare these "
                   f"rows with the ceiling, not with 0.591."]
     return lines
@@ -131,16 +144,16 @@ def _table4(results: pd.DataFrame) -> list[str]:
 def _verdict(better: str, worse: str, results: pd.DataFrame, quick: bool) -> str:
     a, b = _mean(results, better, 100.0), _mean(results, worse, 100.0)
     spread = max(_std(results, better, 100.0), _std(results, worse, 100.0))
-    text = f"{LABELS[better]} {a:.4f} vs {LABELS[worse]} {b:.4f} ({a - b:+.4f})"
+    text = f"{_label(better)} {a:.4f} vs {_label(worse)} {b:.4f} ({a - b:+.4f})"
     if np.isnan(a) or np.isnan(b):
-        return f"{LABELS[better]} > {LABELS[worse]}: not measured (runs missing)"
+        return f"{_label(better)} > {_label(worse)}: not measured (runs missing)"
     if a > b and (a - b) > 2 * spread:
-        return f"{LABELS[better]} > {LABELS[worse]}: **holds**, {text}."
+        return f"{_label(better)} > {_label(worse)}: **holds**, {text}."
     if a > b:
-        return (f"{LABELS[better]} > {LABELS[worse]}: holds on the means, {text}, but within "
+        return (f"{_label(better)} > {_label(worse)}: holds on the means, {text}, but within "
                 f"twice the seed-to-seed spread ({spread:.4f}), so not a clear difference.")
     reasons = [_evidence(results, [(better, 100.0), (worse, 100.0)])]
-    if better in TEXT_ONLY and worse in TEXT_ONLY:
+    if _text_only(better) and _text_only(worse):
         reasons.append(f"both text-only models sit at or near the text-only ceiling of "
                        f"{TEXT_ONLY_CEILING:.3f}: the words of a command cannot tell its "
                        f"intents apart in half of the rows, so a stronger text encoder has "
@@ -148,7 +161,7 @@ def _verdict(better: str, worse: str, results: pd.DataFrame, quick: bool) -> str
                        f"depended less on the scene")
     if quick:
         reasons.append("this is a quick run (fewer epochs, less data)")
-    return (f"{LABELS[better]} > {LABELS[worse]}: **does not hold**, {text}. Why: "
+    return (f"{_label(better)} > {_label(worse)}: **does not hold**, {text}. Why: "
             f"{'; '.join(r for r in reasons if r)}.")
 
 
@@ -168,7 +181,7 @@ def _evidence(results: pd.DataFrame, settings: list[tuple[str, float]]) -> str:
             continue
         best = ", ".join(f"{int(b)}/{int(e)}" for b, e in zip(rows["best_epoch"],
                                                               rows["epochs_run"]))
-        parts.append(f"{LABELS[model]} at {pct:g} %: best epoch / epochs run {best}")
+        parts.append(f"{_label(model)} at {pct:g} %: best epoch / epochs run {best}")
     return "; ".join(parts)
 
 
@@ -196,8 +209,8 @@ def _findings(results: pd.DataFrame, quick: bool) -> list[str]:
         a, b = _mean(results, multimodal, 100.0), _mean(results, text_only, 100.0)
         if not (np.isnan(a) or np.isnan(b)):
             holds = "**holds**" if a > b else "**does not hold**"
-            lines.append(f"- Scene features help {LABELS[text_only]}: {holds}, "
-                         f"{LABELS[multimodal]} {a:.4f} vs {LABELS[text_only]} {b:.4f}.")
+            lines.append(f"- Scene features help {_label(text_only)}: {holds}, "
+                         f"{_label(multimodal)} {a:.4f} vs {_label(text_only)} {b:.4f}.")
     pcts = sorted(PAPER_TABLE4)
     means = [_mean(results, "diet-m", pct) for pct in pcts]
     if not any(np.isnan(means)):
@@ -305,7 +318,7 @@ def _runs_table(results: pd.DataFrame) -> list[str]:
                      f"{r['predict_seconds']:.1f} |")
     per_model = results.groupby(["model", "augment_pct"])["train_seconds"].mean()
     lines += ["", "Mean train time per setting: " + "; ".join(
-        f"{LABELS[m]} {p:g} % {s:.0f} s" for (m, p), s in per_model.items()) + "."]
+        f"{_label(m)} {p:g} % {s:.0f} s" for (m, p), s in per_model.items()) + "."]
     return lines
 
 

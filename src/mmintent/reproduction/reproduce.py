@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from mmintent.core.errors import DataError, MmintentError
+from mmintent.models.registry import get_model
 from mmintent.reproduction.machine import code_version
 from mmintent.reproduction.runs import (
     ABLATED_MODEL,
@@ -66,6 +67,14 @@ def subsample_annotations(frame: pd.DataFrame, fraction: float, seed: int) -> pd
     return frame[keys.isin(set(chosen))].reset_index(drop=True)
 
 
+def data_ratios(settings: ReproduceSettings) -> tuple[float, ...]:
+    """The augmentation ratios the sweep needs data at: the full one (Table 3) and those of
+    Table 4, in the order of AUGMENT_PCTS."""
+    wanted = {FULL_AUGMENT, *settings.augment_pcts}
+    return tuple(pct for pct in AUGMENT_PCTS if pct in wanted) + tuple(
+        sorted(wanted.difference(AUGMENT_PCTS), reverse=True))
+
+
 def _data_ready(path: Path, wanted: dict[str, Any]) -> bool:
     marker = path / "reproduce_data.json"
     if not marker.is_file() or not all((path / f"{s}.parquet").is_file() for s in SPLITS):
@@ -82,7 +91,7 @@ def build_datasets(
     from mmintent.data.dataset import prepare
 
     folders = {}
-    for pct in AUGMENT_PCTS:
+    for pct in data_ratios(settings):
         folder = data_dir_for(data_root, pct)
         wanted = {"alfred_dir": str(alfred_dir), "data_seed": settings.data_seed,
                   "augment_pct": pct, "train_fraction": settings.train_fraction,
@@ -136,13 +145,12 @@ def _log(message: str, progress: bool) -> None:
 def code_defaults(model: str) -> dict[str, Any]:
     """The default feature, model and training settings the code gives ``model`` now, so a
     finished run is not reused after the defaults have changed."""
-    from mmintent.models import MODELS as SPECS
-    from mmintent.training.training import TRAIN_DEFAULTS, feature_defaults
+    from mmintent.training.training import feature_defaults, train_defaults
 
-    spec = SPECS[model]
+    spec = get_model(model)
     defaults = {"features": asdict(feature_defaults(model)),
                 "model": {**asdict(spec.config_class()), **spec.defaults},
-                "training": asdict(TRAIN_DEFAULTS[model])}
+                "training": asdict(train_defaults(model))}
     return json.loads(json.dumps(defaults, default=str))
 
 

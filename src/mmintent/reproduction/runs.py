@@ -7,8 +7,9 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from mmintent.core.errors import MmintentError
+from mmintent.models.registry import get_model, paper_models
 
-MODELS: tuple[str, ...] = ("majority", "mlp", "mlp-m", "diet", "diet-m")
+MODELS: tuple[str, ...] = paper_models()  # majority, mlp, mlp-m, diet, diet-m
 AUGMENT_PCTS: tuple[float, ...] = (100.0, 50.0, 10.0, 0.0)  # built in this order
 ABLATED_MODEL = "diet-m"  # the model of Table 4
 FULL_AUGMENT = 100.0  # the ratio every Table 3 model trains on
@@ -26,6 +27,8 @@ class ReproduceSettings:
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)  # model -> train overrides
     train_fraction: float = 1.0  # share of train annotations kept (seeded, same for all ratios)
     eval_fraction: float = 1.0  # share of valid/test annotations kept (seeded)
+    models: tuple[str, ...] = MODELS  # the models of Table 3 (registry names); the paper's
+    augment_pcts: tuple[float, ...] = AUGMENT_PCTS  # ratios DIET-M trains at (Table 4)
 
 
 def quick_settings(seeds: int = 1) -> ReproduceSettings:
@@ -39,7 +42,7 @@ def quick_settings(seeds: int = 1) -> ReproduceSettings:
 class RunSpec:
     """One training run of the sweep."""
 
-    model: str  # "majority" | "mlp" | "mlp-m" | "diet" | "diet-m"
+    model: str  # a registered model, e.g. "diet-m"
     augment_pct: float  # share of train annotations with multi-intent commands
     seed: int  # training seed
     epochs: int | None = None  # maximum epochs; None: the model's default
@@ -59,11 +62,14 @@ def plan_runs(settings: ReproduceSettings) -> list[RunSpec]:
     models."""
     if settings.seeds < 1:
         raise MmintentError(f"--seeds must be at least 1, got {settings.seeds}")
+    for model in settings.models:
+        get_model(model)  # ModelError naming the registered models
     specs = []
     for seed in range(settings.seeds):
-        settings_of = [(model, FULL_AUGMENT) for model in MODELS]
-        settings_of += [(ABLATED_MODEL, pct) for pct in AUGMENT_PCTS if pct != FULL_AUGMENT]
+        settings_of = [(model, FULL_AUGMENT) for model in settings.models]
+        settings_of += [(ABLATED_MODEL, pct) for pct in settings.augment_pcts
+                        if pct != FULL_AUGMENT]
         for model, pct in settings_of:
-            epochs = None if model == "majority" else settings.epochs
+            epochs = None if get_model(model).fitted_by_counting else settings.epochs
             specs.append(RunSpec(model, pct, seed, epochs, dict(settings.overrides.get(model, {}))))
     return specs

@@ -23,40 +23,23 @@ from mmintent.core.errors import DataError, ModelError
 from mmintent.core.intents import INTENTS
 from mmintent.core.jsonfiles import read_json
 from mmintent.data.rows import LabelledRows, read_labelled_rows
-from mmintent.models import MODELS
+from mmintent.models.base import IntentModel
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
-from mmintent.models.optim import MaskedAdam
+from mmintent.models.registry import get_model
 from mmintent.training.batching import epoch_learning_rate, linear_batch_size, make_batches
 from mmintent.training.config import TrainConfig
 
 
-TRAIN_DEFAULTS: dict[str, TrainConfig] = {
-    "majority": TrainConfig(epochs=0, patience=0),
-    "mlp": TrainConfig(epochs=40, patience=6, optimizer="sgd", learning_rate=0.5,
-                       batch_strategy="shuffled"),
-    "mlp-m": TrainConfig(epochs=40, patience=6, optimizer="sgd", learning_rate=0.5,
-                         batch_strategy="shuffled"),
-    # Rasa trains 300 epochs; on this 2-core CPU an epoch of whole-text batches takes ~45 s,
-    # and validation accuracy levels off as the learning rate decays, after 13-16 epochs
-    "diet": TrainConfig(epochs=16, patience=5, batch_strategy="texts", learning_rate=0.002,
-                        final_learning_rate=0.0001),
-    "diet-m": TrainConfig(epochs=16, patience=5, batch_strategy="texts", learning_rate=0.002,
-                          final_learning_rate=0.0001),
-}
-
-# The DIET models read spaCy tok2vec vectors beside the sparse counts, as Rasa's DIET reads
-# its pipeline's dense featurizer; the MLPs see the sparse counts only. Without the 'spacy'
-# extra, train them with {"features": {"dense": false}} in --config.
-FEATURE_DEFAULTS: dict[str, FeatureConfig] = {
-    "diet": FeatureConfig(dense=True),
-    "diet-m": FeatureConfig(dense=True),
-}
+def train_defaults(model: str) -> TrainConfig:
+    """The training settings ``model`` trains with unless told otherwise (its registry
+    entry's over TrainConfig's defaults)."""
+    return replace(TrainConfig(), **get_model(model).training)
 
 
 def feature_defaults(model: str) -> FeatureConfig:
     """The feature settings ``model`` trains with unless told otherwise."""
-    return FEATURE_DEFAULTS.get(model, FeatureConfig())
+    return replace(FeatureConfig(), **get_model(model).features)
 
 
 @dataclass
@@ -92,7 +75,7 @@ class Trainer:
         self.seed = seed
         self.progress = progress
 
-    def fit(self, model: torch.nn.Module, train_rows: EncodedRows, valid_rows: EncodedRows
+    def fit(self, model: IntentModel, train_rows: EncodedRows, valid_rows: EncodedRows
             ) -> tuple[list[dict[str, float]], int, float, float]:
         """Train ``model`` in place; it ends holding the best state.
 
@@ -101,7 +84,7 @@ class Trainer:
         from tqdm.auto import tqdm
 
         config, rng = self.config, np.random.default_rng(self.seed)
-        optimizer = _optimizer(model, config)
+        optimizer = model.configure_optimizer(config.optimizer, config.learning_rate)
         labels = torch.from_numpy(train_rows.labels)
         history: list[dict[str, float]] = []
         best_accuracy, best_epoch, best_state, seconds_to_best = -1.0, 0, None, 0.0
@@ -157,17 +140,6 @@ def accuracy_of(model: torch.nn.Module, rows: EncodedRows, batch_size: int) -> f
     return correct / max(len(rows), 1)
 
 
-def _optimizer(model: torch.nn.Module, config: TrainConfig) -> torch.optim.Optimizer:
-    parameters = [p for p in model.parameters() if p.requires_grad]
-    if config.optimizer == "adam":  # torch's Adam, faster on masked weights (same numbers)
-        masks = model.connection_masks() if hasattr(model, "connection_masks") else {}
-        return MaskedAdam(parameters, lr=config.learning_rate, masks=masks)
-    if config.optimizer == "sgd":
-        return torch.optim.SGD(parameters, lr=config.learning_rate)
-    raise ModelError(f"training.optimizer: unknown optimizer {config.optimizer!r} "
-                     "(expected 'adam' or 'sgd')")
-
-
 # -- train: data in, model folder out ---------------------------------------------------------
 def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int | None = None,
           config_file: Path | None = None, progress: bool = True,
@@ -179,11 +151,9 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     """
     from mmintent.models.classifier import IntentClassifier, resolved_config
 
-    if model not in MODELS:
-        raise ModelError(f"unknown model {model!r}: expected one of {', '.join(MODELS)}")
-    spec = MODELS[model]
+    spec = get_model(model)
     features_config, model_updates, train_config = feature_defaults(model), dict(spec.defaults), \
-        TRAIN_DEFAULTS[model]
+        train_defaults(model)
     sources = [(str(config_file), _read_settings(config_file))] if config_file else []
     sources.append(("overrides", overrides or {}))
     for source, settings in sources:
@@ -203,11 +173,8 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
         if model_updates[key] != value:
             raise ModelError(f"model.{key}: model {model!r} needs {key} = {value}")
     model_updates.update(num_intents=len(INTENTS))
-    config_fields = {f.name for f in fields(spec.config_class)}
-    if "num_features" in config_fields:
-        model_updates.update(num_features=featurizer.num_features, dense_dim=featurizer.dense_dim)
-    if "mask_seed" in config_fields:
-        model_updates.setdefault("mask_seed", seed)
+    model_updates.update(spec.module_class.data_settings(
+        featurizer.num_features, featurizer.dense_dim, seed, model_updates))
     model_config = _updated(spec.config_class(), model_updates, "model")
     module = spec.module_class(model_config)
 
@@ -219,8 +186,8 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     torch.set_num_threads(train_config.threads or threads)
     start = time.perf_counter()
     try:
-        if train_config.epochs == 0 or not any(p.requires_grad for p in module.parameters()):
-            module.fit(torch.from_numpy(train_rows.labels))  # type: ignore[operator]
+        if spec.fitted_by_counting:
+            module.fit(torch.from_numpy(train_rows.labels))
             accuracy = accuracy_of(module, valid_rows, train_config.eval_batch_size)
             history, best_epoch, seconds_to_best = [], 0, time.perf_counter() - start
         else:

@@ -1,0 +1,147 @@
+"""The model registry: every model the package can train, by name, with everything that is
+particular to it. The CLI's choices, training, the model folder, the sweep and the report all
+read this one table; adding a model is one new module and one ``register`` call.
+
+An entry names its module and settings classes by import path ("package.module:Class"), so that
+reading the registry (``mmintent --help``, the sweep's plan) imports no torch; the classes load
+on first use. A model module subclasses ``mmintent.models.base.IntentModel``, which is how it
+states its data-dependent settings and builds its own optimiser.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from mmintent.core.errors import ModelError
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """One registered model."""
+
+    name: str  # what --model and config.json call it, e.g. "diet-m"
+    label: str  # how tables and reports print it, e.g. "DIET-M"
+    module_path: str  # "package.module:Class" of its nn.Module (an IntentModel)
+    config_path: str  # "package.module:Class" of its settings dataclass
+    uses_scene: bool  # whether the scene features reach the model
+    defaults: dict[str, Any] = field(default_factory=dict)  # model settings that differ from
+    # the settings class's defaults
+    training: dict[str, Any] = field(default_factory=dict)  # training settings that differ
+    # from TrainConfig's defaults
+    features: dict[str, Any] = field(default_factory=dict)  # text feature settings that
+    # differ from FeatureConfig's defaults
+    fitted_by_counting: bool = False  # learns by counting in one pass (``fit(labels)``),
+    # no gradient steps (the majority baseline)
+    paper: bool = False  # one of the paper's five models (its Table 3 and the sweep)
+
+    @property
+    def module_class(self) -> type:
+        return _resolve(self.module_path)
+
+    @property
+    def config_class(self) -> type:
+        return _resolve(self.config_path)
+
+    @property
+    def text_only(self) -> bool:
+        """A learned model that reads the text alone (the paper's MLP and DIET)."""
+        return not self.uses_scene and not self.fitted_by_counting
+
+    @property
+    def fixed(self) -> dict[str, Any]:
+        """Settings that make the model what its name says (they cannot be overridden)."""
+        return {"scene": self.uses_scene} if "scene" in self.defaults else {}
+
+    def build(self, model_config: dict[str, Any]) -> Any:
+        """The untrained module with settings ``model_config`` (a dict of the settings
+        class's fields)."""
+        return self.module_class(self.config_class(**model_config))
+
+    def check_settings(self) -> None:
+        """ModelError if the entry names settings its classes do not have."""
+        from mmintent.models.features import FeatureConfig
+        from mmintent.training.config import TrainConfig
+
+        for section, values, settings_class in (("defaults", self.defaults, self.config_class),
+                                                ("training", self.training, TrainConfig),
+                                                ("features", self.features, FeatureConfig)):
+            known = {f.name for f in fields(settings_class)}
+            unknown = sorted(set(values) - known)
+            if unknown:
+                raise ModelError(f"model {self.name!r}: {section} names unknown setting(s) "
+                                 f"{', '.join(unknown)} of {settings_class.__name__}")
+
+
+MODELS: dict[str, ModelSpec] = {}
+
+
+def register(spec: ModelSpec) -> ModelSpec:
+    """Add ``spec`` to the registry; ModelError if the name is taken."""
+    if spec.name in MODELS:
+        raise ModelError(f"a model named {spec.name!r} is already registered")
+    MODELS[spec.name] = spec
+    return spec
+
+
+def unregister(name: str) -> None:
+    """Remove a registered model (for tests that register their own)."""
+    MODELS.pop(name, None)
+
+
+def get_model(name: str) -> ModelSpec:
+    """The entry of ``name``; ModelError naming the registered models otherwise."""
+    try:
+        return MODELS[name]
+    except KeyError:
+        raise ModelError(f"unknown model {name!r}: expected one of "
+                         f"{', '.join(MODELS)}") from None
+
+
+def model_names() -> tuple[str, ...]:
+    return tuple(MODELS)
+
+
+def paper_models() -> tuple[str, ...]:
+    """The paper's five models, in registration order."""
+    return tuple(name for name, spec in MODELS.items() if spec.paper)
+
+
+def _resolve(path: str) -> type:
+    module, _, attribute = path.partition(":")
+    try:
+        return getattr(importlib.import_module(module), attribute)
+    except (ImportError, AttributeError) as error:
+        raise ModelError(f"cannot load {path!r}: {error}") from None
+
+
+# The paper's models. The MLPs train with plain SGD; DIET and DIET-M with Adam, the batch size
+# growing from 64 to 256 over the epochs and whole texts per batch. Rasa trains 300 epochs; on
+# a 2-core CPU an epoch of whole-text batches takes ~45 s and validation accuracy levels off as
+# the learning rate decays, after 13-16 epochs. DIET's transformer is 128 wide here, not Rasa's
+# 256: a quarter of the work per token, so that DIET-M reaches its best validation accuracy
+# within 15 minutes on 2 CPU cores. The DIET models read spaCy tok2vec vectors beside the
+# sparse counts, as Rasa's DIET reads its pipeline's dense featurizer; the MLPs see the sparse
+# counts only. Without the 'spacy' extra, train them with {"features": {"dense": false}}.
+_MLP_TRAINING = {"epochs": 40, "patience": 6, "optimizer": "sgd", "learning_rate": 0.5,
+                 "batch_strategy": "shuffled"}
+_DIET_TRAINING = {"epochs": 16, "patience": 5, "batch_strategy": "texts", "learning_rate": 0.002,
+                  "final_learning_rate": 0.0001}
+register(ModelSpec("majority", "Majority", "mmintent.models.majority:Majority",
+                   "mmintent.models.majority:MajorityConfig", uses_scene=False,
+                   training={"epochs": 0, "patience": 0}, fitted_by_counting=True, paper=True))
+register(ModelSpec("mlp", "MLP", "mmintent.models.mlp:MLP", "mmintent.models.mlp:MLPConfig",
+                   uses_scene=False, defaults={"scene": False}, training=_MLP_TRAINING,
+                   paper=True))
+register(ModelSpec("mlp-m", "MLP-M", "mmintent.models.mlp:MLP", "mmintent.models.mlp:MLPConfig",
+                   uses_scene=True, defaults={"scene": True}, training=_MLP_TRAINING,
+                   paper=True))
+register(ModelSpec("diet", "DIET", "mmintent.models.diet:DIET", "mmintent.models.diet:DIETConfig",
+                   uses_scene=False, defaults={"scene": False, "embedding_dimension": 20,
+                                               "transformer_size": 128},
+                   training=_DIET_TRAINING, features={"dense": True}, paper=True))
+register(ModelSpec("diet-m", "DIET-M", "mmintent.models.diet:DIET",
+                   "mmintent.models.diet:DIETConfig", uses_scene=True,
+                   defaults={"scene": True, "embedding_dimension": 40, "transformer_size": 128},
+                   training=_DIET_TRAINING, features={"dense": True}, paper=True))
