@@ -53,9 +53,15 @@ def test_the_paper_models_and_their_defaults():
 
 def test_an_entry_with_unknown_settings_is_refused():
     bad = ModelSpec("bad", "Bad", "tiny_model:Tiny", "tiny_model:TinyConfig", uses_scene=True,
-                    training={"epoch": 3})
-    with pytest.raises(ModelError, match="training names unknown setting.*epoch"):
+                    defaults={"width": 3}, training={"epoch": 3})
+    with pytest.raises(ModelError, match="defaults names unknown setting.*width"):
         bad.check_settings()
+    register(bad)
+    try:
+        with pytest.raises(ModelError, match="training names unknown setting.*epoch"):
+            train_defaults("bad")
+    finally:
+        unregister("bad")
 
 
 def test_a_registered_model_trains_evaluates_and_loads(tiny, tiny_data_dir, tmp_path):

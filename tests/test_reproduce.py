@@ -172,12 +172,10 @@ def test_changed_code_defaults_block_reuse(tmp_path, monkeypatch):
 
 
 def _forbid_training(monkeypatch):
-    import mmintent.training.training
-
     def no_training(*args, **kwargs):
         raise AssertionError("a finished run was trained again")
 
-    monkeypatch.setattr(mmintent.training.training, "train", no_training)
+    monkeypatch.setattr(rp, "train", no_training)
 
 
 def _real_pipeline_available():

@@ -23,6 +23,8 @@ import pandas as pd
 from mmintent.core.intents import INTENTS
 from mmintent.data.rows import LabelledRows, read_labelled_rows
 from mmintent.evaluation import metrics
+from mmintent.evaluation.plots import plot_confusion
+from mmintent.models.classifier import IntentClassifier
 
 CHUNK_ROWS = 2048  # rows per predict_batch call: bounds memory on large files
 
@@ -172,8 +174,6 @@ def _errors_frame(data: EvaluationData, predicted: list[str], confidence: np.nda
 
 def write_outputs(report: EvaluationReport, out_dir: Path) -> list[Path]:
     """metrics.json, per_intent.csv, confusion_matrix.csv/.png and errors.csv in ``out_dir``."""
-    from mmintent.evaluation.plots import plot_confusion
-
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {name: out_dir / name for name in ("metrics.json", "per_intent.csv",
                                                "confusion_matrix.csv", "confusion_matrix.png",
@@ -237,8 +237,6 @@ def evaluate(
     metrics; with ``out_dir``, write metrics.json, per_intent.csv, confusion_matrix.csv,
     confusion_matrix.png and errors.csv there. A missing or damaged model raises ModelError,
     a bad data file DataError."""
-    from mmintent.models.classifier import IntentClassifier
-
     data = load_evaluation_data(Path(data_file))  # fail on bad data before loading a model
     classifier = IntentClassifier.load(model_dir)
     return evaluate_classifier(classifier, data, out_dir, Path(model_dir), chunk_rows, progress)

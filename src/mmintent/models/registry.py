@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from mmintent.core.errors import ModelError
+from mmintent.models.features import FeatureConfig
 
 
 @dataclass(frozen=True)
@@ -60,12 +61,9 @@ class ModelSpec:
         return self.module_class(self.config_class(**model_config))
 
     def check_settings(self) -> None:
-        """ModelError if the entry names settings its classes do not have."""
-        from mmintent.models.features import FeatureConfig
-        from mmintent.training.config import TrainConfig
-
+        """ModelError if the entry names model or feature settings its classes do not have
+        (its training settings are checked by ``mmintent.training.training.train_defaults``)."""
         for section, values, settings_class in (("defaults", self.defaults, self.config_class),
-                                                ("training", self.training, TrainConfig),
                                                 ("features", self.features, FeatureConfig)):
             known = {f.name for f in fields(settings_class)}
             unknown = sorted(set(values) - known)

@@ -8,51 +8,31 @@ import datetime as _dt
 import json
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 from mmintent.core.intents import INTENTS
-from mmintent.models.registry import MODELS
 from mmintent.evaluation.plots import plot_augmentation, plot_confusion, short_intent
+from mmintent.reproduction.findings import (
+    TEXT_ONLY_CEILING,
+    findings,
+    is_text_only,
+    model_label,
+    run_mean,
+    run_std,
+)
 from mmintent.reproduction.machine import machine_info
-
-if TYPE_CHECKING:
-    from mmintent.reproduction.runs import ReproduceSettings, RunSpec
+from mmintent.reproduction.paper import (
+    PAPER_TABLE3,
+    PAPER_TABLE4,
+    PAPER_TABLE4_MULTI,
+    TABLE3_ORDER,
+)
+from mmintent.reproduction.runs import ReproduceSettings, RunSpec
 
 METRICS = ("accuracy", "precision", "recall", "f1")
 SHORT = {"accuracy": "Ac", "precision": "Pr", "recall": "Re", "f1": "F1"}
-TABLE3_ORDER = ("majority", "mlp", "diet", "mlp-m", "diet-m")  # the paper's row order
-FINDING_ORDER = ("diet-m", "mlp-m", "diet", "mlp", "majority")  # the claimed ranking
-TEXT_ONLY_CEILING = 0.500  # docs/dataset.md, "What text alone can reach here"
-
-
-def _label(model: str) -> str:
-    """The registry's label of ``model`` (its name, for a model no longer registered)."""
-    return MODELS[model].label if model in MODELS else model
-
-
-def _text_only(model: str) -> bool:
-    return model in MODELS and MODELS[model].text_only
-
-# The paper's Table 3 (Ac, Pr, Re, F1); its Majority row is the class's own P/R/F1.
-PAPER_TABLE3 = {
-    "majority": (0.142, 0.142, 1.0, 0.248),
-    "mlp": (0.451, 0.379, 0.374, 0.333),
-    "diet": (0.591, 0.409, 0.508, 0.429),
-    "mlp-m": (0.929, 0.931, 0.929, 0.930),
-    "diet-m": (0.985, 0.982, 0.984, 0.983),
-}
-# The paper's Table 4: DIET-M by share of augmented train annotations, and the multi row.
-PAPER_TABLE4 = {
-    0.0: (0.630, 0.529, 0.607, 0.545),
-    10.0: (0.921, 0.927, 0.923, 0.925),
-    50.0: (0.952, 0.947, 0.944, 0.945),
-    100.0: (0.985, 0.982, 0.984, 0.983),
-}
-PAPER_TABLE4_MULTI = (0.981, 0.974, 0.976, 0.973)
-PAPER_DIET_M_ACCURACY = 0.985
 
 
 def _cell(values: pd.Series) -> str:
@@ -75,16 +55,6 @@ def _md_escape(text: str, limit: int = 160) -> str:
     return text[:head] + " … " + text[-(limit - 3 - head):]
 
 
-def _mean(results: pd.DataFrame, model: str, pct: float, column: str = "accuracy") -> float:
-    rows = results[(results["model"] == model) & (results["augment_pct"] == pct)]
-    return float(rows[column].mean()) if len(rows) else float("nan")
-
-
-def _std(results: pd.DataFrame, model: str, pct: float, column: str = "accuracy") -> float:
-    rows = results[(results["model"] == model) & (results["augment_pct"] == pct)]
-    return float(rows[column].std(ddof=1)) if len(rows) > 1 else 0.0
-
-
 def _paired_table(rows: list[tuple[str, pd.DataFrame, tuple[float, ...] | None, str]],
                   columns: Sequence[str] = METRICS) -> list[str]:
     head = "| | " + " | ".join(f"{SHORT[c]} ours | {SHORT[c]} paper" for c in columns)
@@ -104,13 +74,13 @@ def _table3(results: pd.DataFrame) -> list[str]:
     for model in (*TABLE3_ORDER, *others):
         runs = full[full["model"] == model]
         note = ""
-        if _text_only(model):
+        if is_text_only(model):
             note = f"text only: ceiling {TEXT_ONLY_CEILING:.3f} on this data"
         if model == "majority":
             note = "ours macro over 16 intents; paper: the class's own P/R/F1 (below)"
         if model not in PAPER_TABLE3:
             note = (note + "; " if note else "") + "not a model of the paper"
-        rows.append((_label(model), runs, PAPER_TABLE3.get(model), note))
+        rows.append((model_label(model), runs, PAPER_TABLE3.get(model), note))
     lines = _paired_table(rows)
     majority = full[full["model"] == "majority"]
     if len(majority):
@@ -139,108 +109,6 @@ def _table4(results: pd.DataFrame) -> list[str]:
     rows.append(("100 %, multi-intent test rows", multi_frame, PAPER_TABLE4_MULTI,
                  "macro over the intents present in those rows"))
     return _paired_table(rows)
-
-
-def _verdict(better: str, worse: str, results: pd.DataFrame, quick: bool) -> str:
-    a, b = _mean(results, better, 100.0), _mean(results, worse, 100.0)
-    spread = max(_std(results, better, 100.0), _std(results, worse, 100.0))
-    text = f"{_label(better)} {a:.4f} vs {_label(worse)} {b:.4f} ({a - b:+.4f})"
-    if np.isnan(a) or np.isnan(b):
-        return f"{_label(better)} > {_label(worse)}: not measured (runs missing)"
-    if a > b and (a - b) > 2 * spread:
-        return f"{_label(better)} > {_label(worse)}: **holds**, {text}."
-    if a > b:
-        return (f"{_label(better)} > {_label(worse)}: holds on the means, {text}, but within "
-                f"twice the seed-to-seed spread ({spread:.4f}), so not a clear difference.")
-    reasons = [_evidence(results, [(better, 100.0), (worse, 100.0)])]
-    if _text_only(better) and _text_only(worse):
-        reasons.append(f"both text-only models sit at or near the text-only ceiling of "
-                       f"{TEXT_ONLY_CEILING:.3f}: the words of a command cannot tell its "
-                       f"intents apart in half of the rows, so a stronger text encoder has "
-                       f"nothing left to win; the paper's DIET lead came from data that "
-                       f"depended less on the scene")
-    if quick:
-        reasons.append("this is a quick run (fewer epochs, less data)")
-    return (f"{_label(better)} > {_label(worse)}: **does not hold**, {text}. Why: "
-            f"{'; '.join(r for r in reasons if r)}.")
-
-
-def _evidence(results: pd.DataFrame, settings: list[tuple[str, float]]) -> str:
-    """What the runs say about a failed comparison: seed spread and early stopping."""
-    parts = []
-    seeds = results.groupby(["model", "augment_pct"]).size()
-    spread = max(_std(results, model, pct) for model, pct in settings)
-    if min(seeds.get((m, p), 0) for m, p in settings) > 1:
-        parts.append(f"the largest seed-to-seed standard deviation of these settings is "
-                     f"{spread:.4f}")
-    else:
-        parts.append("with a single seed, noise between runs cannot be told apart")
-    for model, pct in settings:
-        rows = results[(results["model"] == model) & (results["augment_pct"] == pct)]
-        if model == "majority" or rows.empty:
-            continue
-        best = ", ".join(f"{int(b)}/{int(e)}" for b, e in zip(rows["best_epoch"],
-                                                              rows["epochs_run"]))
-        parts.append(f"{_label(model)} at {pct:g} %: best epoch / epochs run {best}")
-    return "; ".join(parts)
-
-
-def _findings(results: pd.DataFrame, quick: bool) -> list[str]:
-    lines = []
-    if quick:
-        lines += ["**Quick run**: the verdicts below describe models trained briefly on part "
-                  "of the data. They check that the pipeline works and are no test of the "
-                  "paper's claims.", ""]
-    dietm = results[(results["model"] == "diet-m") & (results["augment_pct"] == 100.0)]
-    if len(dietm):
-        mean = dietm["accuracy"].mean()
-        status = "**reached**" if mean >= PAPER_DIET_M_ACCURACY else "**not reached**"
-        lines.append(f"- DIET-M accuracy at least the paper's {PAPER_DIET_M_ACCURACY}: {status}, "
-                     f"mean {mean:.4f} over {len(dietm)} seed(s) (min {dietm['accuracy'].min():.4f}"
-                     f", max {dietm['accuracy'].max():.4f})"
-                     + ("." if mean >= PAPER_DIET_M_ACCURACY else
-                        f"; {_evidence(results, [('diet-m', 100.0)])}; the remaining errors "
-                        f"are listed below by intent pair."))
-    lines.append("- The ranking DIET-M > MLP-M > DIET > MLP > Majority, pair by pair (test "
-                 "accuracy, mean over seeds):")
-    for better, worse in zip(FINDING_ORDER, FINDING_ORDER[1:]):
-        lines.append(f"  - {_verdict(better, worse, results, quick)}")
-    for multimodal, text_only in (("mlp-m", "mlp"), ("diet-m", "diet")):
-        a, b = _mean(results, multimodal, 100.0), _mean(results, text_only, 100.0)
-        if not (np.isnan(a) or np.isnan(b)):
-            holds = "**holds**" if a > b else "**does not hold**"
-            lines.append(f"- Scene features help {_label(text_only)}: {holds}, "
-                         f"{_label(multimodal)} {a:.4f} vs {_label(text_only)} {b:.4f}.")
-    pcts = sorted(PAPER_TABLE4)
-    means = [_mean(results, "diet-m", pct) for pct in pcts]
-    if not any(np.isnan(means)):
-        steps = [f"{p:g} %: {m:.4f}" for p, m in zip(pcts, means)]
-        rising = all(b > a for a, b in zip(means, means[1:]))
-        if rising:
-            lines.append(f"- Accuracy rises with the augmentation ratio: **holds** "
-                         f"({', '.join(steps)}).")
-        else:
-            drops = [f"{p:g} % -> {q:g} %" for p, q, a, b in
-                     zip(pcts, pcts[1:], means, means[1:]) if b <= a]
-            pairs = [(p, q) for p, q, a, b in zip(pcts, pcts[1:], means, means[1:]) if b <= a]
-            evidence = _evidence(results, [("diet-m", p) for pair in pairs for p in pair])
-            lines.append(f"- Accuracy rises with the augmentation ratio: **does not hold** "
-                         f"at {', '.join(drops)} ({', '.join(steps)}). Why: {evidence}. "
-                         f"Every ratio keeps the high-level and single-segment commands, and "
-                         f"the paper too saw diminishing returns from more augmentation, so "
-                         f"neighbouring ratios can fall within run-to-run noise"
-                         + ("; and this is a quick run" if quick else "") + ".")
-    if len(dietm) and dietm["multi_intent_accuracy"].notna().all():
-        multi, overall = dietm["multi_intent_accuracy"].mean(), dietm["accuracy"].mean()
-        verdict = "**holds**" if multi >= overall - 0.01 else "**does not hold**"
-        why = "" if multi >= overall - 0.01 else (
-            " Multi-intent commands are the long concatenations (2-4 segments); the errors "
-            "by command type below show which ones" + ("; and this is a quick run" if quick
-                                                      else "") + ".")
-        lines.append(f"- DIET-M on multi-intent commands practically on par with all commands "
-                     f"(paper 0.981 vs 0.985; here: within 0.01): {verdict}, "
-                     f"{multi:.4f} vs {overall:.4f}.{why}")
-    return lines
 
 
 def _summed_confusion(folders: list[Path]) -> np.ndarray:
@@ -318,7 +186,7 @@ def _runs_table(results: pd.DataFrame) -> list[str]:
                      f"{r['predict_seconds']:.1f} |")
     per_model = results.groupby(["model", "augment_pct"])["train_seconds"].mean()
     lines += ["", "Mean train time per setting: " + "; ".join(
-        f"{_label(m)} {p:g} % {s:.0f} s" for (m, p), s in per_model.items()) + "."]
+        f"{model_label(m)} {p:g} % {s:.0f} s" for (m, p), s in per_model.items()) + "."]
     return lines
 
 
@@ -382,16 +250,16 @@ def write_report(
               "## Table 3: models, trained on 100 % augmented data", "", *_table3(results), "",
               "## Table 4: DIET-M by share of augmented train annotations", "",
               *_table4(results), ""]
-    augmentation = [_mean(results, "diet-m", p) for p in sorted(PAPER_TABLE4)]
+    augmentation = [run_mean(results, "diet-m", p) for p in sorted(PAPER_TABLE4)]
     if not any(np.isnan(augmentation)):
         plot_augmentation(sorted(PAPER_TABLE4), augmentation,
-                          [_std(results, "diet-m", p) for p in sorted(PAPER_TABLE4)],
+                          [run_std(results, "diet-m", p) for p in sorted(PAPER_TABLE4)],
                           [PAPER_TABLE4[p][0] for p in sorted(PAPER_TABLE4)],
                           out_dir / "augmentation.png",
                           "DIET-M test accuracy by augmentation" + (" (quick run)" if quick
                                                                     else ""))
         lines += ["![DIET-M accuracy against the augmentation ratio](augmentation.png)", ""]
-    lines += ["## The paper's findings", "", *_findings(results, quick), ""]
+    lines += ["## The paper's findings", "", *findings(results, quick), ""]
     if dietm_folders:
         matrix = _summed_confusion(dietm_folders)
         plot_confusion(matrix, out_dir / "diet-m_confusion.png",

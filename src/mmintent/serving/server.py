@@ -31,7 +31,9 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validat
 
 from mmintent import __version__
 from mmintent.core.errors import DataError, MmintentError
+from mmintent.models.classifier import IntentClassifier
 from mmintent.serving.microbatching import MicroBatcher
+from mmintent.serving.predict import interpret_batch
 from mmintent.serving.messages import describe_errors, summarize_errors
 from mmintent.serving.scene import Scene, SceneFeatures
 
@@ -210,8 +212,6 @@ def create_app(
     from fastapi.responses import JSONResponse
     from starlette.exceptions import HTTPException
 
-    from mmintent.serving.predict import interpret_batch
-
     check_limits(max_text_chars, max_batch)
     model_dir = Path(model_dir)
     ParseRequest, BatchRequest = request_models(max_text_chars, max_batch)
@@ -220,8 +220,6 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        from mmintent.models.classifier import IntentClassifier
-
         model = classifier if classifier is not None else IntentClassifier.load(model_dir)
 
         def answer(items: list[Any]) -> list[dict[str, Any]]:
@@ -377,8 +375,6 @@ def serve(
     cores)."""
     import torch
     import uvicorn
-
-    from mmintent.models.classifier import IntentClassifier
 
     check_limits(max_text_chars, max_batch)
     if torch_threads < 1:

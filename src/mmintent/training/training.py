@@ -24,6 +24,7 @@ from mmintent.core.intents import INTENTS
 from mmintent.core.jsonfiles import read_json
 from mmintent.data.rows import LabelledRows, read_labelled_rows
 from mmintent.models.base import IntentModel
+from mmintent.models.classifier import IntentClassifier, resolved_config
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
 from mmintent.models.registry import get_model
@@ -33,8 +34,13 @@ from mmintent.training.config import TrainConfig
 
 def train_defaults(model: str) -> TrainConfig:
     """The training settings ``model`` trains with unless told otherwise (its registry
-    entry's over TrainConfig's defaults)."""
-    return replace(TrainConfig(), **get_model(model).training)
+    entry's over TrainConfig's defaults); ModelError if the entry names unknown settings."""
+    spec = get_model(model)
+    unknown = sorted(set(spec.training) - {f.name for f in fields(TrainConfig)})
+    if unknown:
+        raise ModelError(f"model {model!r}: training names unknown setting(s) "
+                         f"{', '.join(unknown)} of TrainConfig")
+    return replace(TrainConfig(), **spec.training)
 
 
 def feature_defaults(model: str) -> FeatureConfig:
@@ -149,8 +155,6 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     Settings: the model's defaults, then ``config_file`` (JSON with optional sections
     "features", "model", "training"), then ``overrides`` (same shape), then ``epochs``.
     """
-    from mmintent.models.classifier import IntentClassifier, resolved_config
-
     spec = get_model(model)
     features_config, model_updates, train_config = feature_defaults(model), dict(spec.defaults), \
         train_defaults(model)

@@ -13,12 +13,8 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
-
 from mmintent.data.conditions import PlacementSettings, RealScene
-
-if TYPE_CHECKING:
-    from mmintent.data.datacard import DataCard
+from mmintent.data.datacard import DataCard
 
 
 @dataclass(frozen=True)
