@@ -67,7 +67,7 @@ def test_unknown_command_is_rejected():
         geometry.command_actions("X", (0, 0, 0, 0))
 
 
-# Property-based tests: the label rules of DATASET.md ("Labels") for random geometry.
+# Property-based tests: the label rules of docs/dataset.md ("Labels") for random geometry.
 from hypothesis import given  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
@@ -85,7 +85,7 @@ def _pre(distance, bearing):
 
 
 def _table(command, agent_target, agent_receptacle, target_receptacle, bearing):
-    """The label table of DATASET.md, written out row by row."""
+    """The label table of docs/dataset.md, written out row by row."""
     pre_target = _pre(agent_target, bearing)
     return tuple({
         "G1": [GO_TO],
@@ -166,7 +166,7 @@ def _with_carry(features, target_receptacle):
 
 
 @pytest.mark.parametrize(("command", "features", "intent"), [
-    # The label table of DATASET.md, one row per command and condition.
+    # The label table of docs/dataset.md, one row per command and condition.
     ("G1", NEAR_FACING_FREE, "GoToLocation"),
     ("G1", FAR_FREE, "GoToLocation"),
     ("G2", NEAR_ANGLED_HELD, "GoToLocation"),

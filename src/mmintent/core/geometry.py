@@ -1,6 +1,6 @@
 """Scene geometry and the label rules of the assistive agent, shared by the dataset builder
-and by prediction on a live scene (DATASET.md, "Physical constraints", "Scene state",
-"Labels").
+and by prediction on a live scene (docs/dataset.md, "Geometry and the rules of the
+assistive agent", "Labels").
 
 Everything is in ALFRED's horizontal plane: positions are (x, z) in metres, headings in
 degrees about the vertical axis, 0 facing +z and 90 facing +x, so the heading unit vector at
@@ -94,7 +94,7 @@ def pre_actions(next_distance_m: float, next_bearing_deg: float) -> tuple[str, .
     return ()
 
 
-# The conditions of DATASET.md, "Conditions": where the next object is relative to the agent,
+# The conditions of docs/dataset.md, "Conditions": where the next object is relative to the agent,
 # and where the target is relative to its receptacle.
 NEAR_FACING, NEAR_ANGLED, FAR = "near_facing", "near_angled", "far"
 RECEP_NEAR, RECEP_FAR = "recep_near", "recep_far"
@@ -139,7 +139,7 @@ def command_segments(command: str) -> tuple[str, ...]:
 
 
 def command_actions(command: str, features: Sequence[float]) -> tuple[str, ...]:
-    """The label rule of DATASET.md: the actions that ``command`` asks for in the scene that
+    """The label rule of docs/dataset.md: the actions that ``command`` asks for in the scene that
     ``features`` describes (as returned by ``scene_features`` for the command's holding state)."""
     if len(features) != SCENE_DIM:
         raise ValueError(f"scene features must have {SCENE_DIM} values, got {len(features)}")

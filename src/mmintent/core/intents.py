@@ -1,7 +1,7 @@
 """The action vocabulary and the paper's 16 intents.
 
 An intent is an ordered sequence of atomic actions; its name is the actions joined by '+',
-e.g. ``GoToLocation+PickUpObject`` (DATASET.md, "Labels").
+e.g. ``GoToLocation+PickUpObject`` (docs/dataset.md, "Labels").
 """
 
 from __future__ import annotations

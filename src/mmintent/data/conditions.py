@@ -1,4 +1,4 @@
-"""Seeded placement of the agent and the objects in the conditions of DATASET.md.
+"""Seeded placement of the agent and the objects in the conditions of docs/dataset.md.
 
 Each annotation gives 28 instances (``INSTANCE_PLAN``): a command and the condition its scene
 is placed in. A placement moves the agent (and, for ``recep_near`` / ``recep_far``, the target)
@@ -31,7 +31,7 @@ REAL = "real"  # target and receptacle stay at their ALFRED positions
 
 # The 28 instances of one annotation: (command, condition of the next object, condition of
 # the target vs the receptacle). ``far`` is the real ALFRED start pose where it is far (in
-# the not-holding case), else sampled (DATASET.md, "Conditions" and "Labels").
+# the not-holding case), else sampled (docs/dataset.md, "Conditions" and "Labels").
 INSTANCE_PLAN: tuple[tuple[str, str, str], ...] = (
     *(("H", pre, carry)
       for pre in (NEAR_FACING, NEAR_ANGLED, FAR, FAR_SAMPLED)
@@ -51,7 +51,7 @@ INSTANCE_PLAN: tuple[tuple[str, str, str], ...] = (
 
 @dataclass(frozen=True)
 class PlacementSettings:
-    """How instances are placed; the defaults follow DATASET.md."""
+    """How instances are placed; the defaults are those of docs/dataset.md."""
 
     reach_m: float = REACH_M  # R: farther objects need a GoToLocation first
     field_of_action_deg: float = FIELD_OF_ACTION_DEG  # wider bearings need a RotateAgent first

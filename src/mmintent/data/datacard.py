@@ -210,7 +210,7 @@ class DataCard:
 
 
 def build_notes(settings: PlacementSettings) -> list[str]:
-    """How the open points of DATASET.md were decided, for the data card."""
+    """How the open points of the recipe (docs/dataset.md) were decided, for the data card."""
     return [
         f"Sampled distances stay {settings.margin_m} m away from R and sampled bearings "
         f"{settings.margin_deg} degrees away from {settings.field_of_action_deg:g} degrees, so a "

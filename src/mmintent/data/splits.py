@@ -16,7 +16,7 @@ import numpy as np
 from mmintent.core.errors import DataError
 
 SPLIT_NAMES: tuple[str, ...] = ("train", "valid", "test")
-SPLIT_FRACTIONS: tuple[float, ...] = (0.70, 0.15, 0.15)  # of the instances (DATASET.md)
+SPLIT_FRACTIONS: tuple[float, ...] = (0.70, 0.15, 0.15)  # of the instances (docs/dataset.md)
 _SPLIT_STREAM = 0x5B117  # tells the split's generator apart from other uses of the seed
 
 

@@ -1,4 +1,4 @@
-"""Classification metrics over the 16 intents, in numpy (MODELS.md, "Metrics").
+"""Classification metrics over the 16 intents, in numpy (docs/models.md).
 
 Accuracy is micro (the share of rows predicted right); precision, recall and F1 are computed
 per intent and macro-averaged. Zero divisions count as 0 (an intent never predicted has
@@ -135,7 +135,7 @@ def averaged_intents(y_true: Sequence[str]) -> list[str]:
 
 def intent_scores(y_true: Sequence[str], y_pred: Sequence[str], intent: str) -> IntentScores:
     """The scores of a single intent, e.g. the majority class's own precision/recall/F1 that
-    the paper's Majority row reports (MODELS.md, "Metrics")."""
+    the paper's Majority row reports (docs/models.md)."""
     for scores in per_intent_scores(y_true, y_pred, INTENTS):
         if scores.intent == intent:
             return scores

@@ -1,4 +1,4 @@
-"""DIET (intent part) and DIET-M, the paper's multi-modal extension (MODELS.md).
+"""DIET (intent part) and DIET-M, the paper's multi-modal extension (docs/models.md).
 
 Per text: sparse token features -> randomly connected sparse layer (128) with sparse input
 dropout; concatenated with the dense tok2vec vectors when present; a sentence token carrying the

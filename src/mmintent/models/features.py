@@ -1,5 +1,4 @@
-"""Language and scene features shared by every learned model (MODELS.md, "Language features",
-"Scene features").
+"""Language and scene features shared by every learned model (docs/models.md).
 
 - ``tokenize``: lower-case, split on whitespace and punctuation (punctuation marks are tokens).
 - ``TextFeaturizer``: a word vocabulary and a character n-gram vocabulary (1-4 characters inside

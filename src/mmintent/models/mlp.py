@@ -1,4 +1,4 @@
-"""MLP and MLP-M: one hidden ReLU layer over the sentence-level language features (MODELS.md).
+"""MLP and MLP-M: one hidden ReLU layer over the sentence-level language features (docs/models.md).
 
 Input: the mean over tokens of the sparse token features (word + char n-gram counts), the mean
 of the dense tok2vec vectors when the featurizer has them, and for MLP-M the standardised

@@ -15,6 +15,7 @@ The sweep is three steps that could run on different machines:
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import sys
 import time
@@ -27,8 +28,12 @@ import numpy as np
 import pandas as pd
 
 from mmintent.core.errors import DataError, MmintentError
+from mmintent.data.dataset import prepare
+from mmintent.evaluation.evaluate import evaluate
 from mmintent.models.registry import get_model
 from mmintent.reproduction.machine import code_version
+from mmintent.reproduction.parallel import run_parallel
+from mmintent.reproduction.report import write_report
 from mmintent.reproduction.runs import (
     ABLATED_MODEL,
     AUGMENT_PCTS,
@@ -40,6 +45,7 @@ from mmintent.reproduction.runs import (
     plan_runs,
     quick_settings,
 )
+from mmintent.training.training import feature_defaults, train, train_defaults
 
 
 def data_dir_for(data_root: Path, augment_pct: float) -> Path:
@@ -88,8 +94,6 @@ def build_datasets(
     """Build (or reuse) the dataset of every augmentation ratio with ``prepare`` and the fixed
     data seed, subsampled when the settings ask for it; check that valid and test are the
     same rows at every ratio. Returns ratio -> data folder."""
-    from mmintent.data.dataset import prepare
-
     folders = {}
     for pct in data_ratios(settings):
         folder = data_dir_for(data_root, pct)
@@ -145,8 +149,6 @@ def _log(message: str, progress: bool) -> None:
 def code_defaults(model: str) -> dict[str, Any]:
     """The default feature, model and training settings the code gives ``model`` now, so a
     finished run is not reused after the defaults have changed."""
-    from mmintent.training.training import feature_defaults, train_defaults
-
     spec = get_model(model)
     defaults = {"features": asdict(feature_defaults(model)),
                 "model": {**asdict(spec.config_class()), **spec.defaults},
@@ -191,9 +193,6 @@ def run_one(spec: RunSpec, data_dir: Path, runs_dir: Path, progress: bool = True
     """Train ``spec`` on ``data_dir`` and evaluate it on ``data_dir/test.parquet``, into
     ``runs_dir/<run_id>/`` (settings.json, model/, train.json, eval/); reuse a finished run.
     Returns the run folder."""
-    from mmintent.evaluation.evaluate import evaluate
-    from mmintent.training.training import train
-
     folder = runs_dir / spec.run_id
     state = run_state(spec, data_dir, runs_dir)
     if state == "finished":
@@ -265,13 +264,21 @@ def collect_results(specs: Sequence[RunSpec], runs_dir: Path) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=list(RESULT_COLUMNS))
 
 
+def shown_path(path: Path) -> str:
+    """``path`` as a report shows it: relative to the folder the command ran in, never an
+    absolute path of this machine."""
+    return os.path.relpath(path) if Path(path).is_absolute() else str(path)
+
+
 def command_line(alfred_dir: Path, out_dir: Path, settings: ReproduceSettings,
-                 jobs: int = 1) -> str:
-    """The command that reruns this sweep."""
+                 jobs: int = 1, report_only: bool = False) -> str:
+    """The command of this invocation (``--jobs`` when more than the default 1), with paths
+    relative to where it ran."""
     quick = " --quick" if settings.quick else ""
     parallel = f" --jobs {jobs}" if jobs > 1 else ""
-    return (f"mmintent reproduce --alfred {alfred_dir} --out {out_dir} --seeds {settings.seeds}"
-            f"{quick}{parallel}")
+    only = " --report-only" if report_only else ""
+    return (f"mmintent reproduce --alfred {shown_path(alfred_dir)} --out {shown_path(out_dir)} "
+            f"--seeds {settings.seeds}{quick}{parallel}{only}")
 
 
 def execution_order(specs: Sequence[RunSpec]) -> list[RunSpec]:
@@ -299,8 +306,6 @@ def run_sweep(
     With ``jobs`` > 1 every run trains with one torch thread in its own process; its settings,
     and so its reuse, do not depend on ``jobs``. With ``report_only`` nothing is trained: the
     report is written from the runs finished so far and names the others."""
-    from mmintent.reproduction.report import write_report
-
     alfred_dir, out_dir = Path(alfred_dir), Path(out_dir)
     if not alfred_dir.is_dir():
         raise DataError(f"{alfred_dir}: no such folder (expected ALFRED's json_2.1.0)")
@@ -315,8 +320,6 @@ def run_sweep(
         for spec in specs:  # refuses runs made with other settings
             run_state(spec, folders[spec.augment_pct], runs_dir)
     elif jobs > 1:
-        from mmintent.reproduction.parallel import run_parallel
-
         run_parallel([(spec, folders[spec.augment_pct]) for spec in execution_order(specs)],
                      runs_dir, jobs, run_one)
     else:
@@ -329,7 +332,8 @@ def run_sweep(
         json.dumps(results.to_dict(orient="records"), indent=2, default=float) + "\n")
     sweep_seconds = time.perf_counter() - started
     return write_report(out_dir, results, specs, folders, settings,
-                        command_line(alfred_dir, out_dir, settings, jobs), sweep_seconds,
+                        command_line(alfred_dir, out_dir, settings, jobs, report_only),
+                        sweep_seconds,
                         0 if report_only else jobs)
 
 
