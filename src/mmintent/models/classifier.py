@@ -1,19 +1,26 @@
 """A trained intent classifier: prediction, and the model folder it lives in.
 
 A model folder holds
-- ``config.json``: format and version, the model's name, the intents, and the resolved
-  settings (features, model, training);
+- ``config.json``: format and version, the model's name, the intents, the scene features it
+  reads, and the resolved settings (features, model, training);
 - ``vocabulary.json``: the word and character n-gram vocabularies;
 - ``scene_stats.json``: mean and std of the train scene features;
 - ``model.safetensors``: the weights (and the fixed connection masks).
 Nothing is pickled and loading never runs code from the folder; anything missing, damaged or
 foreign raises ``ModelError`` naming the file and what is wrong.
+
+Format versions: every change to what ``config.json`` holds raises ``FORMAT_VERSION`` and adds
+a step to ``MIGRATIONS`` that brings a folder of the version before up to it, filling what that
+version lacked with the value that reproduces its behaviour (never today's default unless that
+is the same). A folder of an older version is migrated on load and predicts as before; one of
+a newer version is refused. A setting missing from a folder of its own version is damage, and
+refused. The versions are listed in docs/models.md ("The model folder").
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -25,20 +32,31 @@ from mmintent import __version__
 from mmintent.core.errors import DataError, ModelError
 from mmintent.core.intents import INTENTS
 from mmintent.core.jsonfiles import read_json
-from mmintent.core.scene_features import check_feature_matrix
+from mmintent.core.scene_features import FEATURE_NAMES, check_feature_matrix
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
 from mmintent.models.registry import MODELS, get_model
 
 FORMAT = "mmintent-model"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 1: the first; 2: adds "scene_features"
 CONFIG_FILE = "config.json"
 VOCABULARY_FILE = "vocabulary.json"
 SCENE_STATS_FILE = "scene_stats.json"
 WEIGHTS_FILE = "model.safetensors"
 RANKING_LENGTH = 10  # intents listed in a prediction's ranking [Rasa ranking_length 10]
-CONFIG_KEYS = ("format", "format_version", "mmintent_version", "model", "intents", "features",
-               "model_config", "training")
+CONFIG_KEYS = ("format", "format_version", "mmintent_version", "model", "intents",
+               "scene_features", "features", "model_config", "training")
+# The scene features of format version 1, in order (version 1 did not write them down).
+V1_SCENE_FEATURES = ("agent_target_m", "agent_receptacle_m", "target_receptacle_m", "bearing_deg")
+
+
+def _v1_to_v2(config: dict[str, Any]) -> dict[str, Any]:
+    """Version 2 names the scene features the model reads; version 1 read these four."""
+    return {**config, "format_version": 2, "scene_features": list(V1_SCENE_FEATURES)}
+
+
+# MIGRATIONS[v] turns the config.json content of version v - 1 into that of version v.
+MIGRATIONS: dict[int, Callable[[dict[str, Any]], dict[str, Any]]] = {2: _v1_to_v2}
 
 
 @dataclass(frozen=True)
@@ -124,7 +142,7 @@ class IntentClassifier:
         folder = Path(model_dir)
         if not folder.is_dir():
             raise ModelError(f"{folder}: no such model folder (train one with 'mmintent train')")
-        config = _read_json(folder / CONFIG_FILE)
+        config = migrate_config(_read_json(folder / CONFIG_FILE), str(folder / CONFIG_FILE))
         name = check_config(config, str(folder / CONFIG_FILE))
         featurizer = TextFeaturizer.from_state(_read_json(folder / VOCABULARY_FILE),
                                                str(folder / VOCABULARY_FILE))
@@ -149,8 +167,29 @@ def resolved_config(name: str, features: FeatureConfig, model_config: Any,
     from dataclasses import asdict
 
     return {"format": FORMAT, "format_version": FORMAT_VERSION, "mmintent_version": __version__,
-            "model": name, "intents": list(INTENTS), "features": asdict(features),
-            "model_config": asdict(model_config), "training": training}
+            "model": name, "intents": list(INTENTS), "scene_features": list(FEATURE_NAMES),
+            "features": asdict(features), "model_config": asdict(model_config),
+            "training": training}
+
+
+def migrate_config(config: Any, source: str) -> Any:
+    """``config.json`` content of any readable format version brought up to
+    ``FORMAT_VERSION``; ModelError for a folder of a newer version (or no version)."""
+    if not isinstance(config, dict) or config.get("format") != FORMAT:
+        return config  # check_config says what is wrong
+    version = config.get("format_version")
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise ModelError(f"{source}: format_version {version!r} is not a format version "
+                         f"(expected a whole number from 1 to {FORMAT_VERSION})")
+    if version > FORMAT_VERSION:
+        raise ModelError(
+            f"{source}: written by a newer mmintent (model folder format version {version}, "
+            f"from mmintent {config.get('mmintent_version', '?')}); this mmintent "
+            f"{__version__} reads format versions 1 to {FORMAT_VERSION}: upgrade mmintent to "
+            f"load it")
+    for step in range(version + 1, FORMAT_VERSION + 1):
+        config = MIGRATIONS[step](config)
+    return config
 
 
 def check_config(config: Any, source: str) -> str:
@@ -170,6 +209,10 @@ def check_config(config: Any, source: str) -> str:
                          f"{', '.join(MODELS)}")
     if list(config["intents"]) != list(INTENTS):
         raise ModelError(f"{source}: 'intents' differ from the 16 intents of this version")
+    if config["scene_features"] != list(FEATURE_NAMES):
+        raise ModelError(f"{source}: the model reads the scene features "
+                         f"{config['scene_features']!r}; this version computes "
+                         f"{list(FEATURE_NAMES)!r}")
     _check_keys(config["features"], [f.name for f in fields(FeatureConfig)], source,
                 "features.")
     _check_keys(config["model_config"], [f.name for f in fields(MODELS[name].config_class)],
