@@ -1,9 +1,9 @@
 """A real trained model for the service tests, and the scenes they use.
 
 ``service_model_dir`` trains a small MLP-M once per test session (a few seconds) on the
-synthetic dataset of ``mmintent.data.sources.synthetic``, whose labels come from the dataset's geometry and
-label rule, so the predictions of the service tests are real predictions that depend on the
-scene. Imported by test_predict.py and test_server.py (pytest puts tests/ on sys.path).
+synthetic dataset of ``mmintent.data.sources.synthetic``, whose labels come from the
+dataset's geometry and label rule, so the predictions of the service tests are real
+predictions that depend on the scene. Imported by test_predict.py and test_server.py (pytest puts tests/ on sys.path).
 """
 
 from __future__ import annotations

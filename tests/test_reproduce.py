@@ -76,11 +76,13 @@ ACCURACY = {("majority", 100): 0.14, ("mlp", 100): 0.50, ("diet", 100): 0.48,
             ("diet-m", 10): 0.93, ("diet-m", 0): 0.70}
 
 
-def _fake_sweep(tmp_path, seeds=2, n=400):
-    """Finished run folders as run_one leaves them, evaluated for real on a stand-in."""
+def _fake_sweep(tmp_path, seeds=2, n=400, accuracy=ACCURACY, shared_texts=False):
+    """Finished run folders as run_one leaves them, evaluated for real on a stand-in. With
+    ``shared_texts`` every text occurs twice with two intents (a text-only ceiling of 0.5)."""
     true_idx = np.arange(n) % 16
+    texts = [f"command {i // 2 if shared_texts else i}" for i in range(n)]
     test = pd.DataFrame({
-        "text": [f"command {i}" for i in range(n)], "intent": [INTENTS[i] for i in true_idx],
+        "text": texts, "intent": [INTENTS[i] for i in true_idx],
         "command": "PG2U", "condition": "far", "multi_intent": true_idx % 2 == 1,
         "features": [[0.0, 1.0, 2.0, 3.0]] * n,
     })
@@ -97,7 +99,7 @@ def _fake_sweep(tmp_path, seeds=2, n=400):
     for spec in specs:
         folder = tmp_path / "runs" / spec.run_id
         (folder / "model").mkdir(parents=True)
-        target = ACCURACY[(spec.model, int(spec.augment_pct))] - 0.005 * spec.seed
+        target = accuracy[(spec.model, int(spec.augment_pct))] - 0.005 * spec.seed
         wrong = (np.arange(n) * 7919 + spec.seed) % n >= round(target * n)
         predicted = np.where(wrong, (true_idx + 1) % 16, true_idx)
         frame = test.assign(features=[[float(p), 1.0, 2.0, 3.0] for p in predicted])
@@ -139,6 +141,57 @@ def test_report_from_finished_runs(tmp_path):
     assert "torch threads while training (the models' setting; 0 = torch's default): 1" in text
     for image in ("diet-m_confusion.png", "augmentation.png"):
         assert (tmp_path / image).read_bytes()[:4] == b"\x89PNG"
+
+
+# Runs that contradict every finding: text-only at 0.2, DIET-M below MLP-M, accuracy falling
+# as augmentation grows.
+BAD_ACCURACY = {("majority", 100): 0.14, ("mlp", 100): 0.20, ("diet", 100): 0.20,
+                ("mlp-m", 100): 0.93, ("diet-m", 100): 0.80, ("diet-m", 50): 0.85,
+                ("diet-m", 10): 0.88, ("diet-m", 0): 0.90}
+
+
+def test_report_of_bad_runs_says_each_finding_does_not_hold(tmp_path):
+    settings, specs, folders = _fake_sweep(tmp_path, accuracy=BAD_ACCURACY, shared_texts=True)
+    results = rp.collect_results(specs, tmp_path / "runs")
+    text = write_report(tmp_path, results, specs, folders, settings, "mmintent reproduce ...",
+                        60.0).read_text()
+    findings = text.split("## The paper's findings")[1].split("## DIET-M confusion")[0]
+    assert "DIET-M accuracy at least the paper's 0.985: **not reached**" in findings
+    assert "DIET-M > MLP-M: **does not hold**, DIET-M 0.7975 vs MLP-M 0.9275" in findings
+    assert "MLP-M > DIET: **holds**" in findings
+    assert "DIET > MLP: **does not hold**" in findings
+    assert ("the text-only ceiling of this test split is 0.5000 and they are below it by: "
+            "DIET +0.3025, MLP +0.3025") in findings
+    assert "Accuracy rises with the augmentation ratio: **does not hold** at 0 % -> 10 %, " \
+           "10 % -> 50 %, 50 % -> 100 %" in findings
+    assert "50 % -> 100 % falls by 0.0500, beyond twice the seed-to-seed spread" in findings
+    assert "Scene features help MLP: **holds**, MLP-M 0.9275 vs MLP 0.1975" in findings
+    assert "text only: ceiling 0.500 on this test split" in text
+    assert "is 0.5000, because the same words occur" in text
+    assert "MLP 0.1975 (40% of it), DIET 0.1975 (40% of it)" in text
+    for fixed in ("sit at or near", "depended less on the scene", "cannot beat",
+                  "diminishing returns", "nothing left to win"):
+        assert fixed not in text
+
+
+def test_text_only_ceiling_is_a_brute_force_best(tmp_path):
+    import itertools
+
+    from mmintent.evaluation.metrics import text_only_ceiling
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        n = int(rng.integers(1, 12))
+        texts = [f"t{int(i)}" for i in rng.integers(0, 3, size=n)]
+        intents = [INTENTS[int(i)] for i in rng.integers(0, 3, size=n)]
+        distinct = sorted(set(texts))
+        best = max(sum(answer[distinct.index(t)] == y for t, y in zip(texts, intents)) / n
+                   for answer in itertools.product(INTENTS[:3], repeat=len(distinct)))
+        assert text_only_ceiling(texts, intents) == pytest.approx(best)
+    # the committed sweep's test split: the report's ceiling
+    settings, specs, folders = _fake_sweep(tmp_path, seeds=1, n=64, shared_texts=True)
+    from mmintent.reproduction.report import ceiling_of_test_split
+    assert ceiling_of_test_split(folders) == 0.5
 
 
 def test_run_state_and_settings_mismatch(tmp_path):
@@ -210,6 +263,39 @@ def test_sweep_on_fixture_end_to_end_and_resumes(tmp_path, monkeypatch):
     assert pd.read_csv(tmp_path / "results.csv").equals(results)
 
 
+@pytest.mark.skipif(not _real_pipeline_available(), reason="dataset/training or fixture missing")
+def test_the_reproduce_command_runs_and_resumes(tmp_path, capsys):
+    from mmintent.cli import main
+
+    out = tmp_path / "out"
+    command = ["reproduce", "--alfred", str(FIXTURE), "--out", str(out), "--quick", "--quiet"]
+    assert main(command) == 0
+    results = pd.read_csv(out / "results.csv")
+    assert len(results) == 8 and "report written to" in capsys.readouterr().out
+    assert "QUICK RUN" in (out / "report.md").read_text()
+
+    # trained but not evaluated: evaluated now, not trained again
+    evaluated = out / "runs" / "mlp-aug100-seed0"
+    stamp = os.path.getmtime(evaluated / "train.json")
+    shutil.rmtree(evaluated / "eval")
+    # killed while training: its settings and a half-written model, no train.json
+    killed = out / "runs" / "majority-aug100-seed0"
+    (killed / "train.json").unlink()
+    shutil.rmtree(killed / "eval")
+    (killed / "model" / "model.safetensors").write_bytes(b"half a file")
+    assert main(command) == 0
+    assert os.path.getmtime(evaluated / "train.json") == stamp
+    assert (evaluated / "eval" / "metrics.json").is_file()
+    assert (killed / "train.json").is_file() and (killed / "eval" / "metrics.json").is_file()
+    columns = ["run_id", "accuracy", "f1", "n_errors", "best_epoch"]
+    pd.testing.assert_frame_equal(pd.read_csv(out / "results.csv")[columns], results[columns])
+
+    assert main([*command, "--report-only"]) == 0
+    line = next(l for l in (out / "report.md").read_text().splitlines() if "Command:" in l)
+    assert "--quick --report-only" in line
+    assert "--alfred tests/fixtures/alfred" in line and " /" not in line  # relative paths
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(not os.environ.get("MMINTENT_ALFRED"), reason="MMINTENT_ALFRED not set")
 def test_quick_reproduce_on_real_alfred(tmp_path):
@@ -264,3 +350,18 @@ def test_parallel_sweep_matches_serial_and_is_reused(tmp_path, monkeypatch):
     assert "Unfinished runs, left out of the tables**: diet-m-aug0-seed0." in text
     assert "nothing trained in this invocation (report only)" in text
     assert len(pd.read_csv(tmp_path / "parallel" / "results.csv")) == 7
+
+
+@pytest.mark.skipif(not _real_pipeline_available(), reason="dataset/training or fixture missing")
+def test_data_is_reused_only_from_the_same_builder_version(tmp_path, monkeypatch):
+    settings = rp.ReproduceSettings(seeds=1, augment_pcts=(100.0,))
+    folders = rp.build_datasets(FIXTURE, tmp_path, settings, progress=False)
+    marker = folders[100.0] / "reproduce_data.json"
+    assert json.loads(marker.read_text())["builder_version"] == rp.BUILDER_VERSION
+    stamp = os.path.getmtime(folders[100.0] / "train.parquet")
+    rp.build_datasets(FIXTURE, tmp_path, settings, progress=False)
+    assert os.path.getmtime(folders[100.0] / "train.parquet") == stamp  # reused
+    monkeypatch.setattr(rp, "BUILDER_VERSION", rp.BUILDER_VERSION + 1)
+    rp.build_datasets(FIXTURE, tmp_path, settings, progress=False)
+    assert json.loads(marker.read_text())["builder_version"] == rp.BUILDER_VERSION
+    assert os.path.getmtime(folders[100.0] / "train.parquet") != stamp  # built again

@@ -39,7 +39,8 @@ def test_build_row_labels_by_the_geometry_of_its_own_positions():
                     "Book", "Shelf", split="train")
     expected = geometry.scene_features((0.0, 0.0), 90.0, (0.0, 0.3), (2.0, 0.0), False)
     assert row.features == list(expected)
-    assert row.actions == ["RotateAgent", "PickUpObject"] and row.intent == "RotateAgent+PickUpObject"
+    assert row.actions == ["RotateAgent", "PickUpObject"]
+    assert row.intent == "RotateAgent+PickUpObject"
     assert not row.multi_intent and not row.augmented
     multi = build_row("t:0:PG2:0", "Room1", "t", 0, "PG2", "x", _placement(), "Book", "Shelf")
     assert multi.multi_intent and multi.augmented
@@ -97,7 +98,8 @@ def test_a_new_source_is_one_class(tmp_path):
                          fractions=(0.5, 0.25, 0.25))
     frames = {s: pd.read_parquet(tmp_path / f"{s}.parquet") for s in ("train", "valid", "test")}
     assert [len(f) for f in frames.values()] == [56, 28, 28]
-    assert {scene for f in frames.values() for scene in f["scene"]} == {f"Room{n}" for n in range(4)}
+    scenes = {scene for f in frames.values() for scene in f["scene"]}
+    assert scenes == {f"Room{n}" for n in range(4)}
     assert card.source == "two-rooms" and card.trajectories_used == 4
     assert card.skipped_annotations == {"empty text": 4}
     assert card.skipped_trajectories == {"unreadable": 1}
@@ -119,6 +121,7 @@ def test_the_synthetic_source_goes_through_the_same_builder(tmp_path):
     assert tuple(frames["train"].columns) == COLUMN_NAMES
     again = write_synthetic_dataset(tmp_path / "b", (5, 2, 2), seed=4)
     for split in frames:
-        assert (folder / f"{split}.parquet").read_bytes() == (again / f"{split}.parquet").read_bytes()
+        first, second = folder / f"{split}.parquet", again / f"{split}.parquet"
+        assert first.read_bytes() == second.read_bytes()
     assert main(["prepare", "--synthetic", "9", "--out", str(tmp_path / "c"), "--quiet"]) == 0
     assert "synthetic" in (tmp_path / "c" / "datacard.md").read_text()

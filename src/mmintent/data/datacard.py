@@ -83,6 +83,7 @@ class DataCard:
     notes: list[str] = field(default_factory=list)  # decisions worth knowing about the build
     source: str = "alfred"  # the source's name (mmintent.data.sources)
     title: str = "situated pick-and-place intents from ALFRED"  # what the data is made from
+    builder_version: int = 0  # mmintent.data.dataset.BUILDER_VERSION of the code that built it
 
     def to_dict(self) -> dict[str, Any]:
         data = asdict(self)
@@ -148,6 +149,7 @@ class DataCard:
         out = [
             f"# Data card: {self.title}", "",
             f"- source: `{self.alfred_dir}`",
+            f"- builder version: {self.builder_version}",
             f"- seed: {self.seed}; augmentation ratio: {self.augment_pct:g} % of the train "
             "annotations give multi-intent commands (valid, test and other splits are complete)",
             f"- reach R = {settings['reach_m']} m, field of action "

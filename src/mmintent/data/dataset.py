@@ -35,6 +35,10 @@ from mmintent.data.sources import DatasetSource, Skip, SourceItem
 from mmintent.data.sources.alfred import AlfredSource
 from mmintent.data.splits import SPLIT_FRACTIONS, SPLIT_NAMES, assign_scenes, choose_augmented
 
+# The version of what the builder writes: raised with every change that changes the rows of
+# some source and seed, so that data built by older code is never reused as if current
+# (``mmintent reproduce`` keys its data on it).
+BUILDER_VERSION = 1
 _COMMAND_ORDER = {command: i for i, command in enumerate(geometry.COMMANDS)}
 _SPLIT_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
@@ -70,7 +74,7 @@ def build_dataset(
         augment_pct=float(augment_pct), single_split=single_split, settings=asdict(settings),
         splits=[], files={}, trajectories_found=0, trajectories_used=0, annotations_used=0,
         built_instances=0, written_instances=0, start_pose_instances=0, build_seconds=0.0,
-        source=source.name, title=source.title)
+        source=source.name, title=source.title, builder_version=BUILDER_VERSION)
     card.notes = build_notes(settings)
 
     rows: list[Row] = []

@@ -153,3 +153,19 @@ def classification_summary(y_true: Sequence[str], y_pred: Sequence[str]) -> dict
         "f1": f1,
         "averaged_over": len(averaged_intents(y_true)),
     }
+
+
+def text_only_ceiling(texts: Sequence[str], y_true: Sequence[str]) -> float:
+    """The best accuracy any function of the text alone can reach on these rows: each
+    distinct text answered with its most frequent true intent there. Where the same words
+    occur in scenes with different intents, a model that does not see the scene cannot
+    do better (docs/dataset.md, "What text alone can reach")."""
+    if len(texts) != len(y_true):
+        raise ValueError(f"{len(texts)} texts but {len(y_true)} labels")
+    if not texts:
+        return float("nan")
+    counts: dict[str, dict[str, int]] = {}
+    for text, intent in zip(texts, y_true):
+        per_text = counts.setdefault(text, {})
+        per_text[intent] = per_text.get(intent, 0) + 1
+    return sum(max(per_text.values()) for per_text in counts.values()) / len(texts)

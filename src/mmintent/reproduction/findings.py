@@ -1,5 +1,7 @@
-"""The paper's findings checked one by one against the runs of a sweep, each stated as what
-the runs measured."""
+"""The paper's findings checked one by one against the runs of a sweep. Each finding is a
+statement of what the runs measured, worded by the numbers: a finding that does not hold says
+so, with the measured reasons (seed spread, early stopping, distance to the text-only
+ceiling), never with a fixed explanation."""
 
 from __future__ import annotations
 
@@ -9,7 +11,8 @@ import pandas as pd
 from mmintent.models.registry import MODELS
 from mmintent.reproduction.paper import FINDING_ORDER, PAPER_DIET_M_ACCURACY, PAPER_TABLE4
 
-TEXT_ONLY_CEILING = 0.500  # docs/dataset.md, "What text alone can reach"
+NEAR_CEILING = 0.02  # a text-only model this close to the ceiling has little left to win
+ON_PAR = 0.01  # multi-intent accuracy this close to overall accuracy counts as on par
 
 
 def model_label(model: str) -> str:
@@ -31,7 +34,8 @@ def run_std(results: pd.DataFrame, model: str, pct: float, column: str = "accura
     return float(rows[column].std(ddof=1)) if len(rows) > 1 else 0.0
 
 
-def _verdict(better: str, worse: str, results: pd.DataFrame, quick: bool) -> str:
+def _verdict(better: str, worse: str, results: pd.DataFrame, quick: bool,
+             ceiling: float | None) -> str:
     a, b = run_mean(results, better, 100.0), run_mean(results, worse, 100.0)
     spread = max(run_std(results, better, 100.0), run_std(results, worse, 100.0))
     text = f"{model_label(better)} {a:.4f} vs {model_label(worse)} {b:.4f} ({a - b:+.4f})"
@@ -40,15 +44,12 @@ def _verdict(better: str, worse: str, results: pd.DataFrame, quick: bool) -> str
     if a > b and (a - b) > 2 * spread:
         return f"{model_label(better)} > {model_label(worse)}: **holds**, {text}."
     if a > b:
-        return (f"{model_label(better)} > {model_label(worse)}: holds on the means, {text}, but within "
+        return (f"{model_label(better)} > {model_label(worse)}: holds on the means, {text}, "
+                f"but within "
                 f"twice the seed-to-seed spread ({spread:.4f}), so not a clear difference.")
     reasons = [_evidence(results, [(better, 100.0), (worse, 100.0)])]
-    if is_text_only(better) and is_text_only(worse):
-        reasons.append(f"both text-only models sit at or near the text-only ceiling of "
-                       f"{TEXT_ONLY_CEILING:.3f}: the words of a command cannot tell its "
-                       f"intents apart in half of the rows, so a stronger text encoder has "
-                       f"nothing left to win; the paper's DIET lead came from data that "
-                       f"depended less on the scene")
+    if is_text_only(better) and is_text_only(worse) and ceiling is not None:
+        reasons.append(ceiling_distance(results, (better, worse), ceiling))
     if quick:
         reasons.append("this is a quick run (fewer epochs, less data)")
     return (f"{model_label(better)} > {model_label(worse)}: **does not hold**, {text}. Why: "
@@ -75,7 +76,21 @@ def _evidence(results: pd.DataFrame, settings: list[tuple[str, float]]) -> str:
     return "; ".join(parts)
 
 
-def findings(results: pd.DataFrame, quick: bool) -> list[str]:
+def ceiling_distance(results: pd.DataFrame, models: tuple[str, ...], ceiling: float) -> str:
+    """How far text-only ``models`` are from the text-only ceiling, in words and numbers."""
+    gaps = {m: ceiling - run_mean(results, m, 100.0) for m in models}
+    shown = ", ".join(f"{model_label(m)} {gap:+.4f}" for m, gap in gaps.items())
+    if all(gap <= NEAR_CEILING for gap in gaps.values()):
+        return (f"both are within {NEAR_CEILING} of the text-only ceiling of {ceiling:.4f} "
+                f"measured on this test split (below it by: {shown}), so the words leave "
+                f"neither much to win")
+    return (f"the text-only ceiling of this test split is {ceiling:.4f} and they are below it "
+            f"by: {shown}, so the text still leaves room that {model_label(models[0])} did "
+            f"not take")
+
+
+def findings(results: pd.DataFrame, quick: bool, ceiling: float | None = None) -> list[str]:
+    """The findings section: ``ceiling`` is the text-only ceiling of the test split."""
     lines = []
     if quick:
         lines += ["**Quick run**: the verdicts below describe models trained briefly on part "
@@ -94,7 +109,7 @@ def findings(results: pd.DataFrame, quick: bool) -> list[str]:
     lines.append("- The ranking DIET-M > MLP-M > DIET > MLP > Majority, pair by pair (test "
                  "accuracy, mean over seeds):")
     for better, worse in zip(FINDING_ORDER, FINDING_ORDER[1:]):
-        lines.append(f"  - {_verdict(better, worse, results, quick)}")
+        lines.append(f"  - {_verdict(better, worse, results, quick, ceiling)}")
     for multimodal, text_only in (("mlp-m", "mlp"), ("diet-m", "diet")):
         a, b = run_mean(results, multimodal, 100.0), run_mean(results, text_only, 100.0)
         if not (np.isnan(a) or np.isnan(b)):
@@ -114,20 +129,28 @@ def findings(results: pd.DataFrame, quick: bool) -> list[str]:
                      zip(pcts, pcts[1:], means, means[1:]) if b <= a]
             pairs = [(p, q) for p, q, a, b in zip(pcts, pcts[1:], means, means[1:]) if b <= a]
             evidence = _evidence(results, [("diet-m", p) for pair in pairs for p in pair])
+            sizes = []
+            for p, q in pairs:
+                drop = run_mean(results, "diet-m", p) - run_mean(results, "diet-m", q)
+                spread = max(run_std(results, "diet-m", p), run_std(results, "diet-m", q))
+                noise = ("within" if not np.isnan(spread) and drop <= 2 * spread
+                         else "beyond" if not np.isnan(spread) else "with no seed spread to "
+                         "compare with")
+                sizes.append(f"{p:g} % -> {q:g} % falls by {drop:.4f}, {noise}"
+                             + (f" twice the seed-to-seed spread ({spread:.4f})"
+                                if not np.isnan(spread) else ""))
             lines.append(f"- Accuracy rises with the augmentation ratio: **does not hold** "
-                         f"at {', '.join(drops)} ({', '.join(steps)}). Why: {evidence}. "
-                         f"Every ratio keeps the high-level and single-segment commands, and "
-                         f"the paper too saw diminishing returns from more augmentation, so "
-                         f"neighbouring ratios can fall within run-to-run noise"
+                         f"at {', '.join(drops)} ({', '.join(steps)}): {'; '.join(sizes)}. "
+                         f"Measured: {evidence}"
                          + ("; and this is a quick run" if quick else "") + ".")
     if len(dietm) and dietm["multi_intent_accuracy"].notna().all():
         multi, overall = dietm["multi_intent_accuracy"].mean(), dietm["accuracy"].mean()
-        verdict = "**holds**" if multi >= overall - 0.01 else "**does not hold**"
-        why = "" if multi >= overall - 0.01 else (
-            " Multi-intent commands are the long concatenations (2-4 segments); the errors "
-            "by command type below show which ones" + ("; and this is a quick run" if quick
-                                                      else "") + ".")
+        verdict = "**holds**" if multi >= overall - ON_PAR else "**does not hold**"
+        why = "" if multi >= overall - ON_PAR else (
+            f" The multi-intent rows are {overall - multi:.4f} below all rows; the remaining "
+            f"errors below show which commands" + ("; and this is a quick run" if quick
+                                                 else "") + ".")
         lines.append(f"- DIET-M on multi-intent commands practically on par with all commands "
-                     f"(paper 0.981 vs 0.985; here: within 0.01): {verdict}, "
+                     f"(paper 0.981 vs 0.985; here: within {ON_PAR}): {verdict}, "
                      f"{multi:.4f} vs {overall:.4f}.{why}")
     return lines

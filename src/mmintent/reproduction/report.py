@@ -14,8 +14,8 @@ import pandas as pd
 
 from mmintent.core.intents import INTENTS
 from mmintent.evaluation.plots import plot_augmentation, plot_confusion, short_intent
+from mmintent.evaluation.metrics import text_only_ceiling
 from mmintent.reproduction.findings import (
-    TEXT_ONLY_CEILING,
     findings,
     is_text_only,
     model_label,
@@ -67,15 +67,15 @@ def _paired_table(rows: list[tuple[str, pd.DataFrame, tuple[float, ...] | None, 
     return lines
 
 
-def _table3(results: pd.DataFrame) -> list[str]:
+def _table3(results: pd.DataFrame, ceiling: float | None) -> list[str]:
     full = results[results["augment_pct"] == 100.0]
     rows = []
     others = [m for m in dict.fromkeys(full["model"]) if m not in TABLE3_ORDER]
     for model in (*TABLE3_ORDER, *others):
         runs = full[full["model"] == model]
         note = ""
-        if is_text_only(model):
-            note = f"text only: ceiling {TEXT_ONLY_CEILING:.3f} on this data"
+        if is_text_only(model) and ceiling is not None:
+            note = f"text only: ceiling {ceiling:.3f} on this test split"
         if model == "majority":
             note = "ours macro over 16 intents; paper: the class's own P/R/F1 (below)"
         if model not in PAPER_TABLE3:
@@ -89,13 +89,34 @@ def _table3(results: pd.DataFrame) -> list[str]:
         lines += ["", f"Majority, the majority class's own precision / recall / F1 as the paper "
                       f"reports them: ours {own} (class {majority['own_intent'].iloc[0]}, the "
                       f"one it always predicts), paper 0.142 / 1.0 / 0.248."]
-    lines += ["", f"MLP and DIET see the text only. On this dataset the same words occur in "
-                  f"several scenes with different intents, so no text-only model can beat "
-                  f"{TEXT_ONLY_CEILING:.3f} on a complete split (docs/dataset.md); the paper's "
-                  f"0.451 "
-                  f"and 0.591 came from data that depended less on the scene, so compare these "
-                  f"rows with the ceiling, not with 0.591."]
+    lines += ["", *_text_only_paragraph(full, ceiling)]
     return lines
+
+
+def _text_only_paragraph(full: pd.DataFrame, ceiling: float | None) -> list[str]:
+    """What the text-only rows measured against the ceiling computed from the test split."""
+    text_only = [m for m in dict.fromkeys((*TABLE3_ORDER, *full["model"])) if is_text_only(m)
+                 and (full["model"] == m).any()]
+    if ceiling is None or not text_only:
+        return []
+    reached = ", ".join(f"{model_label(m)} {run_mean(full, m, 100.0):.4f} "
+                        f"({run_mean(full, m, 100.0) / ceiling:.0%} of it)" for m in text_only)
+    return [f"Text-only ceiling: the best any function of the text alone can score on this "
+            f"test split (each distinct text answered with its most frequent intent) is "
+            f"{ceiling:.4f}, because the same words occur in scenes with different intents "
+            f"(docs/dataset.md, \"What text alone can reach\"). The text-only models reach: "
+            f"{reached}. The paper's 0.451 (MLP) and 0.591 (DIET) were measured on the paper's "
+            f"data, whose ceiling it does not report."]
+
+
+def ceiling_of_test_split(folders: dict[float, Path]) -> float | None:
+    """The text-only ceiling of the sweep's test split (the same rows at every ratio), or
+    None when the data is not at hand."""
+    path = folders.get(100.0, next(iter(folders.values()), None)) if folders else None
+    if path is None or not (path / "test.parquet").is_file():
+        return None
+    frame = pd.read_parquet(path / "test.parquet", columns=["text", "intent"])
+    return text_only_ceiling(list(frame["text"]), list(frame["intent"]))
 
 
 def _table4(results: pd.DataFrame) -> list[str]:
@@ -211,6 +232,7 @@ def write_report(
     """Write report.md, diet-m_confusion.png and augmentation.png into ``out_dir``; ``jobs``
     is how many runs this invocation trained at a time (0: none, the report only)."""
     quick = settings.quick
+    ceiling = ceiling_of_test_split(folders)
     runs_dir = out_dir / "runs"
     missing = [s.run_id for s in specs if s.run_id not in set(results["run_id"])]
     dietm_folders = [runs_dir / r for r in results[(results["model"] == "diet-m") &
@@ -247,7 +269,8 @@ def write_report(
     lines += ["", "## Data", "", *_data_table(folders), "",
               "Valid and test are the same rows at every ratio (checked); the ratio changes "
               "only which train annotations contribute multi-intent commands.", "",
-              "## Table 3: models, trained on 100 % augmented data", "", *_table3(results), "",
+              "## Table 3: models, trained on 100 % augmented data", "",
+              *_table3(results, ceiling), "",
               "## Table 4: DIET-M by share of augmented train annotations", "",
               *_table4(results), ""]
     augmentation = [run_mean(results, "diet-m", p) for p in sorted(PAPER_TABLE4)]
@@ -259,7 +282,7 @@ def write_report(
                           "DIET-M test accuracy by augmentation" + (" (quick run)" if quick
                                                                     else ""))
         lines += ["![DIET-M accuracy against the augmentation ratio](augmentation.png)", ""]
-    lines += ["## The paper's findings", "", *findings(results, quick), ""]
+    lines += ["## The paper's findings", "", *findings(results, quick, ceiling), ""]
     if dietm_folders:
         matrix = _summed_confusion(dietm_folders)
         plot_confusion(matrix, out_dir / "diet-m_confusion.png",
@@ -278,7 +301,10 @@ def write_report(
     if len(results):
         trained_by = results["code"].value_counts(sort=False)
         lines.append("- code that trained the runs: " + "; ".join(
-            f"{version}: {count} run(s)" for version, count in trained_by.items()))
+            f"{version}: {count} run(s)" for version, count in trained_by.items())
+            + (" (runs trained before each run recorded the code version of its training; "
+               "their records cannot be regenerated without training them again)"
+               if "not recorded" in trained_by else ""))
     threads = sorted({_training_threads(runs_dir / r) for r in results["run_id"]} - {None})
     if threads:
         lines.append(f"- torch threads while training (the models' setting; 0 = torch's "

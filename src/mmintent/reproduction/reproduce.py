@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 
 from mmintent.core.errors import DataError, MmintentError
-from mmintent.data.dataset import prepare
+from mmintent.data.dataset import BUILDER_VERSION, prepare
 from mmintent.evaluation.evaluate import evaluate
 from mmintent.models.registry import get_model
 from mmintent.reproduction.machine import code_version
@@ -93,12 +93,14 @@ def build_datasets(
 ) -> dict[float, Path]:
     """Build (or reuse) the dataset of every augmentation ratio with ``prepare`` and the fixed
     data seed, subsampled when the settings ask for it; check that valid and test are the
-    same rows at every ratio. Returns ratio -> data folder."""
+    same rows at every ratio. Data is reused only when it was built from the same ALFRED
+    folder, seeds, fractions and builder version. Returns ratio -> data folder."""
     folders = {}
     for pct in data_ratios(settings):
         folder = data_dir_for(data_root, pct)
-        wanted = {"alfred_dir": str(alfred_dir), "data_seed": settings.data_seed,
-                  "augment_pct": pct, "train_fraction": settings.train_fraction,
+        wanted = {"alfred_dir": str(alfred_dir), "builder_version": BUILDER_VERSION,
+                  "data_seed": settings.data_seed, "augment_pct": pct,
+                  "train_fraction": settings.train_fraction,
                   "eval_fraction": settings.eval_fraction}
         if not _data_ready(folder, wanted):
             if folder.exists():

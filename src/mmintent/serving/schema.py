@@ -37,12 +37,14 @@ def schema_text() -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m mmintent.serving.schema [--check]``: write (or check) schemas/scene.schema.json."""
+    """``python -m mmintent.serving.schema [--check]``: write (or check)
+    schemas/scene.schema.json."""
     args = list(sys.argv[1:] if argv is None else argv)
     if args == ["--check"]:
         current = SCHEMA_FILE.read_text(encoding="utf-8") if SCHEMA_FILE.exists() else ""
         if current != schema_text():
-            print(f"{SCHEMA_FILE} is out of date: run python -m mmintent.serving.schema", file=sys.stderr)
+            print(f"{SCHEMA_FILE} is out of date: run python -m mmintent.serving.schema",
+                  file=sys.stderr)
             return 1
         print(f"{SCHEMA_FILE} is up to date")
         return 0

@@ -1,11 +1,11 @@
-"""Training: settings, the model-agnostic training loop, and ``train`` behind ``mmintent train``.
+"""Training: the model-agnostic training loop, and ``train`` behind ``mmintent train``.
 
 The ``Trainer`` knows only that a model maps a ``Batch`` (and targets) to (scores, loss): it
 runs epochs of batches, evaluates validation accuracy after each, keeps the best state and stops
 early when validation accuracy has not improved for ``patience`` epochs. Batches
-(``mmintent.training.batching``) follow Rasa: the batch size grows linearly from ``batch_size_start`` to
-``batch_size_end`` over the epochs; "balanced" batches mix all intents in every batch, "texts"
-batches hold whole texts with all their rows.
+(``mmintent.training.batching``) follow Rasa: the batch size grows linearly from
+``batch_size_start`` to ``batch_size_end`` over the epochs; "balanced" batches mix all
+intents in every batch, "texts" batches hold whole texts with all their rows.
 """
 
 from __future__ import annotations
