@@ -5,7 +5,9 @@ A model folder holds
   reads, and the resolved settings (features, model, training);
 - ``vocabulary.json``: the word and character n-gram vocabularies;
 - ``scene_stats.json``: mean and std of the train scene features;
-- ``model.safetensors``: the weights (and the fixed connection masks).
+- ``model.safetensors``: the weights and the fixed connection masks; since format 3 the masked
+  weights as their kept entries and the masks as bits (``mmintent.models.weights``); folders
+  of formats 1 and 2 (every table stored dense) load as before and predict the same.
 Nothing is pickled and loading never runs code from the folder; anything missing, damaged or
 foreign raises ``ModelError`` naming the file and what is wrong.
 
@@ -36,9 +38,11 @@ from mmintent.core.scene_features import FEATURE_NAMES, check_feature_matrix
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
 from mmintent.models.registry import MODELS, get_model
+from mmintent.models.weights import COMPACT, DENSE, compact_tensors, dense_tensors, masked_weights
 
 FORMAT = "mmintent-model"
-FORMAT_VERSION = 2  # 1: the first; 2: adds "scene_features"
+FORMAT_VERSION = 3  # 1: the first; 2: adds "scene_features"; 3: compact weights file
+COMPACT_SINCE = 3  # the first format version whose weights file is compact
 CONFIG_FILE = "config.json"
 VOCABULARY_FILE = "vocabulary.json"
 SCENE_STATS_FILE = "scene_stats.json"
@@ -55,8 +59,14 @@ def _v1_to_v2(config: dict[str, Any]) -> dict[str, Any]:
     return {**config, "format_version": 2, "scene_features": list(V1_SCENE_FEATURES)}
 
 
+def _v2_to_v3(config: dict[str, Any]) -> dict[str, Any]:
+    """Version 3 changes the weights file only (compact); config.json holds the same."""
+    return {**config, "format_version": 3}
+
+
 # MIGRATIONS[v] turns the config.json content of version v - 1 into that of version v.
-MIGRATIONS: dict[int, Callable[[dict[str, Any]], dict[str, Any]]] = {2: _v1_to_v2}
+MIGRATIONS: dict[int, Callable[[dict[str, Any]], dict[str, Any]]] = {2: _v1_to_v2,
+                                                                     3: _v2_to_v3}
 
 
 @dataclass(frozen=True)
@@ -125,7 +135,8 @@ class IntentClassifier:
 
     # -- the model folder ----------------------------------------------------------------------
     def save(self, model_dir: str | Path) -> None:
-        """Write the model folder (created if needed; files are overwritten)."""
+        """Write the model folder (created if needed; files are overwritten), the weights in
+        the compact layout."""
         from safetensors.torch import save_file
 
         folder = Path(model_dir)
@@ -133,8 +144,9 @@ class IntentClassifier:
         _write_json(folder / CONFIG_FILE, self.config)
         _write_json(folder / VOCABULARY_FILE, self.featurizer.state())
         _write_json(folder / SCENE_STATS_FILE, self.scaler.state())
-        tensors = {k: v.detach().contiguous() for k, v in self.model.state_dict().items()}
-        save_file(tensors, str(folder / WEIGHTS_FILE), metadata={"format": FORMAT})
+        tensors, metadata = compact_tensors(self.model.state_dict(),
+                                            masked_weights(self.model))
+        save_file(tensors, str(folder / WEIGHTS_FILE), metadata=metadata)
 
     @classmethod
     def load(cls, model_dir: str | Path) -> IntentClassifier:
@@ -142,7 +154,8 @@ class IntentClassifier:
         folder = Path(model_dir)
         if not folder.is_dir():
             raise ModelError(f"{folder}: no such model folder (train one with 'mmintent train')")
-        config = migrate_config(_read_json(folder / CONFIG_FILE), str(folder / CONFIG_FILE))
+        stored = _read_json(folder / CONFIG_FILE)
+        config = migrate_config(stored, str(folder / CONFIG_FILE))
         name = check_config(config, str(folder / CONFIG_FILE))
         featurizer = TextFeaturizer.from_state(_read_json(folder / VOCABULARY_FILE),
                                                str(folder / VOCABULARY_FILE))
@@ -152,7 +165,8 @@ class IntentClassifier:
         scaler = SceneScaler.from_state(_read_json(folder / SCENE_STATS_FILE),
                                         str(folder / SCENE_STATS_FILE))
         model = build_model(name, config["model_config"])
-        _load_weights(model, folder / WEIGHTS_FILE, featurizer)
+        layout = COMPACT if stored["format_version"] >= COMPACT_SINCE else DENSE
+        _load_weights(model, folder / WEIGHTS_FILE, featurizer, layout)
         return cls(name, config, featurizer, scaler, model)
 
 
@@ -237,16 +251,22 @@ def _check_keys(section: Any, expected: Sequence[str], source: str, prefix: str)
         raise ModelError(f"{source}: unknown key(s) {', '.join(prefix + k for k in unknown)}")
 
 
-def _load_weights(model: torch.nn.Module, path: Path, featurizer: TextFeaturizer) -> None:
-    from safetensors import SafetensorError
-    from safetensors.torch import load_file
+def _load_weights(model: torch.nn.Module, path: Path, featurizer: TextFeaturizer,
+                  layout: str) -> None:
+    from safetensors import SafetensorError, safe_open
 
     if not path.is_file():
         raise ModelError(f"{path}: missing (expected the weights of the model)")
     try:
-        tensors = load_file(str(path))
+        with safe_open(str(path), framework="pt") as file:
+            metadata = file.metadata()
+            stored = {key: file.get_tensor(key) for key in file.keys()}
     except (SafetensorError, OSError, ValueError, RuntimeError) as error:
         raise ModelError(f"{path}: not a readable safetensors file ({error})") from None
+    tensors, found = dense_tensors(stored, metadata, path)
+    if found != layout:
+        raise ModelError(f"{path}: weights in the {found} layout, but config.json's format "
+                         f"version implies the {layout} layout")
     expected = model.state_dict()
     missing = sorted(set(expected) - set(tensors))
     unknown = sorted(set(tensors) - set(expected))

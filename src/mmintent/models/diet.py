@@ -70,6 +70,8 @@ class RandomlyConnectedLinear(nn.Module):
     and every output keeps at least one connection (as Rasa's ``RandomlyConnectedDense``).
     """
 
+    MASKED_WEIGHT = "linear.weight"  # stored as its kept entries (mmintent.models.weights)
+
     def __init__(self, in_features: int, out_features: int, density: float,
                  generator: torch.Generator, bias: bool = True) -> None:
         super().__init__()
@@ -115,8 +117,11 @@ class SparseLinear(nn.Module):
     row-major order); the table is formed from them with zeros elsewhere. This computes what a
     dense weight times the mask computes, number for number, while the gradient, the L2 penalty
     and the optimiser touch the kept entries only. Saved and loaded as the dense ``weight``
-    table (zeros where the mask is 0), the layout of every model folder.
+    table (zeros where the mask is 0); the model folder stores its kept entries only
+    (``mmintent.models.weights``).
     """
+
+    MASKED_WEIGHT = "weight"
 
     def __init__(self, num_features: int, out_features: int, density: float,
                  generator: torch.Generator) -> None:

@@ -1,0 +1,114 @@
+"""The weights file of a model folder, ``model.safetensors``, in its two layouts.
+
+DIET's randomly connected layers keep about a fifth of their weights behind fixed 0/1 masks.
+Stored dense (layout "dense", model-folder format 1), each masked table takes its full size
+twice, once for the weights and once for the float mask, though four fifths of the weights
+never act: 14 MB for a DIET-M on the full dataset, most of it zeros. Layout "compact" (format 2)
+stores, for every masked weight, only the entries its mask keeps (float32, in row-major order)
+and the mask as bits (uint8, ``numpy.packbits`` order, the last byte padded with zero bits):
+about 0.93 bytes per table entry instead of 8, 1.9 MB for the same DIET-M. Unmasked tensors
+are stored as they are in both layouts.
+
+Loading a compact file forms the dense tensors again, zeros where a mask is 0. The masked
+layers compute ``weight * mask``, so the model's outputs are the same numbers as from the
+dense file, whatever that held where the masks are 0 (a test compares the predictions).
+
+A module names its masked weight with a class attribute ``MASKED_WEIGHT`` (the state-dict key
+of the weight relative to the module; its mask is the module's ``mask`` buffer).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mmintent.core.errors import ModelError
+
+DENSE, COMPACT = "dense", "compact"
+LAYOUTS = (DENSE, COMPACT)
+
+
+def masked_weights(model: torch.nn.Module) -> dict[str, str]:
+    """State-dict keys of every masked weight of ``model`` -> the key of its mask."""
+    pairs: dict[str, str] = {}
+    for name, module in model.named_modules():
+        weight = getattr(type(module), "MASKED_WEIGHT", None)
+        if weight is not None:
+            prefix = f"{name}." if name else ""
+            pairs[prefix + weight] = prefix + "mask"
+    return pairs
+
+
+def compact_tensors(state: Mapping[str, torch.Tensor], masked: Mapping[str, str]
+                    ) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
+    """A dense state dict -> (tensors, metadata) of the compact layout.
+
+    The metadata's "masked" entry (JSON) maps each masked weight to [its mask's key, rows,
+    cols]; a mask must hold only 0 and 1.
+    """
+    tensors = {key: value.detach().contiguous() for key, value in state.items()}
+    described: dict[str, list] = {}
+    for weight_key, mask_key in masked.items():
+        weight, mask = tensors[weight_key], tensors[mask_key]
+        if weight.shape != mask.shape or weight.dim() != 2:
+            raise ValueError(f"{weight_key}: weight {tuple(weight.shape)} and mask "
+                             f"{tuple(mask.shape)} must be tables of the same shape")
+        if not ((mask == 0) | (mask == 1)).all():
+            raise ValueError(f"{mask_key}: a connection mask holds only 0 and 1")
+        keep = mask.flatten() != 0
+        tensors[weight_key] = weight.flatten()[keep].contiguous()  # (kept,)
+        bits = np.packbits(keep.numpy())  # (ceil(rows * cols / 8),) uint8
+        tensors[mask_key] = torch.from_numpy(bits)
+        described[weight_key] = [mask_key, *weight.shape]
+    return tensors, {"layout": COMPACT, "masked": json.dumps(described, sort_keys=True)}
+
+
+def dense_tensors(tensors: Mapping[str, torch.Tensor], metadata: Mapping[str, str] | None,
+                  path: Path) -> tuple[dict[str, torch.Tensor], str]:
+    """The tensors of a weights file in either layout -> (dense state dict, layout).
+
+    A file without a "layout" entry is dense (format 1 wrote none). Anything inconsistent
+    raises ModelError naming ``path`` and the tensor.
+    """
+    metadata = metadata or {}
+    layout = metadata.get("layout", DENSE)
+    if layout not in LAYOUTS:
+        raise ModelError(f"{path}: unknown weights layout {layout!r} (expected one of "
+                         f"{', '.join(LAYOUTS)})")
+    result = dict(tensors)
+    if layout == DENSE:
+        return result, layout
+    try:
+        described = json.loads(metadata.get("masked", ""))
+        pairs = {str(w): (str(m), int(r), int(c)) for w, (m, r, c) in described.items()}
+    except (ValueError, TypeError, AttributeError):
+        raise ModelError(f"{path}: the compact layout's 'masked' metadata is not a JSON "
+                         "object of [mask, rows, cols]") from None
+    for weight_key, (mask_key, rows, cols) in pairs.items():
+        values, bits = tensors.get(weight_key), tensors.get(mask_key)
+        if values is None or bits is None:
+            raise ModelError(f"{path}: masked weight {weight_key!r} or its mask {mask_key!r} "
+                             "is missing")
+        size = rows * cols
+        if rows < 0 or cols < 0 or bits.dtype != torch.uint8 \
+                or tuple(bits.shape) != ((size + 7) // 8,):
+            raise ModelError(f"{path}: mask {mask_key!r} has shape {tuple(bits.shape)} "
+                             f"{bits.dtype}, expected ({(size + 7) // 8},) uint8 bits of a "
+                             f"{rows} x {cols} table")
+        keep = np.unpackbits(bits.numpy(), count=size).astype(bool)
+        if np.unpackbits(bits.numpy())[size:].any():
+            raise ModelError(f"{path}: mask {mask_key!r} has bits set past its {size} entries")
+        kept = int(keep.sum())
+        if values.dim() != 1 or values.shape[0] != kept:
+            raise ModelError(f"{path}: masked weight {weight_key!r} has shape "
+                             f"{tuple(values.shape)}, its mask keeps {kept} entries")
+        keep_tensor = torch.from_numpy(keep)
+        weight = values.new_zeros(size)
+        weight[keep_tensor] = values
+        result[weight_key] = weight.view(rows, cols)
+        result[mask_key] = keep_tensor.view(rows, cols).to(values.dtype)
+    return result, layout
