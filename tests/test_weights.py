@@ -94,6 +94,14 @@ def test_the_compact_file_holds_kept_entries_and_bits(diet_m_dir):
     assert torch.equal(stored["intent_embed.weight"], state["intent_embed.weight"])
 
 
+def test_the_same_model_gives_the_same_bytes(diet_m_dir, tmp_path):
+    classifier = IntentClassifier.load(diet_m_dir)
+    for name in ("a", "b"):
+        classifier.save(tmp_path / name)
+    for path in (tmp_path / "a").iterdir():
+        assert path.read_bytes() == (tmp_path / "b" / path.name).read_bytes(), path.name
+
+
 def test_compact_and_back_gives_the_same_masked_tables():
     generator = torch.Generator().manual_seed(3)
     weight = torch.randn(37, 11, generator=generator)  # junk where the mask is 0
@@ -138,10 +146,11 @@ def _rewrite(folder: Path, change) -> None:
      "its mask keeps"),
     (lambda t, m: ({k: v for k, v in t.items() if k != "layers.0.qkv.mask"}, m),
      "'layers.0.qkv.linear.weight' or its mask"),
-    (lambda t, m: (t, {**m, "masked": "[1, 2"}), "'masked' metadata"),
-    (lambda t, m: (t, {**m, "layout": "sparse"}), "unknown weights layout 'sparse'"),
-    (lambda t, m: (t, {k: v for k, v in m.items() if k != "layout"}),
-     "dense layout, but config.json's format version implies the compact"),
+    (lambda t, m: (t, {"mmintent": '{"layout": "compact", "masked": [1, 2]}'}),
+     "'masked' metadata"),
+    (lambda t, m: (t, {"mmintent": "{not json"}), "'mmintent' metadata is not a JSON object"),
+    (lambda t, m: (t, {"mmintent": '{"layout": "sparse"}'}), "unknown weights layout 'sparse'"),
+    (lambda t, m: (t, {}), "dense layout, but config.json's format version implies the compact"),
 ])
 def test_a_damaged_compact_file_gives_a_clear_model_error(diet_m_dir, tmp_path, change, message):
     folder = tmp_path / "damaged"

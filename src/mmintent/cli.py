@@ -14,7 +14,6 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from mmintent import __version__
 from mmintent.core.errors import DataError, MmintentError
 from mmintent.models.registry import model_names
 from mmintent.core.scene_features import (
@@ -139,7 +138,16 @@ def _run_predict(args: argparse.Namespace) -> int:
         print(json.dumps(answer.to_dict(), indent=2))
     else:
         print(render_interpretation(answer))
-        print(f"model:      {classifier.name} ({args.model})")
+        where = "bundled; 'mmintent info' describes it" if args.model is None else args.model
+        print(f"model:      {classifier.name} ({where})")
+    return 0
+
+
+def _run_info(args: argparse.Namespace) -> int:
+    from mmintent.bundled import model_info, render_info
+
+    info = model_info(args.model)
+    print(json.dumps(info, indent=2) if args.json else render_info(info))
     return 0
 
 
@@ -156,7 +164,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="mmintent",
         description="Multi-modal intent classification for assistive robots.",
     )
-    parser.add_argument("--version", action="version", version=f"mmintent {__version__}")
+    parser.add_argument("--version", action=_Version, nargs=0,
+                        help="show the version and the bundled model, and exit")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def add(name: str, handler: Callable[[argparse.Namespace], int], help_text: str):
@@ -214,8 +223,9 @@ def build_parser() -> argparse.ArgumentParser:
                            help="train nothing: write the report from the runs finished so far")
     reproduce.add_argument("--quiet", action="store_true", help="no progress bars")
 
+    default_model = "model folder (default: the bundled DIET-M, see 'mmintent info')"
     predict = add("predict", _run_predict, "Predict the intent and plan for one command.")
-    predict.add_argument("--model", type=Path, required=True, help="model folder")
+    predict.add_argument("--model", type=Path, default=None, help=default_model)
     predict.add_argument("text", help="the command, e.g. \"pick up the book\"")
     scene = predict.add_mutually_exclusive_group(required=True)
     scene.add_argument("--scene", type=Path, help="scene JSON file")
@@ -224,14 +234,30 @@ def build_parser() -> argparse.ArgumentParser:
     predict.add_argument("--json", action="store_true", help="print JSON")
 
     serve = add("serve", _run_serve, "Serve a model over HTTP.")
-    serve.add_argument("--model", type=Path, required=True, help="model folder")
+    serve.add_argument("--model", type=Path, default=None, help=default_model)
     serve.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     serve.add_argument("--port", type=int, default=8000, help="port (default 8000)")
     serve.add_argument("--max-text-chars", type=int, default=1000, metavar="N",
                        help="longest command accepted, in characters (default 1000)")
     serve.add_argument("--max-batch", type=int, default=64, metavar="N",
                        help="most items in one /parse/batch request (default 64)")
+
+    info = add("info", _run_info, "Describe a model folder: its training data, settings, "
+                                  "seed, scores and code version (default: the bundled model).")
+    info.add_argument("--model", type=Path, default=None,
+                      help="model folder (default: the bundled DIET-M)")
+    info.add_argument("--json", action="store_true", help="print JSON")
     return parser
+
+
+class _Version(argparse.Action):
+    """``--version``: the package's version and its bundled model, read only when asked."""
+
+    def __call__(self, parser, namespace, values, option_string=None):  # noqa: ANN001
+        from mmintent.bundled import version_text
+
+        print(version_text())
+        parser.exit()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -149,9 +149,13 @@ class IntentClassifier:
         save_file(tensors, str(folder / WEIGHTS_FILE), metadata=metadata)
 
     @classmethod
-    def load(cls, model_dir: str | Path) -> IntentClassifier:
-        """Load a model folder written by ``save``; ModelError if it is missing or damaged."""
-        folder = Path(model_dir)
+    def load(cls, model_dir: str | Path | None = None) -> IntentClassifier:
+        """Load a model folder written by ``save`` (None: the model bundled with the package,
+        ``mmintent.bundled``); ModelError if it is missing or damaged. The spaCy pipeline of
+        dense features loads here too, so that the first answer does not wait for it."""
+        from mmintent.bundled import BUNDLED_DIR
+
+        folder = BUNDLED_DIR if model_dir is None else Path(model_dir)
         if not folder.is_dir():
             raise ModelError(f"{folder}: no such model folder (train one with 'mmintent train')")
         stored = _read_json(folder / CONFIG_FILE)
@@ -167,6 +171,7 @@ class IntentClassifier:
         model = build_model(name, config["model_config"])
         layout = COMPACT if stored["format_version"] >= COMPACT_SINCE else DENSE
         _load_weights(model, folder / WEIGHTS_FILE, featurizer, layout)
+        featurizer.load_dense()
         return cls(name, config, featurizer, scaler, model)
 
 

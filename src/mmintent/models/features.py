@@ -209,13 +209,18 @@ class TextFeaturizer:
         return TextFeatures(np.asarray(ids, dtype=np.int64), np.asarray(counts, dtype=np.float32),
                             np.asarray(offsets, dtype=np.int64), dense)
 
+    def load_dense(self) -> None:
+        """Load the spaCy pipeline of the dense vectors now, if the settings use them (it
+        otherwise loads at the first text); ModelError when spaCy or the package is missing."""
+        if self.config.dense and self._nlp is None:
+            self._nlp = load_spacy(self.config.spacy_model)
+
     def _dense_vectors(self, tokens: list[list[str]]) -> list[np.ndarray]:
         """tok2vec vectors (T, 96) of each text's own tokens, from the spaCy pipeline's tok2vec
         only, in batches of _DENSE_BATCH texts."""
         if not tokens:
             return []
-        if self._nlp is None:
-            self._nlp = load_spacy(self.config.spacy_model)
+        self.load_dense()
         from spacy.tokens import Doc
 
         docs = (Doc(self._nlp.vocab, words=words) for words in tokens if words)

@@ -29,6 +29,7 @@ import torch
 from mmintent.core.errors import ModelError
 
 DENSE, COMPACT = "dense", "compact"
+METADATA_KEY = "mmintent"  # the weights file's one metadata entry (format 2)
 LAYOUTS = (DENSE, COMPACT)
 
 
@@ -47,8 +48,10 @@ def compact_tensors(state: Mapping[str, torch.Tensor], masked: Mapping[str, str]
                     ) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
     """A dense state dict -> (tensors, metadata) of the compact layout.
 
-    The metadata's "masked" entry (JSON) maps each masked weight to [its mask's key, rows,
-    cols]; a mask must hold only 0 and 1.
+    The metadata is one entry, METADATA_KEY, a JSON object: the "layout" and, under "masked",
+    each masked weight's [mask key, rows, cols] (one entry because safetensors writes several
+    in a random order, and the same model must give the same bytes). A mask must hold only 0
+    and 1.
     """
     tensors = {key: value.detach().contiguous() for key, value in state.items()}
     described: dict[str, list] = {}
@@ -64,18 +67,25 @@ def compact_tensors(state: Mapping[str, torch.Tensor], masked: Mapping[str, str]
         bits = np.packbits(keep.numpy())  # (ceil(rows * cols / 8),) uint8
         tensors[mask_key] = torch.from_numpy(bits)
         described[weight_key] = [mask_key, *weight.shape]
-    return tensors, {"layout": COMPACT, "masked": json.dumps(described, sort_keys=True)}
+    description = {"layout": COMPACT, "masked": described}
+    return tensors, {METADATA_KEY: json.dumps(description, sort_keys=True)}
 
 
 def dense_tensors(tensors: Mapping[str, torch.Tensor], metadata: Mapping[str, str] | None,
                   path: Path) -> tuple[dict[str, torch.Tensor], str]:
     """The tensors of a weights file in either layout -> (dense state dict, layout).
 
-    A file without a "layout" entry is dense (format 1 wrote none). Anything inconsistent
-    raises ModelError naming ``path`` and the tensor.
+    A file without METADATA_KEY is dense (format 1 wrote none). Anything inconsistent raises
+    ModelError naming ``path`` and the tensor.
     """
-    metadata = metadata or {}
-    layout = metadata.get("layout", DENSE)
+    if METADATA_KEY not in (metadata or {}):
+        return dict(tensors), DENSE
+    try:
+        description = json.loads(metadata[METADATA_KEY])
+        layout = description["layout"]
+    except (ValueError, TypeError, KeyError):
+        raise ModelError(f"{path}: its {METADATA_KEY!r} metadata is not a JSON object with "
+                         "a 'layout'") from None
     if layout not in LAYOUTS:
         raise ModelError(f"{path}: unknown weights layout {layout!r} (expected one of "
                          f"{', '.join(LAYOUTS)})")
@@ -83,9 +93,9 @@ def dense_tensors(tensors: Mapping[str, torch.Tensor], metadata: Mapping[str, st
     if layout == DENSE:
         return result, layout
     try:
-        described = json.loads(metadata.get("masked", ""))
-        pairs = {str(w): (str(m), int(r), int(c)) for w, (m, r, c) in described.items()}
-    except (ValueError, TypeError, AttributeError):
+        pairs = {str(w): (str(m), int(r), int(c))
+                 for w, (m, r, c) in description["masked"].items()}
+    except (ValueError, TypeError, KeyError, AttributeError):
         raise ModelError(f"{path}: the compact layout's 'masked' metadata is not a JSON "
                          "object of [mask, rows, cols]") from None
     for weight_key, (mask_key, rows, cols) in pairs.items():

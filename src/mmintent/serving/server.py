@@ -199,12 +199,13 @@ def _error(status: int, error: str, message: str, details: Sequence[dict] = ()):
 
 
 def create_app(
-    model_dir: str | Path,
+    model_dir: str | Path | None = None,
     max_text_chars: int = DEFAULT_MAX_TEXT_CHARS,
     max_batch: int = DEFAULT_MAX_BATCH,
     classifier: Any = None,
 ):
-    """The FastAPI app serving the model in ``model_dir``, loaded in the lifespan handler
+    """The FastAPI app serving the model in ``model_dir`` (None: the bundled model), loaded
+    in the lifespan handler
     (``classifier`` skips the load when the caller has already loaded it). A model that
     cannot be loaded makes start-up fail with its ModelError."""
     from fastapi import FastAPI, Request
@@ -213,7 +214,7 @@ def create_app(
     from starlette.exceptions import HTTPException
 
     check_limits(max_text_chars, max_batch)
-    model_dir = Path(model_dir)
+    model_dir = bundled_or(model_dir)
     ParseRequest, BatchRequest = request_models(max_text_chars, max_batch)
     # room for every item at its longest text (JSON escapes take up to 6 bytes a character)
     max_body_bytes = 16_384 + max_batch * (6 * max_text_chars + 4096)
@@ -358,15 +359,23 @@ def check_listen(host: str, port: int) -> None:
                 f"cannot listen on {host}:{port}: {error.strerror or error}") from None
 
 
+def bundled_or(model_dir: str | Path | None) -> Path:
+    """``model_dir``, or the folder of the bundled model when it is None."""
+    from mmintent.bundled import BUNDLED_DIR
+
+    return BUNDLED_DIR if model_dir is None else Path(model_dir)
+
+
 def serve(
-    model_dir: str | Path,
+    model_dir: str | Path | None = None,
     host: str = "127.0.0.1",
     port: int = 8000,
     max_text_chars: int = DEFAULT_MAX_TEXT_CHARS,
     max_batch: int = DEFAULT_MAX_BATCH,
     torch_threads: int = DEFAULT_TORCH_THREADS,
 ) -> None:
-    """``mmintent serve``: load the model (a missing or damaged model directory raises
+    """``mmintent serve``: load the model (default: the bundled one; a missing or damaged
+    model directory raises
     ModelError before anything listens), then serve it with uvicorn until interrupted.
 
     ``torch_threads`` is the process's torch intra-op thread count: one request is far too
@@ -380,6 +389,7 @@ def serve(
     if torch_threads < 1:
         raise MmintentError(f"torch_threads must be a positive integer, got {torch_threads!r}")
     torch.set_num_threads(torch_threads)
+    model_dir = bundled_or(model_dir)
     classifier = IntentClassifier.load(model_dir)
     check_listen(host, port)
     app = create_app(model_dir, max_text_chars=max_text_chars, max_batch=max_batch,

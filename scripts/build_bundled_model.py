@@ -1,0 +1,186 @@
+"""Rebuild the model shipped inside the package (``src/mmintent/bundled/diet-m/``).
+
+    python scripts/build_bundled_model.py --alfred ../shared/alfred/json_2.1.0
+        [--work runs/bundled] [--out src/mmintent/bundled/diet-m] [--trained MODEL_DIR]
+
+The steps are the README's quickstart with the code's defaults: ``prepare`` (seed 0, 100 %
+augmentation) into WORK/data, ``train`` DIET-M (its default settings, seed 0) into
+WORK/model, ``evaluate`` it on the test split into WORK/eval, then the model folder in the
+compact format with ``bundle.json`` (training data, seed, scores, code version) into OUT.
+Nothing in OUT depends on the time or the paths, so the same code on the same machine writes
+the same bytes. Run it whenever the default settings change (``tests/test_bundled.py`` fails
+until then) and commit OUT.
+
+``--trained MODEL_DIR`` skips the training (12-40 minutes on 2 cores) and takes a folder
+trained by ``mmintent train --model diet-m --data WORK/data --out MODEL_DIR`` (seed 0, no
+--config), after checking that its settings are the code's defaults and its vocabulary and
+scene statistics those of WORK/data's train split: training is deterministic, so that folder
+holds the weights this script would train. ``--epochs N`` trains fewer epochs, for trying the
+script; the result is not the default model and is refused for the package's folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPOSITORY = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPOSITORY / "src"))  # this repository's code, whatever is installed
+
+from mmintent import __version__  # noqa: E402
+from mmintent.bundled import BUNDLE_FILE, BUNDLED_DIR, MODEL, SEED, stale_settings  # noqa: E402
+from mmintent.core.errors import MmintentError  # noqa: E402
+
+TEST_METRICS = ("accuracy", "precision", "recall", "f1", "multi_intent_accuracy", "n_rows",
+                "n_errors")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--alfred", type=Path, required=True, help="ALFRED json_2.1.0 folder")
+    parser.add_argument("--work", type=Path, default=REPOSITORY / "runs" / "bundled",
+                        help="folder for the dataset, the trained model and its evaluation")
+    parser.add_argument("--out", type=Path, default=BUNDLED_DIR,
+                        help="the bundled model folder to write (default: the package's)")
+    parser.add_argument("--trained", type=Path, default=None, metavar="MODEL_DIR",
+                        help="a DIET-M already trained on WORK/data with the defaults, seed 0")
+    parser.add_argument("--epochs", type=int, default=None,
+                        help="fewer epochs, to try the script (not for the package's folder)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    args = parser.parse_args(argv)
+    try:
+        build(args)
+    except MmintentError as error:
+        print(f"build_bundled_model: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def build(args: argparse.Namespace) -> None:
+    from mmintent.data.dataset import prepare
+    from mmintent.evaluation.evaluate import evaluate
+    from mmintent.models.classifier import IntentClassifier
+    from mmintent.training.training import train
+
+    if args.trained is not None and args.epochs is not None:
+        raise MmintentError("give --trained or --epochs, not both")
+    data_dir, started = args.work / "data", time.perf_counter()
+    card = prepare(args.alfred, data_dir, seed=SEED, augment_pct=100.0, progress=not args.quiet)
+    _stage("prepare", started, f"{card.written_instances} instances in {data_dir}")
+
+    started = time.perf_counter()
+    if args.trained is not None:
+        model_dir = args.trained
+        check_trained(model_dir, data_dir)
+        _stage("train", started, f"reused {model_dir} (checked: default settings, seed "
+                                 f"{SEED}, trained on {data_dir})")
+    else:
+        model_dir = args.work / "model"
+        result = train(MODEL, data_dir, model_dir, seed=SEED, epochs=args.epochs,
+                       progress=not args.quiet)
+        _stage("train", started, f"best valid accuracy {result.best_valid_accuracy:.4f} at "
+                                 f"epoch {result.best_epoch} of {result.epochs_run}")
+
+    started = time.perf_counter()
+    report = evaluate(model_dir, data_dir / "test.parquet", out_dir=args.work / "eval")
+    _stage("evaluate", started, f"test accuracy {report.metrics['accuracy']:.4f}")
+
+    classifier = IntentClassifier.load(model_dir)
+    stale = stale_settings(classifier.config)
+    if stale and args.out.resolve() == BUNDLED_DIR.resolve():
+        raise MmintentError("the model does not have the code's default settings ("
+                            f"{'; '.join(stale)}): not written into the package")
+    staging = args.out.with_name(args.out.name + ".partial")
+    shutil.rmtree(staging, ignore_errors=True)
+    classifier.save(staging)
+    info = bundle_record(classifier.config, json.loads((data_dir / "datacard.json").read_text()),
+                         report.metrics, args.alfred)
+    (staging / BUNDLE_FILE).write_text(json.dumps(info, indent=1) + "\n", encoding="utf-8")
+    if args.out.exists():
+        shutil.rmtree(args.out)
+    staging.rename(args.out)
+    sizes = {p.name: p.stat().st_size for p in sorted(args.out.iterdir())}
+    print(f"wrote {args.out}: {sum(sizes.values()) / 1e6:.2f} MB "
+          f"({', '.join(f'{name} {size / 1e6:.2f} MB' for name, size in sizes.items())})")
+
+
+def check_trained(model_dir: Path, data_dir: Path) -> None:
+    """Refuse a folder that is not what ``train`` gives with the defaults on ``data_dir``."""
+    import numpy as np
+    import pandas as pd
+
+    from mmintent.models.classifier import IntentClassifier
+    from mmintent.models.features import SceneScaler, TextFeaturizer
+
+    classifier = IntentClassifier.load(model_dir)
+    if classifier.name != MODEL:
+        raise MmintentError(f"{model_dir}: a {classifier.name} model, expected {MODEL}")
+    stale = stale_settings(classifier.config)
+    if stale:
+        raise MmintentError(f"{model_dir}: not trained with the default settings and seed "
+                            f"{SEED} ({'; '.join(stale)})")
+    train = pd.read_parquet(data_dir / "train.parquet", columns=["text", "features"])
+    featurizer = TextFeaturizer(classifier.featurizer.config).fit(train["text"])
+    scaler = SceneScaler.fit(np.stack(train["features"].to_numpy()))
+    if featurizer.state() != classifier.featurizer.state() or \
+            scaler.state() != classifier.scaler.state():
+        raise MmintentError(f"{model_dir}: its vocabulary or scene statistics differ from "
+                            f"those of {data_dir / 'train.parquet'}: trained on other data")
+
+
+def bundle_record(config: dict, card: dict, metrics: dict, alfred_dir: Path) -> dict:
+    """bundle.json: what the bundled model is, what it was trained on, how well it does."""
+    training = config["training"]
+    return {
+        "model": config["model"],
+        "description": "DIET-M with the code's default settings, trained on the situated "
+                       "intent dataset built from the ALFRED annotations",
+        "seed": training["seed"],
+        "data": {
+            "source": f"ALFRED {Path(alfred_dir).name}: pick_and_place_simple annotations of "
+                      "the splits with a plan",
+            "prepare": {"seed": card["seed"], "augment_pct": card["augment_pct"]},
+            "annotations": card["annotations_used"],
+            "trajectories": card["trajectories_used"],
+            "splits": {s["name"]: {"instances": s["instances"], "annotations": s["annotations"]}
+                       for s in card["splits"]},
+            "sha256": card["files"],
+        },
+        "training": {"best_epoch": training["best_epoch"],
+                     "best_valid_accuracy": training["best_valid_accuracy"]},
+        "test": {key: metrics[key] for key in TEST_METRICS},
+        "code": source_version(),
+        "rebuild": "python scripts/build_bundled_model.py --alfred ALFRED/json_2.1.0",
+    }
+
+
+def source_version() -> str:
+    """mmintent's version and commit, e.g. "0.1.0 (git 1a2b3c4)", with a note when the
+    source (the bundled folder aside) has uncommitted changes."""
+    def git(*command: str) -> str | None:
+        try:
+            done = subprocess.run(["git", *command], capture_output=True, text=True,
+                                  timeout=10, cwd=REPOSITORY)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return done.stdout.strip() if done.returncode == 0 else None
+
+    commit = git("rev-parse", "--short", "HEAD")
+    if commit is None:
+        return f"{__version__} (git commit unknown)"
+    changed = git("status", "--porcelain", "--", "src",
+                  f":(exclude){BUNDLED_DIR.relative_to(REPOSITORY)}")
+    return f"{__version__} (git {commit}{', with uncommitted changes' if changed else ''})"
+
+
+def _stage(name: str, started: float, what: str) -> None:
+    print(f"{name:<9s} {time.perf_counter() - started:7.1f} s  {what}", flush=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
