@@ -22,7 +22,8 @@ refused. The versions are listed in docs/models.md ("The model folder").
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -48,6 +49,10 @@ VOCABULARY_FILE = "vocabulary.json"
 SCENE_STATS_FILE = "scene_stats.json"
 WEIGHTS_FILE = "model.safetensors"
 RANKING_LENGTH = 10  # intents listed in a prediction's ranking [Rasa ranking_length 10]
+# torch threads of ``load`` and ``predict``: one command is far too small to gain from more,
+# and on a busy machine their spinning costs many times the work (DIET-M on 2 cores at load
+# average 10: 0.8 s an answer with torch's default of 2 threads, 0.02-0.05 s with 1)
+SINGLE_THREADS = 1
 CONFIG_KEYS = ("format", "format_version", "mmintent_version", "model", "intents",
                "scene_features", "features", "model_config", "training")
 # The scene features of format version 1, in order (version 1 did not write them down).
@@ -121,9 +126,9 @@ class IntentClassifier:
 
     def predict(self, text: str, features: Sequence[float]) -> Prediction:
         """The prediction for one command ``text`` in the scene ``features`` (SCENE_DIM
-        values)."""
+        values), with SINGLE_THREADS torch threads (the process's setting is restored after)."""
         rows = self.encode(_check_texts([text]), _check_features([features], 1))
-        with torch.inference_mode():
+        with torch.inference_mode(), torch_threads(SINGLE_THREADS):
             scores, _ = self.model(collate(rows))
             probabilities = torch.softmax(scores[0], dim=-1).numpy()
         return self._prediction(probabilities)
@@ -168,11 +173,26 @@ class IntentClassifier:
                              f"those in {CONFIG_FILE}")
         scaler = SceneScaler.from_state(_read_json(folder / SCENE_STATS_FILE),
                                         str(folder / SCENE_STATS_FILE))
-        model = build_model(name, config["model_config"])
         layout = COMPACT if stored["format_version"] >= COMPACT_SINCE else DENSE
-        _load_weights(model, folder / WEIGHTS_FILE, featurizer, layout)
+        with torch_threads(SINGLE_THREADS):
+            model = build_model(name, config["model_config"])
+            _load_weights(model, folder / WEIGHTS_FILE, featurizer, layout)
         featurizer.load_dense()
         return cls(name, config, featurizer, scaler, model)
+
+
+@contextmanager
+def torch_threads(count: int) -> Iterator[None]:
+    """Run the block with ``count`` torch intra-op threads, then restore the setting."""
+    previous = torch.get_num_threads()
+    if previous == count:
+        yield
+        return
+    torch.set_num_threads(count)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
 
 
 def build_model(name: str, model_config: dict[str, Any]) -> torch.nn.Module:

@@ -109,16 +109,18 @@ def dense_tensors(tensors: Mapping[str, torch.Tensor], metadata: Mapping[str, st
             raise ModelError(f"{path}: mask {mask_key!r} has shape {tuple(bits.shape)} "
                              f"{bits.dtype}, expected ({(size + 7) // 8},) uint8 bits of a "
                              f"{rows} x {cols} table")
-        keep = np.unpackbits(bits.numpy(), count=size).astype(bool)
-        if np.unpackbits(bits.numpy())[size:].any():
+        packed = bits.numpy()
+        padding = 8 * len(packed) - size
+        if padding and packed[-1] & ((1 << padding) - 1):
             raise ModelError(f"{path}: mask {mask_key!r} has bits set past its {size} entries")
+        keep = np.unpackbits(packed, count=size).view(bool)  # (rows * cols,)
         kept = int(keep.sum())
-        if values.dim() != 1 or values.shape[0] != kept:
+        if values.dim() != 1 or values.shape[0] != kept or values.dtype != torch.float32:
             raise ModelError(f"{path}: masked weight {weight_key!r} has shape "
-                             f"{tuple(values.shape)}, its mask keeps {kept} entries")
-        keep_tensor = torch.from_numpy(keep)
-        weight = values.new_zeros(size)
-        weight[keep_tensor] = values
-        result[weight_key] = weight.view(rows, cols)
-        result[mask_key] = keep_tensor.view(rows, cols).to(values.dtype)
+                             f"{tuple(values.shape)} {values.dtype}, its mask keeps {kept} "
+                             "float32 entries")
+        weight = np.zeros(size, dtype=np.float32)
+        weight[keep] = values.numpy()
+        result[weight_key] = torch.from_numpy(weight.reshape(rows, cols))
+        result[mask_key] = torch.from_numpy(keep.reshape(rows, cols).astype(np.float32))
     return result, layout
