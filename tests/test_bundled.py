@@ -1,0 +1,160 @@
+"""The model bundled with the package: current settings, small, described, used by default;
+and the script that rebuilds it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import httpx
+import pytest
+
+from mmintent.bundled import BUNDLE_FILE, BUNDLED_DIR, model_info, stale_settings
+from mmintent.cli import main
+from mmintent.models import MODELS
+from mmintent.models.classifier import FORMAT_VERSION, IntentClassifier
+from mmintent.training import training
+
+REPOSITORY = Path(__file__).resolve().parent.parent
+SCENE = REPOSITORY / "docs" / "examples" / "scene.json"
+SCRIPT = REPOSITORY / "scripts" / "build_bundled_model.py"
+ALFRED_FIXTURE = Path(__file__).parent / "fixtures" / "alfred" / "json_2.1.0"
+REBUILD = "rebuild it: python scripts/build_bundled_model.py --alfred ALFRED/json_2.1.0"
+
+
+def _config() -> dict:
+    return json.loads((BUNDLED_DIR / "config.json").read_text())
+
+
+def test_the_bundled_model_has_the_code_default_settings():
+    assert stale_settings(_config()) == [], REBUILD
+
+
+def test_a_changed_default_makes_the_bundled_model_stale(monkeypatch):
+    config = _config()
+    monkeypatch.setitem(training.TRAIN_DEFAULTS, "diet-m",
+                        replace(training.TRAIN_DEFAULTS["diet-m"], epochs=20))
+    spec = MODELS["diet-m"]
+    monkeypatch.setitem(MODELS, "diet-m",
+                        replace(spec, defaults={**spec.defaults, "transformer_size": 256}))
+    monkeypatch.setitem(training.FEATURE_DEFAULTS, "diet-m",
+                        replace(training.FEATURE_DEFAULTS["diet-m"], char_ngram_max=5))
+    assert stale_settings(config) == ["features.char_ngram_max: 4 -> 5",
+                                      "model_config.transformer_size: 128 -> 256",
+                                      "training.epochs: 16 -> 20"]
+    assert stale_settings(config, seed=1)[-1] == "training.seed: 0 -> 1"
+
+
+def test_the_bundled_folder_is_small_compact_and_described():
+    files = {path.name: path.stat().st_size for path in BUNDLED_DIR.iterdir()}
+    assert set(files) == {"config.json", "vocabulary.json", "scene_stats.json",
+                          "model.safetensors", BUNDLE_FILE}
+    assert sum(files.values()) <= 5_000_000
+    config = _config()
+    assert config["model"] == "diet-m" and config["format_version"] == FORMAT_VERSION
+    assert config["training"]["seed"] == 0 and config["model_config"]["mask_seed"] == 0
+    bundle = json.loads((BUNDLED_DIR / BUNDLE_FILE).read_text())
+    assert bundle["model"] == "diet-m" and bundle["seed"] == 0
+    assert bundle["data"]["prepare"] == {"seed": 0, "augment_pct": 100.0}
+    assert bundle["test"]["n_rows"] == bundle["data"]["splits"]["test"]["instances"]
+    assert 0.9 < bundle["test"]["accuracy"] <= 1.0
+    assert bundle["training"]["best_valid_accuracy"] == config["training"]["best_valid_accuracy"]
+    assert bundle["code"].startswith("0.") and "git" in bundle["code"]
+    assert "uncommitted" not in bundle["code"]
+    assert str(REPOSITORY) not in json.dumps(bundle)  # no path of the machine that built it
+
+
+def test_load_without_a_folder_gives_the_bundled_model():
+    classifier = IntentClassifier.load()
+    assert classifier.name == "diet-m"
+    prediction = classifier.predict("pick up the book", [0.316, 2.5, 2.766, 108.435])
+    assert prediction.intent == "RotateAgent+PickUpObject"
+
+
+def test_predict_info_and_version_without_model(capsys):
+    assert main(["predict", "pick up the book", "--scene", str(SCENE)]) == 0
+    out = capsys.readouterr().out
+    assert "intent:     RotateAgent+PickUpObject" in out
+    assert "RotateAgent(toward=Book, degrees=108)" in out and "diet-m (bundled" in out
+    assert main(["info"]) == 0
+    out = capsys.readouterr().out
+    bundle = json.loads((BUNDLED_DIR / BUNDLE_FILE).read_text())
+    assert "diet-m (bundled with the package" in out and "seed:           0" in out
+    assert f"test accuracy:  {bundle['test']['accuracy']:.4f}" in out
+    assert "the code's default settings for diet-m" in out and bundle["code"] in out
+    assert "ALFRED json_2.1.0" in out
+    assert main(["info", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == json.loads(json.dumps(model_info()))
+    with pytest.raises(SystemExit) as done:
+        main(["--version"])
+    assert done.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("mmintent 0.") and "bundled model: diet-m, seed 0" in out
+
+
+def test_info_of_another_folder_and_of_a_bad_one(tmp_path, capsys):
+    assert main(["info", "--model", str(REPOSITORY / "tests/fixtures/models/diet-m-format1")]) == 0
+    out = capsys.readouterr().out
+    assert "model folder" in out and "format 1 (dense weights)" in out
+    assert "differ from the code's defaults" in out and "not recorded" in out
+    assert main(["info", "--model", str(tmp_path)]) == 2
+    assert "config.json: missing" in capsys.readouterr().err
+
+
+def test_serve_without_model_serves_the_bundled_model():
+    from test_server import HOST, free_port, wait_healthy
+
+    port = free_port()
+    process = subprocess.Popen([sys.executable, "-m", "mmintent", "serve", "--port", str(port)],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    base = f"http://{HOST}:{port}"
+    try:
+        wait_healthy(base, process)
+        scene = json.loads(SCENE.read_text())
+        answer = httpx.post(f"{base}/parse", json={"text": "pick up the book", "scene": scene},
+                            timeout=30).json()
+        assert answer["intent"]["name"] == "RotateAgent+PickUpObject"
+        version = httpx.get(f"{base}/version", timeout=30).json()
+        assert version["model"]["name"] == "diet-m" and version["model"]["directory"] == "diet-m"
+    finally:
+        process.terminate()
+        log = process.communicate(timeout=30)[0]
+    assert "serving the diet-m model" in log and "Traceback" not in log
+
+
+def _build(tmp_path: Path, name: str, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), "--alfred", str(ALFRED_FIXTURE), "--work",
+         str(tmp_path / name), "--out", str(tmp_path / name / "bundled"), "--quiet", *extra],
+        capture_output=True, text=True, timeout=600)
+
+
+def test_the_build_script_prepares_trains_evaluates_and_writes_a_compact_folder(tmp_path):
+    done = _build(tmp_path, "a", "--epochs", "1")
+    assert done.returncode == 0, done.stderr
+    out = tmp_path / "a" / "bundled"
+    bundle = json.loads((out / BUNDLE_FILE).read_text())
+    metrics = json.loads((tmp_path / "a" / "eval" / "metrics.json").read_text())
+    assert bundle["test"]["accuracy"] == metrics["accuracy"]
+    assert bundle["data"]["annotations"] > 0 and bundle["seed"] == 0
+    assert json.loads((out / "config.json").read_text())["format_version"] == FORMAT_VERSION
+    assert IntentClassifier.load(out).name == "diet-m"
+    assert "wrote" in done.stdout
+    # a folder trained with other settings is not taken for the default model
+    again = _build(tmp_path, "b", "--trained", str(tmp_path / "a" / "model"))
+    assert again.returncode == 2
+    assert "not trained with the default settings" in again.stderr
+    assert "training.epochs: 1 -> 16" in again.stderr
+
+
+@pytest.mark.slow
+def test_the_build_script_gives_the_same_bytes_twice(tmp_path):
+    for name in ("a", "b"):
+        assert _build(tmp_path, name, "--epochs", "2").returncode == 0
+    first, second = tmp_path / "a" / "bundled", tmp_path / "b" / "bundled"
+    assert sorted(p.name for p in first.iterdir()) == sorted(p.name for p in second.iterdir())
+    for path in first.iterdir():
+        assert path.read_bytes() == (second / path.name).read_bytes(), path.name
