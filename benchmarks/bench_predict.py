@@ -11,6 +11,7 @@ throughput of ``predict_batch`` on the whole file.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 
@@ -37,15 +38,20 @@ def main() -> None:
     print(f"model {classifier.name} loaded in {time.perf_counter() - started:.2f} s")
     for i in range(20):  # warm-up, not timed
         classifier.predict(texts[-1 - i], features[-1 - i])
-    times = []
+    times, cpu_times = [], []
     for i in range(min(args.n, len(texts) - 20)):
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.thread_time()
         classifier.predict(texts[i], features[i])
         times.append(time.perf_counter() - start)
-    ms = np.array(times) * 1000
+        cpu_times.append(time.thread_time() - cpu_start)
+    ms, cpu_ms = np.array(times) * 1000, np.array(cpu_times) * 1000
     print(f"predict(): {len(ms)} calls, one thread: p50 {np.percentile(ms, 50):.2f} ms, "
           f"p90 {np.percentile(ms, 90):.2f} ms, p99 {np.percentile(ms, 99):.2f} ms, "
           f"max {ms.max():.2f} ms")
+    # the thread's CPU time: the work itself, without the waits for a core of a busy machine
+    print(f"predict() CPU time of the calling thread: p50 {np.percentile(cpu_ms, 50):.2f} ms, "
+          f"p90 {np.percentile(cpu_ms, 90):.2f} ms (load average "
+          f"{' '.join(f'{v:.1f}' for v in os.getloadavg())})")
     classifier.featurizer._text_cache.clear()
     start = time.perf_counter()
     classifier.predict_batch(texts, features)
