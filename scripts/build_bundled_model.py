@@ -111,9 +111,7 @@ def build(args: argparse.Namespace) -> None:
 
 def check_trained(model_dir: Path, data_dir: Path) -> None:
     """Refuse a folder that is not what ``train`` gives with the defaults on ``data_dir``."""
-    import numpy as np
-    import pandas as pd
-
+    from mmintent.evaluation.evaluate import load_evaluation_data
     from mmintent.models.classifier import IntentClassifier
     from mmintent.models.features import SceneScaler, TextFeaturizer
 
@@ -124,9 +122,9 @@ def check_trained(model_dir: Path, data_dir: Path) -> None:
     if stale:
         raise MmintentError(f"{model_dir}: not trained with the default settings and seed "
                             f"{SEED} ({'; '.join(stale)})")
-    train = pd.read_parquet(data_dir / "train.parquet", columns=["text", "features"])
-    featurizer = TextFeaturizer(classifier.featurizer.config).fit(train["text"])
-    scaler = SceneScaler.fit(np.stack(train["features"].to_numpy()))
+    train = load_evaluation_data(data_dir / "train.parquet")  # as training reads it
+    featurizer = TextFeaturizer(classifier.featurizer.config).fit(train.texts)
+    scaler = SceneScaler().fit(train.features)
     if featurizer.state() != classifier.featurizer.state() or \
             scaler.state() != classifier.scaler.state():
         raise MmintentError(f"{model_dir}: its vocabulary or scene statistics differ from "
