@@ -69,6 +69,7 @@ def build(args: argparse.Namespace) -> None:
 
     if args.trained is not None and args.epochs is not None:
         raise MmintentError("give --trained or --epochs, not both")
+    code = source_version()  # before anything is written next to the bundled folder
     data_dir, started = args.work / "data", time.perf_counter()
     card = prepare(args.alfred, data_dir, seed=SEED, augment_pct=100.0, progress=not args.quiet)
     _stage("prepare", started, f"{card.written_instances} instances in {data_dir}")
@@ -99,7 +100,7 @@ def build(args: argparse.Namespace) -> None:
     shutil.rmtree(staging, ignore_errors=True)
     classifier.save(staging)
     info = bundle_record(classifier.config, json.loads((data_dir / "datacard.json").read_text()),
-                         report.metrics, args.alfred)
+                         report.metrics, args.alfred, code)
     (staging / BUNDLE_FILE).write_text(json.dumps(info, indent=1) + "\n", encoding="utf-8")
     if args.out.exists():
         shutil.rmtree(args.out)
@@ -131,7 +132,7 @@ def check_trained(model_dir: Path, data_dir: Path) -> None:
                             f"those of {data_dir / 'train.parquet'}: trained on other data")
 
 
-def bundle_record(config: dict, card: dict, metrics: dict, alfred_dir: Path) -> dict:
+def bundle_record(config: dict, card: dict, metrics: dict, alfred_dir: Path, code: str) -> dict:
     """bundle.json: what the bundled model is, what it was trained on, how well it does."""
     training = config["training"]
     return {
@@ -152,7 +153,7 @@ def bundle_record(config: dict, card: dict, metrics: dict, alfred_dir: Path) -> 
         "training": {"best_epoch": training["best_epoch"],
                      "best_valid_accuracy": training["best_valid_accuracy"]},
         "test": {key: metrics[key] for key in TEST_METRICS},
-        "code": source_version(),
+        "code": code,
         "rebuild": "python scripts/build_bundled_model.py --alfred ALFRED/json_2.1.0",
     }
 
