@@ -33,7 +33,8 @@ REPOSITORY = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPOSITORY / "src"))  # this repository's code, whatever is installed
 
 from mmintent import __version__  # noqa: E402
-from mmintent.bundled import BUNDLE_FILE, BUNDLED_DIR, MODEL, SEED, stale_settings  # noqa: E402
+from mmintent.bundled import BUNDLE_FILE, BUNDLED_DIR, MODEL, SEED  # noqa: E402
+from mmintent.bundled.info import stale_settings  # noqa: E402
 from mmintent.core.errors import MmintentError  # noqa: E402
 
 TEST_METRICS = ("accuracy", "precision", "recall", "f1", "multi_intent_accuracy", "n_rows",

@@ -12,11 +12,11 @@ from pathlib import Path
 import httpx
 import pytest
 
-from mmintent.bundled import BUNDLE_FILE, BUNDLED_DIR, model_info, stale_settings
+from mmintent.bundled import BUNDLE_FILE, BUNDLED_DIR
+from mmintent.bundled.info import model_info, stale_settings
 from mmintent.cli import main
-from mmintent.models import MODELS
 from mmintent.models.classifier import FORMAT_VERSION, IntentClassifier
-from mmintent.training import training
+from mmintent.models.registry import MODELS
 
 REPOSITORY = Path(__file__).resolve().parent.parent
 SCENE = REPOSITORY / "docs" / "examples" / "scene.json"
@@ -35,13 +35,10 @@ def test_the_bundled_model_has_the_code_default_settings():
 
 def test_a_changed_default_makes_the_bundled_model_stale(monkeypatch):
     config = _config()
-    monkeypatch.setitem(training.TRAIN_DEFAULTS, "diet-m",
-                        replace(training.TRAIN_DEFAULTS["diet-m"], epochs=20))
     spec = MODELS["diet-m"]
-    monkeypatch.setitem(MODELS, "diet-m",
-                        replace(spec, defaults={**spec.defaults, "transformer_size": 256}))
-    monkeypatch.setitem(training.FEATURE_DEFAULTS, "diet-m",
-                        replace(training.FEATURE_DEFAULTS["diet-m"], char_ngram_max=5))
+    monkeypatch.setitem(MODELS, "diet-m", replace(
+        spec, defaults={**spec.defaults, "transformer_size": 256},
+        training={**spec.training, "epochs": 20}, features={**spec.features, "char_ngram_max": 5}))
     assert stale_settings(config) == ["features.char_ngram_max: 4 -> 5",
                                       "model_config.transformer_size: 128 -> 256",
                                       "training.epochs: 16 -> 20"]
@@ -96,7 +93,7 @@ def test_predict_info_and_version_without_model(capsys):
 
 
 def test_info_of_another_folder_and_of_a_bad_one(tmp_path, capsys):
-    assert main(["info", "--model", str(REPOSITORY / "tests/fixtures/models/diet-m-format1")]) == 0
+    assert main(["info", "--model", str(REPOSITORY / "tests/fixtures/models/v1-diet-m")]) == 0
     out = capsys.readouterr().out
     assert "model folder" in out and "format 1 (dense weights)" in out
     assert "differ from the code's defaults" in out and "not recorded" in out

@@ -144,7 +144,7 @@ def _run_predict(args: argparse.Namespace) -> int:
 
 
 def _run_info(args: argparse.Namespace) -> int:
-    from mmintent.bundled import model_info, render_info
+    from mmintent.bundled.info import model_info, render_info
 
     info = model_info(args.model)
     print(json.dumps(info, indent=2) if args.json else render_info(info))
@@ -254,7 +254,7 @@ class _Version(argparse.Action):
     """``--version``: the package's version and its bundled model, read only when asked."""
 
     def __call__(self, parser, namespace, values, option_string=None):  # noqa: ANN001
-        from mmintent.bundled import version_text
+        from mmintent.bundled.info import version_text
 
         print(version_text())
         parser.exit()

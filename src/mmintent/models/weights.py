@@ -1,9 +1,9 @@
 """The weights file of a model folder, ``model.safetensors``, in its two layouts.
 
 DIET's randomly connected layers keep about a fifth of their weights behind fixed 0/1 masks.
-Stored dense (layout "dense", model-folder format 1), each masked table takes its full size
+Stored dense (layout "dense", model-folder formats 1 and 2), each masked table takes its full size
 twice, once for the weights and once for the float mask, though four fifths of the weights
-never act: 14 MB for a DIET-M on the full dataset, most of it zeros. Layout "compact" (format 2)
+never act: 14 MB for a DIET-M on the full dataset, most of it zeros. Layout "compact" (format 3)
 stores, for every masked weight, only the entries its mask keeps (float32, in row-major order)
 and the mask as bits (uint8, ``numpy.packbits`` order, the last byte padded with zero bits):
 about 0.93 bytes per table entry instead of 8, 1.9 MB for the same DIET-M. Unmasked tensors
@@ -29,7 +29,7 @@ import torch
 from mmintent.core.errors import ModelError
 
 DENSE, COMPACT = "dense", "compact"
-METADATA_KEY = "mmintent"  # the weights file's one metadata entry (format 2)
+METADATA_KEY = "mmintent"  # the weights file's one metadata entry (format 3)
 LAYOUTS = (DENSE, COMPACT)
 
 
@@ -75,7 +75,7 @@ def dense_tensors(tensors: Mapping[str, torch.Tensor], metadata: Mapping[str, st
                   path: Path) -> tuple[dict[str, torch.Tensor], str]:
     """The tensors of a weights file in either layout -> (dense state dict, layout).
 
-    A file without METADATA_KEY is dense (format 1 wrote none). Anything inconsistent raises
+    A file without METADATA_KEY is dense (formats 1 and 2 wrote none). Anything inconsistent raises
     ModelError naming ``path`` and the tensor.
     """
     if METADATA_KEY not in (metadata or {}):
