@@ -30,19 +30,20 @@ RANKING_SHOWN = 5  # ranking entries printed by ``mmintent predict`` (--json car
 
 
 def _run_prepare(args: argparse.Namespace) -> int:
-    from mmintent.data.dataset import build_dataset
-    from mmintent.data.sources.alfred import AlfredSource
+    from mmintent.data.dataset import build_dataset, prepare
     from mmintent.data.sources.synthetic import SyntheticSource
 
     if args.alfred is not None:
-        source = AlfredSource(args.alfred, args.single_split)
+        card = prepare(args.alfred, args.out, seed=args.seed, augment_pct=args.augment,
+                       single_split=args.single_split, progress=not args.quiet,
+                       out_of_scope=args.out_of_scope)
     elif args.synthetic < 3:
         raise DataError(f"--synthetic: at least 3 annotations (one scene per split), "
                         f"got {args.synthetic}")
     else:
-        source = SyntheticSource(args.synthetic, args.seed)
-    card = build_dataset(source, args.out, seed=args.seed, augment_pct=args.augment,
-                         single_split=args.single_split, progress=not args.quiet)
+        card = build_dataset(SyntheticSource(args.synthetic, args.seed), args.out,
+                             seed=args.seed, augment_pct=args.augment,
+                             single_split=args.single_split, progress=not args.quiet)
     print(card.summary())
     return 0
 
@@ -188,6 +189,9 @@ def build_parser() -> argparse.ArgumentParser:
                               "(default 100)")
     prepare.add_argument("--single-split", metavar="NAME", default=None,
                          help="write every instance into NAME.parquet instead of train/valid/test")
+    prepare.add_argument("--no-out-of-scope", dest="out_of_scope", action="store_false",
+                         help="with --alfred: do not write out_of_scope_<split>.parquet (the "
+                              "out-of-scope rows: other ALFRED skills, non-commands, noise)")
     prepare.add_argument("--quiet", action="store_true", help="no progress bar")
 
     train = add("train", _run_train, "Train a classifier on a prepared dataset.")

@@ -84,10 +84,14 @@ class DataCard:
     source: str = "alfred"  # the source's name (mmintent.data.sources)
     title: str = "situated pick-and-place intents from ALFRED"  # what the data is made from
     builder_version: int = 0  # mmintent.data.dataset.BUILDER_VERSION of the code that built it
+    out_of_scope: dict[str, Any] = field(default_factory=dict)  # mmintent.data.out_of_scope's
+    # section: rows per split, source and category (empty when not built)
 
     def to_dict(self) -> dict[str, Any]:
         data = asdict(self)
         del data["out_dir"]  # the card lives in the folder it describes; it may be moved
+        if not data["out_of_scope"]:
+            del data["out_of_scope"]  # a build without it has the card it always had
         for stats, entry in zip(self.splits, data["splits"], strict=True):
             paper = stats.paper_shares_pct()
             entry["share_of_instances_pct"] = self.share_pct(stats)
@@ -140,7 +144,11 @@ class DataCard:
             reasons = ", ".join(f"{reason}: {n}" for reason, n in self.skipped_annotations.items())
             lines.append(f"  skipped {sum(self.skipped_annotations.values()):,} annotations "
                          f"({reasons})")
-        lines.append(f"  wrote {', '.join(self.files)} and datacard.json, datacard.md "
+        for name, split in self.out_of_scope.get("splits", {}).items():
+            lines.append(f"  out of scope {name:>6}: {split['rows']:>7,} rows "
+                         f"({split['unique_texts']:,} unique texts, {split['scenes']} scenes)")
+        files = [*self.files, *self.out_of_scope.get("files", {})]
+        lines.append(f"  wrote {', '.join(files)} and datacard.json, datacard.md "
                      f"to {self.out_dir}")
         return "\n".join(lines)
 
@@ -204,6 +212,9 @@ class DataCard:
         if self.ignored_folders:
             out += ["Folders that are not ALFRED splits (not read): "
                     + ", ".join(f"`{name}`" for name in self.ignored_folders), ""]
+        from mmintent.data.out_of_scope import markdown_section
+
+        out += markdown_section(self.out_of_scope)
         if self.notes:
             out += ["## Notes", ""] + [f"- {note}" for note in self.notes] + [""]
         out += ["## Files", ""] + [f"- `{name}`: sha256 `{digest}`"

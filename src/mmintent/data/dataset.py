@@ -46,13 +46,25 @@ _SPLIT_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 def prepare(
     alfred_dir: Path, out_dir: Path, seed: int = 0, augment_pct: float = 100.0,
     single_split: str | None = None, progress: bool = True,
-    settings: PlacementSettings = PlacementSettings(),
+    settings: PlacementSettings = PlacementSettings(), out_of_scope: bool = False,
 ) -> DataCard:
     """Build the dataset from ``alfred_dir`` (the json_2.1.0 folder, or with ``single_split``
     any folder of trajectories) into ``out_dir``: train/valid/test.parquet (or
-    ``<single_split>.parquet``), datacard.json and datacard.md. Returns the data card."""
-    return build_dataset(AlfredSource(Path(alfred_dir), single_split), out_dir, seed,
+    ``<single_split>.parquet``), datacard.json and datacard.md. With ``out_of_scope`` also
+    ``out_of_scope_<split>.parquet`` (``mmintent.data.out_of_scope``, on the scene split of
+    the in-scope files, whose bytes are the same either way). Returns the data card."""
+    card = build_dataset(AlfredSource(Path(alfred_dir), single_split), out_dir, seed,
                          augment_pct, single_split, progress, settings)
+    if out_of_scope:
+        from mmintent.data.out_of_scope import build_beside
+
+        card.out_of_scope = build_beside(Path(card.alfred_dir), Path(out_dir), seed,
+                                         single_split)
+        try:
+            card.write(Path(out_dir))
+        except OSError as error:
+            raise DataError(f"cannot write the data card into {out_dir}: {error}") from None
+    return card
 
 
 def build_dataset(
