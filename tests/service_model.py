@@ -9,11 +9,12 @@ predictions that depend on the scene. Imported by test_predict.py and test_serve
 from __future__ import annotations
 
 import copy
+import shutil
 from pathlib import Path
 
 import pytest
 
-from mmintent.data.sources.synthetic import write_synthetic_dataset
+from mmintent.data.sources.synthetic import write_synthetic_dataset, write_synthetic_out_of_scope
 from mmintent.training.training import train
 
 _TRAINED: dict[str, Path] = {}
@@ -32,6 +33,27 @@ def service_model_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
                        overrides=copy.deepcopy(TRAIN_OVERRIDES))
         _TRAINED["mlp-m"] = result.model_dir
     return _TRAINED["mlp-m"]
+
+
+def calibrated_model_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A copy of the session's MLP-M with a calibration and an out-of-scope detector
+    (``mmintent calibrate`` on the synthetic data and its synthetic out-of-scope rows)."""
+    from mmintent.calibrate import calibrate
+
+    if "calibrated" not in _TRAINED:
+        source = service_model_dir(tmp_path_factory)
+        data = write_synthetic_out_of_scope(source.parent / "data", seed=0)
+        folder = tmp_path_factory.mktemp("calibrated_model") / "model"
+        shutil.copytree(source, folder)
+        calibrate(folder, data, progress=False)
+        _TRAINED["calibrated"] = folder
+    return _TRAINED["calibrated"]
+
+
+def service_data_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The synthetic data of the session's models, with its out-of-scope files."""
+    calibrated_model_dir(tmp_path_factory)
+    return service_model_dir(tmp_path_factory).parent / "data"
 
 
 def scene(target=(0.1, 0.3), holding=False, receptacle=(-1.5, 2.0), heading=0.0) -> dict:

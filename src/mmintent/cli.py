@@ -72,6 +72,18 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_calibrate(args: argparse.Namespace) -> int:
+    from mmintent.calibrate import CalibrationTargets, calibrate
+
+    result = calibrate(
+        model_dir=args.model, data_dir=args.data,
+        targets=CalibrationTargets(refuse_budget=args.refuse_budget / 100.0,
+                                   ask_budget=args.ask_budget / 100.0),
+        detector=args.detector, progress=not args.quiet)
+    print(result.summary())
+    return 0
+
+
 def _run_reproduce(args: argparse.Namespace) -> int:
     from mmintent.reproduction.reproduce import reproduce
 
@@ -112,12 +124,16 @@ def render_interpretation(answer: Interpretation, ranking_shown: int = RANKING_S
     lines = [
         f"text:       {answer.text}",
         f"features:   {named}",
+        f"decision:   {prediction.decision}"
+        + (f" ({prediction.reason})" if prediction.reason else ""),
         f"intent:     {prediction.intent} (confidence {prediction.confidence:.3f})",
-        "ranking:",
     ]
+    if prediction.out_of_scope_score is not None:
+        lines.append(f"out of scope score: {prediction.out_of_scope_score:.3f}")
+    lines.append("ranking:")
     for rank, (name, confidence) in enumerate(prediction.ranking[:ranking_shown], 1):
         lines.append(f"  {rank:2d}. {name:<48s} {confidence:.3f}")
-    lines.append("plan:")
+    lines.append("plan:" if answer.plan.actions else "plan:       none")
     for number, step in enumerate(answer.plan.actions, 1):
         lines.append(f"  {number}. {step.text()}")
     for note in answer.plan.notes:
@@ -126,15 +142,19 @@ def render_interpretation(answer: Interpretation, ranking_shown: int = RANKING_S
 
 
 def _run_predict(args: argparse.Namespace) -> int:
+    from mmintent.decisions import check_threshold
     from mmintent.models.classifier import IntentClassifier
     from mmintent.serving.predict import check_text, interpret
     from mmintent.serving.scene import load_scene
 
     text = check_text(args.text, field="the command")
+    check_threshold(args.ask_threshold, "--ask-threshold: ask")
+    check_threshold(args.refuse_threshold, "--refuse-threshold: refuse")
     scene = load_scene(args.scene) if args.scene is not None else None
     features = parse_features_option(args.features) if args.features is not None else None
     classifier = IntentClassifier.load(args.model)
-    answer = interpret(classifier, text, scene=scene, features=features)
+    answer = interpret(classifier, text, scene=scene, features=features,
+                       ask_threshold=args.ask_threshold, refuse_threshold=args.refuse_threshold)
     if args.json:
         print(json.dumps(answer.to_dict(), indent=2))
     else:
@@ -212,6 +232,20 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--out", type=Path, default=None,
                           help="folder for metrics.json, the per-intent table and confusion matrix")
 
+    calibrate = add("calibrate", _run_calibrate,
+                    "Fit a trained model's temperature, out-of-scope detector and ask / refuse "
+                    "thresholds on the valid split, into its folder.")
+    calibrate.add_argument("--model", type=Path, required=True, help="model folder")
+    calibrate.add_argument("--data", type=Path, required=True,
+                           help="prepared data folder (train/valid and out_of_scope_train/valid)")
+    calibrate.add_argument("--refuse-budget", type=float, default=0.2, metavar="PERCENT",
+                           help="percent of valid in-scope rows that may be refused (default 0.2)")
+    calibrate.add_argument("--ask-budget", type=float, default=0.2, metavar="PERCENT",
+                           help="percent of valid in-scope rows that may be asked (default 0.2)")
+    calibrate.add_argument("--no-detector", dest="detector", action="store_false",
+                           help="temperature and ask threshold only (no out-of-scope rows)")
+    calibrate.add_argument("--quiet", action="store_true", help="no progress messages")
+
     reproduce = add("reproduce", _run_reproduce,
                     "Reproduce the paper's Tables 3 and 4 and write report.md.")
     reproduce.add_argument("--alfred", type=Path, required=True, help="ALFRED json_2.1.0 folder")
@@ -236,6 +270,12 @@ def build_parser() -> argparse.ArgumentParser:
     scene.add_argument("--features", help=f"the {SCENE_DIM} scene features, comma-separated: "
                                           f"{','.join(FEATURE_NAMES)}")
     predict.add_argument("--json", action="store_true", help="print JSON")
+    predict.add_argument("--ask-threshold", type=float, default=None, metavar="P",
+                         help="ask when the calibrated confidence is below P, in [0, 1] "
+                              "(default: the model folder's)")
+    predict.add_argument("--refuse-threshold", type=float, default=None, metavar="P",
+                         help="refuse when the out-of-scope score is at least P, in [0, 1] "
+                              "(default: the model folder's)")
 
     serve = add("serve", _run_serve, "Serve a model over HTTP.")
     serve.add_argument("--model", type=Path, default=None, help=default_model)

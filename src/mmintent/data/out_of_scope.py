@@ -273,3 +273,53 @@ def markdown_section(section: dict[str, Any]) -> list[str]:
                 + ", ".join(section["scenes_hashed_to_a_split"])]
     out += [""] + [f"- `{name}`: sha256 `{digest}`" for name, digest in section["files"].items()]
     return out + [""]
+
+
+@dataclass(frozen=True)
+class OutOfScopeRows:
+    """The validated rows of one out-of-scope file."""
+
+    data_file: Path
+    texts: list[str]  # N
+    features: np.ndarray  # (N, 4) float64
+    sources: list[str]  # N, one of SOURCES
+    categories: list[str]  # N
+
+
+def load_out_of_scope(data_file: Path) -> OutOfScopeRows:
+    """Read and validate an ``out_of_scope_<split>.parquet``; DataError naming the file, the
+    column and the row at fault."""
+    import pandas as pd
+
+    from mmintent.data.rows import _features_matrix
+
+    data_file = Path(data_file)
+    if not data_file.is_file():
+        raise DataError(f"{data_file}: no such file (expected out-of-scope rows written by "
+                        "'mmintent prepare')")
+    try:
+        frame = pd.read_parquet(data_file)
+    except Exception as error:  # pyarrow raises several types for damaged files
+        raise DataError(f"{data_file}: not a readable Parquet file ({error})") from None
+    missing = [c for c in ("text", "features", "source", "category") if c not in frame.columns]
+    if missing:
+        raise DataError(f"{data_file}: missing column(s) {', '.join(missing)}")
+    if len(frame) == 0:
+        raise DataError(f"{data_file}: holds no rows")
+    frame = frame.reset_index(drop=True)
+    for column in ("text", "source", "category"):
+        for position, value in enumerate(frame[column]):
+            if not isinstance(value, str) or (column == "text" and not value.strip()):
+                raise DataError(f"{data_file}: column {column!r}, row {position}: expected a "
+                                f"non-empty string, got {value!r}")
+    for position, source in enumerate(frame["source"]):
+        if source not in SOURCES:
+            raise DataError(f"{data_file}: column 'source', row {position}: {source!r} is not "
+                            f"one of {', '.join(SOURCES)}")
+    if "intent" in frame.columns:
+        wrong = frame.index[frame["intent"] != OUT_OF_SCOPE]
+        if len(wrong):
+            raise DataError(f"{data_file}: column 'intent', row {int(wrong[0])}: "
+                            f"{frame['intent'].iloc[int(wrong[0])]!r}, expected {OUT_OF_SCOPE!r}")
+    return OutOfScopeRows(data_file, list(frame["text"]), _features_matrix(frame, data_file),
+                          list(frame["source"]), list(frame["category"]))

@@ -107,8 +107,10 @@ def predict_intents(
         if len(batch) != stop - start:
             raise RuntimeError(f"predict_batch returned {len(batch)} predictions for "
                                f"{stop - start} rows")
-        predicted.extend(p.intent for p in batch)
-        confidence[start:stop] = [p.confidence for p in batch]
+        # the 16-way answer, whatever the decision (a stand-in may have no ranking)
+        predicted.extend(getattr(p, "top_intent", p.intent) for p in batch)
+        confidence[start:stop] = [p.ranking[0][1] if p.ranking else p.confidence
+                                  for p in batch]
     return predicted, confidence
 
 

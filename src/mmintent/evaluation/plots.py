@@ -96,3 +96,35 @@ def plot_augmentation(
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_reliability(curves: dict[str, list[dict]], path: Path, title: str) -> Path:
+    """Write a reliability diagram: per confidence bin (``calibration.reliability_bins``),
+    accuracy against mean confidence, one line per curve (e.g. before and after
+    calibration), the diagonal for perfect calibration, and the rows per bin below."""
+    plt = _pyplot()
+    figure, (top, bottom) = plt.subplots(2, 1, figsize=(5.5, 6.5), sharex=True,
+                                         gridspec_kw={"height_ratios": [3, 1]})
+    top.plot([0, 1], [0, 1], color="grey", linestyle=":", linewidth=1, label="calibrated")
+    for (name, bins), marker in zip(curves.items(), "osd^"):
+        used = [b for b in bins if b["count"]]
+        top.plot([b["confidence"] for b in used], [b["accuracy"] for b in used],
+                 marker=marker, label=name)
+    top.set_ylabel("accuracy")
+    top.set_xlim(0, 1)
+    top.set_ylim(0, 1.02)
+    top.legend(loc="upper left", fontsize=8)
+    top.set_title(title, fontsize=9)
+    first = next(iter(curves.values()))
+    centres = [(b["low"] + b["high"]) / 2 for b in first]
+    width = first[0]["high"] - first[0]["low"]
+    for offset, (name, bins) in zip((-0.25, 0.25), curves.items()):
+        bottom.bar([c + offset * width for c in centres], [max(b["count"], 0) for b in bins],
+                   width=width / 2, label=name)
+    bottom.set_yscale("symlog")
+    bottom.set_xlabel("confidence")
+    bottom.set_ylabel("rows")
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path

@@ -8,6 +8,9 @@ A model folder holds
 - ``model.safetensors``: the weights and the fixed connection masks; since format 3 the masked
   weights as their kept entries and the masks as bits (``mmintent.models.weights``); folders
   of formats 1 and 2 (every table stored dense) load as before and predict the same.
+- optionally (``mmintent calibrate``) ``calibration.json`` (temperature, ask and refuse
+  thresholds) and ``out_of_scope.json`` / ``.safetensors`` (the out-of-scope detector); a
+  folder without them has temperature 1 and no thresholds.
 Nothing is pickled and loading never runs code from the folder; anything missing, damaged or
 foreign raises ``ModelError`` naming the file and what is wrong.
 
@@ -32,6 +35,7 @@ import numpy as np
 import torch
 
 from mmintent import __version__
+from mmintent.calibration import softmax
 from mmintent.core.errors import DataError, ModelError
 from mmintent.core.intents import INTENTS
 from mmintent.core.jsonfiles import read_json
@@ -40,6 +44,8 @@ from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
 from mmintent.models.registry import MODELS, get_model
 from mmintent.models.weights import COMPACT, DENSE, compact_tensors, dense_tensors, masked_weights
+from mmintent.decisions import ACT, Calibration, Thresholds, decide
+from mmintent.scope_detector import OutOfScopeDetector
 
 FORMAT = "mmintent-model"
 FORMAT_VERSION = 3  # 1: the first; 2: adds "scene_features"; 3: compact weights file
@@ -76,11 +82,20 @@ MIGRATIONS: dict[int, Callable[[dict[str, Any]], dict[str, Any]]] = {2: _v1_to_v
 
 @dataclass(frozen=True)
 class Prediction:
-    """The predicted intent of one command in its scene."""
+    """The answer for one command in its scene: what to do, and the intents behind it."""
 
-    intent: str  # e.g. "RotateAgent+PickUpObject"
-    confidence: float  # in [0, 1]
-    ranking: list[tuple[str, float]]  # (intent, confidence), best first, top 10
+    intent: str  # e.g. "RotateAgent+PickUpObject"; nlu_fallback, out_of_scope or stop
+    # when the decision is ask, refuse or stop
+    confidence: float  # in [0, 1]: calibrated; for refuse the out-of-scope score
+    ranking: list[tuple[str, float]]  # (intent, calibrated confidence), best first, top 10
+    decision: str = ACT  # act | ask | refuse | stop (mmintent.decisions)
+    reason: str = ""  # why not act ('' for act)
+    out_of_scope_score: float | None = None  # the detector's score; None without one
+
+    @property
+    def top_intent(self) -> str:
+        """The best of the 16 intents, whatever the decision."""
+        return self.ranking[0][0]
 
 
 class IntentClassifier:
@@ -90,8 +105,12 @@ class IntentClassifier:
     """
 
     def __init__(self, name: str, config: dict[str, Any], featurizer: TextFeaturizer,
-                 scaler: SceneScaler, model: torch.nn.Module) -> None:
+                 scaler: SceneScaler, model: torch.nn.Module,
+                 calibration: Calibration | None = None,
+                 detector: OutOfScopeDetector | None = None) -> None:
         self.name = name
+        self.calibration = calibration or Calibration()
+        self.detector = detector
         self.config = config
         self.featurizer = featurizer
         self.scaler = scaler
@@ -105,8 +124,9 @@ class IntentClassifier:
         """Rows -> model input (the same path for training, evaluation and prediction)."""
         return encode_rows(self.featurizer, self.scaler, texts, features, labels)
 
-    def probabilities(self, rows: EncodedRows, batch_size: int = 512) -> np.ndarray:
-        """(N, K) confidences of every intent for every row, in batches of similar length."""
+    def scores(self, rows: EncodedRows, batch_size: int = 512) -> np.ndarray:
+        """(N, K) raw intent scores (before temperature and softmax), in batches of similar
+        length."""
         order = np.argsort(rows.row_lengths(), kind="stable")
         result = np.empty((len(rows), len(self.intents)), dtype=np.float32)
         was_training = self.model.training
@@ -115,28 +135,58 @@ class IntentClassifier:
             for start in range(0, len(order), batch_size):
                 chunk = order[start:start + batch_size]
                 scores, _ = self.model(collate(rows, chunk))
-                result[chunk] = torch.softmax(scores, dim=-1).numpy()
+                result[chunk] = scores.numpy()
         self.model.train(was_training)
         return result
 
-    def predict_batch(self, texts: Sequence[str], features: np.ndarray) -> list[Prediction]:
-        """Predictions for ``texts`` (N,) in scenes ``features`` (N, SCENE_DIM)."""
-        rows = self.encode(_check_texts(texts), _check_features(features, len(texts)))
-        return [self._prediction(p) for p in self.probabilities(rows)]
+    def probabilities(self, rows: EncodedRows, batch_size: int = 512) -> np.ndarray:
+        """(N, K) calibrated confidences of every intent for every row."""
+        return softmax(self.scores(rows, batch_size), self.calibration.temperature) \
+            .astype(np.float32)
 
-    def predict(self, text: str, features: Sequence[float]) -> Prediction:
+    def out_of_scope_scores(self, texts: Sequence[str], rows: EncodedRows) -> np.ndarray | None:
+        """(N,) the detector's score of each of ``texts`` (rows = their encoding), or None
+        without a detector."""
+        if self.detector is None:
+            return None
+        unique = list(dict.fromkeys(texts))  # the order of rows.texts (encode_rows)
+        dense = None
+        if self.detector.dense_dim:
+            dense = np.stack([_mean_dense(features) for features in rows.texts])
+        return self.detector.score(unique, dense)[rows.text_index]
+
+    def predict_batch(self, texts: Sequence[str], features: np.ndarray,
+                      ask_threshold: float | None = None,
+                      refuse_threshold: float | None = None) -> list[Prediction]:
+        """Predictions for ``texts`` (N,) in scenes ``features`` (N, SCENE_DIM); thresholds
+        given here replace the folder's for these texts."""
+        thresholds = self.calibration.thresholds.with_overrides(ask_threshold, refuse_threshold)
+        rows = self.encode(_check_texts(texts), _check_features(features, len(texts)))
+        oos = self.out_of_scope_scores(texts, rows)
+        return [self._prediction(text, p, None if oos is None else float(oos[i]), thresholds)
+                for i, (text, p) in enumerate(zip(texts, self.probabilities(rows)))]
+
+    def predict(self, text: str, features: Sequence[float], ask_threshold: float | None = None,
+                refuse_threshold: float | None = None) -> Prediction:
         """The prediction for one command ``text`` in the scene ``features`` (SCENE_DIM
         values), with SINGLE_THREADS torch threads (the process's setting is restored after)."""
+        thresholds = self.calibration.thresholds.with_overrides(ask_threshold, refuse_threshold)
         rows = self.encode(_check_texts([text]), _check_features([features], 1))
         with torch.inference_mode(), torch_threads(SINGLE_THREADS):
             scores, _ = self.model(collate(rows))
-            probabilities = torch.softmax(scores[0], dim=-1).numpy()
-        return self._prediction(probabilities)
+            oos = self.out_of_scope_scores([text], rows)
+        probabilities = softmax(scores.numpy(), self.calibration.temperature)[0]
+        return self._prediction(text, probabilities, None if oos is None else float(oos[0]),
+                                thresholds)
 
-    def _prediction(self, probabilities: np.ndarray) -> Prediction:
+    def _prediction(self, text: str, probabilities: np.ndarray, oos: float | None,
+                    thresholds: Thresholds) -> Prediction:
         top = np.argsort(-probabilities, kind="stable")[:RANKING_LENGTH]
         ranking = [(self.intents[i], float(probabilities[i])) for i in top]
-        return Prediction(ranking[0][0], ranking[0][1], ranking)
+        decision = decide(text, ranking[0][0], ranking[0][1],
+                          ranking[1] if len(ranking) > 1 else None, oos, thresholds)
+        return Prediction(decision.intent, decision.confidence, ranking, decision.decision,
+                          decision.reason, oos)
 
     # -- the model folder ----------------------------------------------------------------------
     def save(self, model_dir: str | Path) -> None:
@@ -152,6 +202,10 @@ class IntentClassifier:
         tensors, metadata = compact_tensors(self.model.state_dict(),
                                             masked_weights(self.model))
         save_file(tensors, str(folder / WEIGHTS_FILE), metadata=metadata)
+        if self.calibration.details is not None:
+            self.calibration.save(folder)
+        if self.detector is not None:
+            self.detector.save(folder)
 
     @classmethod
     def load(cls, model_dir: str | Path | None = None) -> IntentClassifier:
@@ -178,7 +232,11 @@ class IntentClassifier:
             model = build_model(name, config["model_config"])
             _load_weights(model, folder / WEIGHTS_FILE, featurizer, layout)
         featurizer.load_dense()
-        return cls(name, config, featurizer, scaler, model)
+        detector = OutOfScopeDetector.load(folder)
+        if detector is not None and detector.dense_dim not in (0, featurizer.dense_dim):
+            raise ModelError(f"{folder}: the out-of-scope detector reads {detector.dense_dim}-d "
+                             f"dense vectors, the model's features are {featurizer.dense_dim}-d")
+        return cls(name, config, featurizer, scaler, model, Calibration.load(folder), detector)
 
 
 @contextmanager
@@ -310,6 +368,14 @@ def _load_weights(model: torch.nn.Module, path: Path, featurizer: TextFeaturizer
         raise ModelError(f"{path.parent / VOCABULARY_FILE}: {featurizer.num_features} features "
                          f"but config.json says num_features {num_features}")
     model.load_state_dict(tensors, strict=True)
+
+
+def _mean_dense(features: Any) -> np.ndarray:
+    """The mean of a text's dense token vectors (zeros for a text without tokens)."""
+    if features.dense is None or len(features.dense) == 0:
+        width = 0 if features.dense is None else features.dense.shape[1]
+        return np.zeros(width, dtype=np.float32)
+    return features.dense.mean(axis=0)
 
 
 def _read_json(path: Path) -> Any:

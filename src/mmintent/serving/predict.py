@@ -17,6 +17,7 @@ import numpy as np
 
 from mmintent.core.errors import DataError
 from mmintent.core.scene_features import SCENE_DIM, SceneFeatureValues
+from mmintent.decisions import ACT
 from mmintent.serving.plans import Plan, build_plan
 from mmintent.serving.scene import Scene, parse_features
 
@@ -44,14 +45,18 @@ class Interpretation:
 
     text: str  # the command as given
     features: SceneFeatureValues  # the scene features the model saw
-    prediction: Prediction  # the model's intent, confidence and ranking (best first)
-    plan: Plan  # the predicted intent's concrete steps
+    prediction: Prediction  # the decision, intent, confidence and ranking (best first)
+    plan: Plan  # the predicted intent's concrete steps (none unless the decision is act)
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON answer: Rasa's ``text``/``intent``/``intent_ranking``/``entities`` plus
-        the plan (``actions``, ``plan``), the ``features`` used and ``notes``."""
+        """The JSON answer: the ``decision`` (act / ask / refuse / stop) and its ``reason``,
+        Rasa's ``text``/``intent``/``intent_ranking``/``entities``, the plan (``actions``,
+        ``plan``), the ``out_of_scope_score``, the ``features`` used and ``notes``."""
+        score = self.prediction.out_of_scope_score
         return {
             "text": self.text,
+            "decision": self.prediction.decision,
+            "reason": self.prediction.reason,
             "intent": {"name": self.prediction.intent,
                        "confidence": float(self.prediction.confidence)},
             "intent_ranking": [
@@ -62,6 +67,7 @@ class Interpretation:
             "actions": [step.to_dict() for step in self.plan.actions],
             "plan": self.plan.text(),
             "grounded": self.plan.grounded,
+            "out_of_scope_score": None if score is None else float(score),
             "features": [float(value) for value in self.features],
             "notes": list(self.plan.notes),
         }
@@ -76,28 +82,44 @@ def _context_features(scene: Scene | None, features: Sequence[float] | None
     return scene.features() if scene is not None else parse_features(features)
 
 
+def _plan(prediction: Prediction, scene: Scene | None, context: tuple[float, ...]) -> Plan:
+    """The plan of an ``act``; no steps for the other decisions."""
+    if prediction.decision == ACT:
+        return build_plan(prediction.intent, scene=scene, features=context)
+    return Plan(intent=prediction.intent, actions=(), grounded=scene is not None)
+
+
 def interpret_batch(
     classifier: IntentClassifier,
     texts: Sequence[str],
     scenes: Sequence[Scene | None],
     features: Sequence[Sequence[float] | None],
+    thresholds: Sequence[tuple[float | None, float | None]] | None = None,
 ) -> list[Interpretation]:
-    """Interpret N commands at once (one ``predict_batch`` call); item i has a scene or,
-    when ``scenes[i]`` is None, its scene features ``features[i]``."""
+    """Interpret N commands at once; item i has a scene or, when ``scenes[i]`` is None, its
+    scene features ``features[i]``, and optionally its own (ask, refuse) thresholds. Items with
+    the same thresholds share one ``predict_batch`` call."""
     if not len(texts) == len(scenes) == len(features):
         raise ValueError("texts, scenes and features must have the same length")
     if not texts:
         return []
+    thresholds = list(thresholds) if thresholds is not None else [(None, None)] * len(texts)
+    if len(thresholds) != len(texts):
+        raise ValueError("thresholds must have one entry per text")
     contexts = [_context_features(s, f) for s, f in zip(scenes, features)]
     matrix = np.asarray(contexts, dtype=np.float64).reshape(len(texts), SCENE_DIM)  # (N, D)
-    predictions = classifier.predict_batch(list(texts), matrix)
+    groups: dict[tuple[float | None, float | None], list[int]] = {}
+    for i, pair in enumerate(thresholds):
+        groups.setdefault(tuple(pair), []).append(i)
+    predictions: list[Prediction | None] = [None] * len(texts)
+    for (ask, refuse), members in groups.items():
+        batch = classifier.predict_batch([texts[i] for i in members], matrix[members],
+                                         ask_threshold=ask, refuse_threshold=refuse)
+        for i, prediction in zip(members, batch):
+            predictions[i] = prediction
     return [
-        Interpretation(
-            text=text,
-            features=context,
-            prediction=prediction,
-            plan=build_plan(prediction.intent, scene=scene, features=context),
-        )
+        Interpretation(text=text, features=context, prediction=prediction,
+                       plan=_plan(prediction, scene, context))
         for text, scene, context, prediction in zip(texts, scenes, contexts, predictions)
     ]
 
@@ -107,9 +129,14 @@ def interpret(
     text: str,
     scene: Scene | None = None,
     features: Sequence[float] | None = None,
+    ask_threshold: float | None = None,
+    refuse_threshold: float | None = None,
 ) -> Interpretation:
-    """Interpret one command in a scene, or with its scene features."""
+    """Interpret one command in a scene, or with its scene features (thresholds given
+    here replace the model folder's)."""
     context = _context_features(scene, features)
-    prediction = classifier.predict(text, context)
-    plan = build_plan(prediction.intent, scene=scene, features=context)
-    return Interpretation(text=text, features=context, prediction=prediction, plan=plan)
+    prediction = classifier.predict(text, context, ask_threshold=ask_threshold,
+                                    refuse_threshold=refuse_threshold)
+    return Interpretation(text=text, features=context, prediction=prediction,
+                          plan=_plan(prediction, scene, context))
+

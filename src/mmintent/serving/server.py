@@ -25,7 +25,7 @@ import time
 from collections.abc import Sequence
 from contextlib import asynccontextmanager
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
@@ -66,6 +66,11 @@ class ParseResponse(BaseModel):
     """The answer for one command."""
 
     text: str
+    decision: Literal["act", "ask", "refuse", "stop"] = Field(
+        description="act: run the plan; ask: in scope but unsure (intent nlu_fallback, the "
+                    "ranking lists the candidates); refuse: out of scope (intent out_of_scope); "
+                    "stop: the command says stop or wait (intent stop)")
+    reason: str = Field(description="why the decision is not act ('' for act)")
     intent: IntentScore
     intent_ranking: list[IntentScore] = Field(description="best first")
     entities: list[dict[str, Any]] = Field(
@@ -75,6 +80,9 @@ class ParseResponse(BaseModel):
                       examples=["RotateAgent(toward=Book, degrees=95), PickUpObject(Book)"])
     grounded: bool = Field(description="true when the plan comes from a scene (object types, "
                                        "signed turns), false from features only")
+    out_of_scope_score: float | None = Field(
+        ge=0.0, le=1.0, description="the out-of-scope detector's score (null when the model "
+                                    "folder has no detector)")
     features: list[float] = Field(description="the 4 scene features the model saw")
     notes: list[str] = Field(description="what the plan could not know or found odd")
 
@@ -119,6 +127,18 @@ class VersionResponse(BaseModel):
 
 # ---- request contract --------------------------------------------------------------------
 
+class RequestThresholds(BaseModel):
+    """Thresholds for this request only; an absent one is the model folder's."""
+
+    model_config = ConfigDict(strict=True, extra="forbid")
+
+    ask: float | None = Field(default=None, ge=0.0, le=1.0, allow_inf_nan=False,
+                              description="ask when the calibrated top confidence is below this")
+    refuse: float | None = Field(default=None, ge=0.0, le=1.0, allow_inf_nan=False,
+                                 description="refuse when the out-of-scope score is at least "
+                                             "this")
+
+
 def _not_blank(text: str) -> str:
     if not text.strip():
         raise ValueError("the command is empty or whitespace only")
@@ -152,6 +172,8 @@ def request_models(max_text_chars: int, max_batch: int) -> tuple[type[BaseModel]
         scene: Scene | None = Field(default=None, description="the scene (or give features)")
         features: SceneFeatures | None = Field(
             default=None, description="the 4 scene features (or give scene)")
+        thresholds: RequestThresholds | None = Field(
+            default=None, description="ask / refuse thresholds for this request, in [0, 1]")
 
         @model_validator(mode="after")
         def _one_context(self) -> "ParseRequest":
@@ -224,9 +246,11 @@ def create_app(
         model = classifier if classifier is not None else IntentClassifier.load(model_dir)
 
         def answer(items: list[Any]) -> list[dict[str, Any]]:
-            answers = interpret_batch(model, [item.text for item in items],
-                                      [item.scene for item in items],
-                                      [item.features for item in items])
+            answers = interpret_batch(
+                model, [item.text for item in items], [item.scene for item in items],
+                [item.features for item in items],
+                [(None, None) if item.thresholds is None
+                 else (item.thresholds.ask, item.thresholds.refuse) for item in items])
             return [a.to_dict() for a in answers]
 
         app.state.classifier = model

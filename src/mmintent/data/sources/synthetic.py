@@ -106,3 +106,48 @@ def write_synthetic_dataset(
     build_dataset(SyntheticSource(total, seed), Path(out_dir), seed=seed, progress=False,
                   fractions=tuple(count / total for count in annotations))
     return Path(out_dir)
+
+
+_SKILLS = (("HeatObject", "heat the {t} in the microwave"), ("CoolObject", "chill the {t} in "
+           "the fridge"), ("CleanObject", "rinse the {t} in the sink"),
+           ("SliceObject", "slice the {t} with the knife"), ("ToggleObject", "turn on the lamp "
+           "by the {p}"))
+_TASKS = (("pick_two_obj_and_place", "put two {t}s on the {r}"),
+          ("pick_heat_then_place_in_recep", "put a warm {t} on the {r}"),
+          ("pick_and_place_with_movable_recep", "put the {t} in a bowl on the {r}"))
+
+
+def write_synthetic_out_of_scope(out_dir: str | Path, seed: int = 0, per_split: int = 40
+                                 ) -> Path:
+    """Write ``out_of_scope_<split>.parquet`` beside a synthetic dataset (``out_dir`` holds its
+    train/valid/test.parquet): ``per_split`` made-up skill instructions and tasks per split in
+    ALFRED's style, and the package's written lines on their seeded split
+    (``mmintent.out_of_scope``)."""
+    import pandas as pd
+
+    from mmintent.data.out_of_scope import (
+        OUT_OF_SCOPE, SCHEMA, _write, hashed_split, split_file, written_items,
+    )
+
+    folder = Path(out_dir)
+    rng = np.random.default_rng(seed + 7)
+    written = written_items()
+    for split in ("train", "valid", "test"):
+        pool = np.stack(pd.read_parquet(folder / f"{split}.parquet", columns=["features"])
+                        ["features"].to_numpy())
+        rows = []
+        for k in range(per_split):
+            source, (category, template) = (("alfred_step", _SKILLS[k % len(_SKILLS)])
+                                            if k % 2 == 0 else
+                                            ("alfred_task", _TASKS[k % len(_TASKS)]))
+            words = {"t": _words(str(rng.choice(TARGETS))), "r": _words(str(rng.choice(
+                RECEPTACLES))), "p": str(rng.choice(PLACES))}
+            rows.append((f"{split}:{k}", source, category, template.format(**words) + "."))
+        rows += [(item.id, item.source, item.category, item.text) for item in written
+                 if hashed_split(seed, f"{item.category}/{item.text}") == split]
+        table = [[row_id, split, source, category, f"Synthetic{seed}", "", -1, text,
+                  [float(v) for v in pool[int(rng.integers(len(pool)))]], OUT_OF_SCOPE]
+                 for row_id, source, category, text in rows]
+        assert len(table[0]) == len(SCHEMA)
+        _write(sorted(table), folder / split_file(split))
+    return folder

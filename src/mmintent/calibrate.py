@@ -1,0 +1,187 @@
+"""``mmintent calibrate``: fit a trained model's temperature, its out-of-scope detector and its
+ask / refuse thresholds on a prepared dataset, and save them into the model folder.
+
+A step of its own after ``train``, not the end of training: it reads the out-of-scope rows,
+which training never needs; it leaves ``train`` and the paper's reproduction (which trains
+with the paper's settings) exactly as they were; it applies to model folders trained before it
+existed, without retraining; and it runs in about a minute, so the thresholds can be chosen
+again for another target.
+
+The targets (``CalibrationTargets``), all on the valid split:
+- temperature: the T that minimises the NLL of the valid in-scope rows;
+- refuse threshold: the lowest score at which at most ``refuse_budget`` of the valid in-scope
+  rows (those the stop rule does not take) are refused: as much out-of-scope recall as that
+  loss of in-scope rows buys;
+- ask threshold: the highest calibrated confidence below which at most ``ask_budget`` of the
+  remaining valid in-scope rows are asked.
+With the defaults (0.2 % each) at most 0.4 % of valid in-scope rows lose ``act``, inside the
+0.5 percentage points the project allows on the test split.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from mmintent.calibration import fit_temperature, floor_for_budget, threshold_for_budget
+from mmintent.decisions import Calibration, Thresholds
+from mmintent.core.errors import DataError, MmintentError
+from mmintent.core.intents import INTENTS
+from mmintent.data.out_of_scope import SOURCES, load_out_of_scope, split_file
+from mmintent.scope_detector import DetectorConfig, fit_detector
+from mmintent.scope_evaluation import ScoredRows, score_rows, scope_metrics, summary_lines
+
+PLOT_FILE = "calibration.png"
+
+
+@dataclass(frozen=True)
+class CalibrationTargets:
+    """What the thresholds are chosen for, on the valid split."""
+
+    refuse_budget: float = 0.002  # share of valid in-scope rows that may be refused
+    ask_budget: float = 0.002  # share of the remaining valid in-scope rows that may be asked
+
+    def __post_init__(self) -> None:
+        for name in ("refuse_budget", "ask_budget"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not 0.0 <= value < 1.0:
+                raise MmintentError(f"{name} must be a share in [0, 1), got {value!r}")
+
+
+@dataclass
+class CalibrationResult:
+    model_dir: Path
+    temperature: float
+    thresholds: Thresholds
+    valid: dict[str, Any]  # scope_metrics on the valid split
+    detector_history: list[dict[str, float]] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def summary(self) -> str:
+        lines = [f"calibrated {self.model_dir} on the valid split in {self.seconds:.1f} s"]
+        lines += [f"  {line}" for line in summary_lines(self.valid)]
+        lines.append(f"  wrote calibration.json, {PLOT_FILE}"
+                     + (", out_of_scope.json, out_of_scope.safetensors"
+                        if self.detector_history else ""))
+        return "\n".join(lines)
+
+
+def calibrate(model_dir: Path, data_dir: Path, targets: CalibrationTargets = CalibrationTargets(),
+              detector: bool = True, detector_config: DetectorConfig = DetectorConfig(),
+              progress: bool = True) -> CalibrationResult:
+    """Fit and save the calibration of the model in ``model_dir`` on ``data_dir`` (train and
+    valid in-scope files; with ``detector``, also ``out_of_scope_train/valid.parquet``)."""
+    from mmintent.models.classifier import IntentClassifier
+    from mmintent.evaluation.evaluate import load_evaluation_data
+    from mmintent.evaluation.plots import plot_reliability
+
+    started = time.perf_counter()
+    data_dir, model_dir = Path(data_dir), Path(model_dir)
+    valid = load_evaluation_data(data_dir / "valid.parquet")
+    oos_train = oos_valid = None
+    if detector:
+        oos_train = load_out_of_scope(data_dir / split_file("train"))
+        oos_valid = load_out_of_scope(data_dir / split_file("valid"))
+    classifier = IntentClassifier.load(model_dir)
+    classifier.calibration, classifier.detector = Calibration(), None
+    labels = np.array([INTENTS.index(i) for i in valid.intents], dtype=np.int64)
+    _say(progress, f"scoring {len(valid.texts):,} valid rows")
+    valid_rows = score_rows(classifier, valid.texts, valid.features, labels)
+    temperature = fit_temperature(valid_rows.scores, labels)
+
+    history: list[dict[str, float]] = []
+    oos_rows = None
+    if detector:
+        _say(progress, "training the out-of-scope detector")
+        classifier.detector, history = _fit_detector(classifier, data_dir, valid, oos_train,
+                                                     oos_valid, detector_config)
+        valid_rows = score_rows(classifier, valid.texts, valid.features, labels)
+        oos_rows = score_rows(classifier, oos_valid.texts, oos_valid.features)
+    thresholds = choose_thresholds(valid_rows, temperature, targets)
+    metrics = scope_metrics(valid_rows, oos_rows, temperature, thresholds,
+                            oos_valid.sources if oos_valid else None,
+                            oos_valid.categories if oos_valid else None)
+    details = {"fitted_on": {"data": data_dir.name, "split": "valid"},
+               "targets": asdict(targets), "valid": metrics,
+               "detector": {"config": asdict(detector_config), "history": history}
+               if detector else None}
+    classifier.calibration = Calibration(temperature, thresholds, details)
+    try:
+        classifier.calibration.save(model_dir)
+        if classifier.detector is not None:
+            classifier.detector.save(model_dir)
+        plot_reliability({"before (T = 1)": metrics["reliability_before"],
+                          f"after (T = {temperature:.2f})": metrics["reliability_after"]},
+                         model_dir / PLOT_FILE,
+                         f"{classifier.name} on valid: ECE {metrics['ece_before']:.4f} before, "
+                         f"{metrics['ece_after']:.4f} after")
+    except OSError as error:
+        raise MmintentError(f"cannot write the calibration into {model_dir}: {error}") from None
+    return CalibrationResult(model_dir, temperature, thresholds, metrics, history,
+                             time.perf_counter() - started)
+
+
+def choose_thresholds(rows: ScoredRows, temperature: float, targets: CalibrationTargets
+                      ) -> Thresholds:
+    """The refuse and ask thresholds of the module docstring, on in-scope ``rows``."""
+    from mmintent.calibration import softmax
+
+    free = ~rows.stopped
+    refuse = None
+    if rows.out_of_scope is not None:
+        refuse = threshold_for_budget(rows.out_of_scope[free], targets.refuse_budget)
+        free &= rows.out_of_scope < refuse
+    confidence = softmax(rows.scores, temperature).max(axis=1)[free]
+    ask = floor_for_budget(confidence, targets.ask_budget) if len(confidence) else None
+    return Thresholds(ask, refuse)
+
+
+def _fit_detector(classifier: Any, data_dir: Path, valid: Any, oos_train: Any, oos_valid: Any,
+                  config: DetectorConfig):
+    """Unique texts of in-scope train (label 0) and out-of-scope train (label 1); the loss
+    gives in-scope and out-of-scope equal weight, and within out-of-scope each source (ALFRED
+    steps, ALFRED tasks, written lines) a third, so the few written lines count."""
+    path = data_dir / "train.parquet"
+    try:
+        train_texts = list(dict.fromkeys(pd.read_parquet(path, columns=["text"])["text"]))
+    except Exception as error:  # pyarrow raises several types for damaged files
+        raise DataError(f"{path}: cannot read its 'text' column ({error})") from None
+    oos_texts = dict.fromkeys(zip(oos_train.texts, oos_train.sources))
+    in_set = set(train_texts)
+    oos_pairs = [(t, s) for t, s in oos_texts if t not in in_set]
+    texts = train_texts + [t for t, _ in oos_pairs]
+    labels = np.r_[np.zeros(len(train_texts)), np.ones(len(oos_pairs))]
+    source_counts = {s: sum(1 for _, x in oos_pairs if x == s) for s in SOURCES}
+    present = [s for s in SOURCES if source_counts[s]]
+    weights = np.r_[np.full(len(train_texts), 0.5 / max(len(train_texts), 1)),
+                    [0.5 / len(present) / source_counts[s] for _, s in oos_pairs]]
+    valid_in = list(dict.fromkeys(valid.texts))
+    valid_oos = list(dict.fromkeys(zip(oos_valid.texts, oos_valid.sources)))
+    valid_texts = valid_in + [t for t, _ in valid_oos]
+    valid_labels = np.r_[np.zeros(len(valid_in)), np.ones(len(valid_oos))]
+    valid_groups = np.r_[np.full(len(valid_in), -1), [SOURCES.index(s) for _, s in valid_oos]]
+    dense = _dense_means(classifier, texts)
+    valid_dense = _dense_means(classifier, valid_texts)
+    return fit_detector(texts, labels, weights, dense, valid_texts, valid_labels, valid_groups,
+                        valid_dense, config)
+
+
+def _dense_means(classifier: Any, texts: list[str]) -> np.ndarray | None:
+    from mmintent.models.classifier import _mean_dense
+
+    if not classifier.featurizer.dense_dim:
+        return None
+    return np.stack([_mean_dense(f) for f in classifier.featurizer.transform_many(texts)])
+
+
+def _say(progress: bool, message: str) -> None:
+    if progress:
+        import sys
+
+        print(f"calibrate: {message}", file=sys.stderr, flush=True)

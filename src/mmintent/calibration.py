@@ -1,0 +1,145 @@
+"""Calibrated confidences and the measures of a detector: temperature scaling, expected
+calibration error, reliability bins, AUROC, FPR at 95 % TPR, and thresholds chosen to a budget.
+
+Temperature scaling (Guo et al. 2017) divides the scores by one learned T > 0 before the
+softmax: it keeps every ranking (so the 16-way accuracy is unchanged) and moves only how sure
+the confidences are, fitted by the negative log-likelihood of held-out rows. One parameter
+cannot overfit a validation split of thousands of rows, which richer maps (vector or matrix
+scaling, isotonic regression) can.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+ECE_BINS = 15  # equal-width confidence bins of the expected calibration error [Guo et al.]
+
+
+def softmax(scores: np.ndarray, temperature: float = 1.0) -> np.ndarray:
+    """(N, K) scores -> (N, K) probabilities of ``scores / temperature``."""
+    scaled = np.asarray(scores, dtype=np.float64) / temperature
+    scaled -= scaled.max(axis=1, keepdims=True)
+    exp = np.exp(scaled)
+    return exp / exp.sum(axis=1, keepdims=True)
+
+
+def negative_log_likelihood(scores: np.ndarray, labels: np.ndarray, temperature: float) -> float:
+    """Mean NLL of ``labels`` (N,) under ``softmax(scores / temperature)``."""
+    tensor = torch.as_tensor(np.asarray(scores, dtype=np.float64)) / temperature
+    return float(torch.nn.functional.cross_entropy(tensor, torch.as_tensor(labels)))
+
+
+def fit_temperature(scores: np.ndarray, labels: np.ndarray) -> float:
+    """The T > 0 that minimises the NLL of ``labels`` (N,) under ``scores`` (N, K) / T: a
+    one-dimensional convex problem in log T, solved by golden-section search on
+    [1/100, 100] (deterministic, no learning rate to tune)."""
+    if len(labels) == 0:
+        raise ValueError("fitting a temperature needs at least one labelled row")
+    tensor = torch.as_tensor(np.asarray(scores, dtype=np.float64))
+    target = torch.as_tensor(np.asarray(labels, dtype=np.int64))
+
+    def loss(log_t: float) -> float:
+        return float(torch.nn.functional.cross_entropy(tensor / math.exp(log_t), target))
+
+    low, high = math.log(0.01), math.log(100.0)
+    ratio = (math.sqrt(5.0) - 1.0) / 2.0
+    a, b = high - ratio * (high - low), low + ratio * (high - low)
+    loss_a, loss_b = loss(a), loss(b)
+    for _ in range(80):  # the bracket shrinks to 1e-16 of its width
+        if loss_a <= loss_b:
+            high, b, loss_b = b, a, loss_a
+            a = high - ratio * (high - low)
+            loss_a = loss(a)
+        else:
+            low, a, loss_a = a, b, loss_b
+            b = low + ratio * (high - low)
+            loss_b = loss(b)
+    return float(math.exp((low + high) / 2.0))
+
+
+def reliability_bins(confidence: np.ndarray, correct: np.ndarray,
+                     bins: int = ECE_BINS) -> list[dict[str, float]]:
+    """Per equal-width confidence bin (lower edge exclusive, the first bin includes 0): its
+    edges, row count, mean confidence and accuracy (None where empty)."""
+    confidence = np.asarray(confidence, dtype=np.float64)
+    correct = np.asarray(correct, dtype=np.float64)
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    index = np.clip(np.searchsorted(edges, confidence, side="left") - 1, 0, bins - 1)
+    out = []
+    for b in range(bins):
+        members = index == b
+        count = int(members.sum())
+        out.append({"low": float(edges[b]), "high": float(edges[b + 1]), "count": count,
+                    "confidence": float(confidence[members].mean()) if count else None,
+                    "accuracy": float(correct[members].mean()) if count else None})
+    return out
+
+
+def expected_calibration_error(confidence: np.ndarray, correct: np.ndarray,
+                               bins: int = ECE_BINS) -> float:
+    """ECE: the row-weighted mean |accuracy - confidence| over equal-width bins."""
+    total = len(confidence)
+    if total == 0:
+        return float("nan")
+    return float(sum(b["count"] / total * abs(b["accuracy"] - b["confidence"])
+                     for b in reliability_bins(confidence, correct, bins) if b["count"]))
+
+
+def auroc(positive: np.ndarray, negative: np.ndarray) -> float:
+    """Area under the ROC curve of scores where ``positive`` rows should score higher:
+    the probability that a random positive outscores a random negative (ties count half)."""
+    positive, negative = np.asarray(positive, np.float64), np.asarray(negative, np.float64)
+    if len(positive) == 0 or len(negative) == 0:
+        return float("nan")
+    scores = np.concatenate([positive, negative])
+    order = np.argsort(scores, kind="mergesort")
+    ranks = np.empty(len(scores), dtype=np.float64)
+    sorted_scores = scores[order]
+    # average ranks over ties
+    starts = np.flatnonzero(np.r_[True, sorted_scores[1:] != sorted_scores[:-1]])
+    ends = np.r_[starts[1:], len(scores)]
+    for start, end in zip(starts, ends):
+        ranks[order[start:end]] = (start + end + 1) / 2.0
+    rank_sum = ranks[:len(positive)].sum()
+    return float((rank_sum - len(positive) * (len(positive) + 1) / 2.0)
+                 / (len(positive) * len(negative)))
+
+
+def fpr_at_tpr(positive: np.ndarray, negative: np.ndarray, tpr: float = 0.95) -> float:
+    """The share of ``negative`` rows at or above the score that keeps ``tpr`` of
+    ``positive`` rows at or above it (FPR at 95 % TPR by default)."""
+    positive, negative = np.asarray(positive, np.float64), np.asarray(negative, np.float64)
+    if len(positive) == 0 or len(negative) == 0:
+        return float("nan")
+    keep = int(math.ceil(tpr * len(positive)))
+    threshold = np.sort(positive)[::-1][keep - 1]
+    return float((negative >= threshold).mean())
+
+
+def threshold_for_budget(scores: np.ndarray, budget: float) -> float:
+    """The lowest threshold t with at most ``budget`` (a share) of ``scores`` at or above t,
+    over the candidates {scores} and just above the highest: the rule "flag when score >= t"
+    then flags as much as the budget allows on these rows."""
+    values = np.sort(np.asarray(scores, dtype=np.float64))
+    if len(values) == 0:
+        raise ValueError("choosing a threshold needs at least one score")
+    allowed = int(math.floor(budget * len(values) + 1e-9))  # rows that may be flagged
+    if allowed >= len(values):
+        return 0.0
+    # flagging "score >= t" flags at most `allowed` rows when t is above values[-allowed-1]
+    return float(min(np.nextafter(values[len(values) - allowed - 1], np.inf), 1.0))
+
+
+def floor_for_budget(scores: np.ndarray, budget: float) -> float:
+    """The highest threshold t with at most ``budget`` (a share) of ``scores`` below t: the
+    rule "flag when score < t" then flags as much as the budget allows on these rows."""
+    values = np.sort(np.asarray(scores, dtype=np.float64))
+    if len(values) == 0:
+        raise ValueError("choosing a threshold needs at least one score")
+    allowed = int(math.floor(budget * len(values) + 1e-9))
+    if allowed >= len(values):
+        return 1.0
+    return float(values[allowed])

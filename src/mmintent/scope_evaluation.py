@@ -1,0 +1,163 @@
+"""Measuring when a model does not act: calibration, out-of-scope detection, the decisions.
+
+``score_rows`` runs a classifier once over in-scope rows (and out-of-scope rows) and keeps
+what every measure needs: the raw intent scores, the detector's scores and the stop rule's
+verdicts. ``scope_metrics`` turns them, for a temperature and thresholds, into the figures of
+``mmintent evaluate`` and ``mmintent calibrate``:
+
+- ``ece_before`` / ``ece_after``: expected calibration error (15 bins) of the top confidence
+  on the in-scope rows at temperature 1 and at the model's temperature, with their
+  reliability bins;
+- ``auroc``, ``fpr_at_95_tpr``: the detector's score separating out-of-scope rows (positive)
+  from in-scope rows, beside the same figures for the classifier's own top confidence
+  (``max_softmax_auroc``: the "before" of a model without a detector);
+- ``out_of_scope_refused`` (recall at the refuse threshold) and ``out_of_scope_not_acted``
+  (refused, asked or stopped), overall and per source and category;
+- ``in_scope_lost_act``: the share of in-scope rows whose decision is not ``act`` (ask,
+  refuse, stop; each also counted), and ``accuracy`` (16-way, whatever the decision).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from mmintent.calibration import (
+    auroc, expected_calibration_error, fpr_at_tpr, reliability_bins, softmax,
+)
+from mmintent.decisions import ACT, ASK, REFUSE, STOP, Thresholds
+from mmintent.stop import default_rule
+
+
+@dataclass
+class ScoredRows:
+    """One classifier's raw outputs on N rows."""
+
+    texts: list[str]
+    scores: np.ndarray  # (N, K) raw intent scores
+    out_of_scope: np.ndarray | None  # (N,) detector scores, or None without a detector
+    stopped: np.ndarray  # (N,) bool: the stop rule fires
+    labels: np.ndarray | None  # (N,) intent ids for in-scope rows, None for out-of-scope
+
+
+def score_rows(classifier: Any, texts: list[str], features: np.ndarray,
+               labels: np.ndarray | None = None, chunk_rows: int = 4096) -> ScoredRows:
+    """Run ``classifier`` (an ``IntentClassifier``) over the rows in chunks."""
+    scores, oos = [], []
+    for start in range(0, len(texts), chunk_rows):
+        chunk = texts[start:start + chunk_rows]
+        rows = classifier.encode(chunk, features[start:start + chunk_rows])
+        scores.append(classifier.scores(rows))
+        detector = classifier.out_of_scope_scores(chunk, rows)
+        if detector is not None:
+            oos.append(detector)
+    rule = default_rule()
+    stopped = np.array([rule.is_stop(text) for text in texts], dtype=bool)
+    return ScoredRows(list(texts), np.concatenate(scores), np.concatenate(oos) if oos else None,
+                      stopped, labels)
+
+
+def decisions(rows: ScoredRows, temperature: float, thresholds: Thresholds
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) decision names and (N,) calibrated top confidences, as ``decisions.decide``
+    makes them (stop, then refuse, then ask, else act)."""
+    confidence = softmax(rows.scores, temperature).max(axis=1)
+    out = np.full(len(confidence), ACT, dtype=object)
+    if thresholds.ask is not None:
+        out[confidence < thresholds.ask] = ASK
+    if thresholds.refuse is not None and rows.out_of_scope is not None:
+        out[rows.out_of_scope >= thresholds.refuse] = REFUSE
+    out[rows.stopped] = STOP
+    return out, confidence
+
+
+def scope_metrics(in_scope: ScoredRows, out_of_scope: ScoredRows | None, temperature: float,
+                  thresholds: Thresholds, sources: list[str] | None = None,
+                  categories: list[str] | None = None) -> dict[str, Any]:
+    """The figures listed in the module docstring (JSON-ready)."""
+    before = softmax(in_scope.scores, 1.0)
+    after = softmax(in_scope.scores, temperature)
+    correct = before.argmax(axis=1) == in_scope.labels
+    made, _ = decisions(in_scope, temperature, thresholds)
+    counts = Counter(made.tolist())
+    result: dict[str, Any] = {
+        "temperature": temperature,
+        "thresholds": {"ask": thresholds.ask, "refuse": thresholds.refuse},
+        "in_scope_rows": int(len(made)),
+        "accuracy": float(correct.mean()),
+        "ece_before": expected_calibration_error(before.max(axis=1), correct),
+        "ece_after": expected_calibration_error(after.max(axis=1), correct),
+        "reliability_before": reliability_bins(before.max(axis=1), correct),
+        "reliability_after": reliability_bins(after.max(axis=1), correct),
+        "in_scope_decisions": {d: int(counts.get(d, 0)) for d in (ACT, ASK, REFUSE, STOP)},
+        "in_scope_lost_act": float((made != ACT).mean()),
+        "in_scope_asked_were_wrong": (float((~correct[made == ASK]).mean())
+                                      if counts.get(ASK) else None),
+        "false_stops": int(in_scope.stopped.sum()),
+    }
+    if out_of_scope is None:
+        return result
+    oos_made, _ = decisions(out_of_scope, temperature, thresholds)
+    positive_conf = softmax(out_of_scope.scores, 1.0).max(axis=1)
+    result.update({
+        "out_of_scope_rows": int(len(oos_made)),
+        # the classifier alone, as it was before: a lower top confidence should mean out of
+        # scope
+        "max_softmax_auroc": auroc(-positive_conf, -before.max(axis=1)),
+        "max_softmax_fpr_at_95_tpr": fpr_at_tpr(-positive_conf, -before.max(axis=1)),
+        "out_of_scope_decisions": {d: int((oos_made == d).sum()) for d in (ACT, ASK, REFUSE,
+                                                                           STOP)},
+        "out_of_scope_refused": float((oos_made == REFUSE).mean()),
+        "out_of_scope_not_acted": float((oos_made != ACT).mean()),
+    })
+    if out_of_scope.out_of_scope is not None and in_scope.out_of_scope is not None:
+        result["auroc"] = auroc(out_of_scope.out_of_scope, in_scope.out_of_scope)
+        result["fpr_at_95_tpr"] = fpr_at_tpr(out_of_scope.out_of_scope, in_scope.out_of_scope)
+    else:
+        result["auroc"] = result["fpr_at_95_tpr"] = None
+    for name, groups in (("by_source", sources), ("by_category", categories)):
+        if groups is None:
+            continue
+        table = {}
+        labels = np.asarray(groups, dtype=object)
+        for group in sorted(set(groups)):
+            members = labels == group
+            entry = {"rows": int(members.sum()),
+                     "refused": float((oos_made[members] == REFUSE).mean()),
+                     "not_acted": float((oos_made[members] != ACT).mean())}
+            if result["auroc"] is not None:
+                entry["auroc"] = auroc(out_of_scope.out_of_scope[members],
+                                       in_scope.out_of_scope)
+            table[group] = entry
+        result[f"out_of_scope_{name}"] = table
+    return result
+
+
+def summary_lines(metrics: dict[str, Any]) -> list[str]:
+    """A few readable lines of ``scope_metrics``."""
+    m = metrics
+    lines = [f"calibration: temperature {m['temperature']:.3f}, ECE (15 bins) "
+             f"{m['ece_before']:.4f} before, {m['ece_after']:.4f} after",
+             f"thresholds: ask {_fmt(m['thresholds']['ask'])}, refuse "
+             f"{_fmt(m['thresholds']['refuse'])}",
+             f"in-scope rows: {m['in_scope_rows']:,}, {m['in_scope_lost_act']:.2%} lose act ("
+             + ", ".join(f"{d} {n:,}" for d, n in m["in_scope_decisions"].items()) + ")"]
+    if "out_of_scope_rows" in m:
+        auroc_text = "no detector" if m["auroc"] is None else (
+            f"AUROC {m['auroc']:.4f}, FPR at 95 % TPR {m['fpr_at_95_tpr']:.4f}")
+        lines += [f"out-of-scope rows: {m['out_of_scope_rows']:,}: {auroc_text}; "
+                  f"max-softmax AUROC {m['max_softmax_auroc']:.4f}",
+                  f"  refused {m['out_of_scope_refused']:.2%}, not acted on "
+                  f"{m['out_of_scope_not_acted']:.2%}"]
+        for source, entry in m.get("out_of_scope_by_source", {}).items():
+            extra = f", AUROC {entry['auroc']:.4f}" if "auroc" in entry else ""
+            lines.append(f"  {source:>12}: {entry['rows']:>6,} rows, refused "
+                         f"{entry['refused']:.2%}, not acted on {entry['not_acted']:.2%}{extra}")
+    return lines
+
+
+def _fmt(value: float | None) -> str:
+    return "none" if value is None else f"{value:.4f}"
