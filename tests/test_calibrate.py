@@ -134,3 +134,27 @@ def test_cli(calibrated, tmp_path_factory, tmp_path, capsys):
     assert main(["predict", "--model", str(calibrated), "pick up the book.", "--features",
                  ",".join(map(str, FEATURES)), "--ask-threshold", "1.5"]) == 2
     assert "ask threshold: expected a number in [0, 1]" in capsys.readouterr().err
+
+
+def test_evaluate_reports_when_not_to_act(calibrated, tmp_path_factory, tmp_path, capsys):
+    data = service_data_dir(tmp_path_factory)
+    out = tmp_path / "eval"
+    assert main(["evaluate", "--model", str(calibrated), "--data", str(data / "test.parquet"),
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "when not to act" in text and "AUROC" in text and "ECE (15 bins)" in text
+    metrics = json.loads((out / "metrics.json").read_text())
+    scope = metrics["scope"]
+    assert scope["out_of_scope_file"].endswith("out_of_scope_test.parquet")  # found beside
+    assert set(scope["in_scope_decisions"]) == {"act", "ask", "refuse", "stop"}
+    assert sum(scope["in_scope_decisions"].values()) == metrics["n_rows"]
+    assert 0.5 <= scope["auroc"] <= 1.0 and 0.0 <= scope["fpr_at_95_tpr"] <= 1.0
+    assert set(scope["out_of_scope_by_source"]) == {"alfred_step", "alfred_task", "written"}
+    assert scope["accuracy"] == pytest.approx(metrics["accuracy"])
+    assert (out / "reliability.png").stat().st_size > 1000
+    # the 16-way figures do not depend on the decisions
+    plain = IntentClassifier.load(service_model_dir(tmp_path_factory))
+    from mmintent.evaluation.evaluate import evaluate_classifier
+
+    assert evaluate_classifier(plain, data / "test.parquet").metrics["accuracy"] == \
+        metrics["accuracy"]

@@ -67,7 +67,8 @@ def _run_train(args: argparse.Namespace) -> int:
 def _run_evaluate(args: argparse.Namespace) -> int:
     from mmintent.evaluation.evaluate import evaluate
 
-    report = evaluate(model_dir=args.model, data_file=args.data, out_dir=args.out)
+    report = evaluate(model_dir=args.model, data_file=args.data, out_dir=args.out,
+                      out_of_scope_file=args.out_of_scope)
     print(report.summary())
     return 0
 
@@ -231,6 +232,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--data", type=Path, required=True, help="Parquet file to evaluate on")
     evaluate.add_argument("--out", type=Path, default=None,
                           help="folder for metrics.json, the per-intent table and confusion matrix")
+    evaluate.add_argument("--out-of-scope", type=Path, default=None, metavar="FILE",
+                          help="out-of-scope rows for the detection figures (default: "
+                               "out_of_scope_<data file name> beside --data, when it exists)")
 
     calibrate = add("calibrate", _run_calibrate,
                     "Fit a trained model's temperature, out-of-scope detector and ask / refuse "

@@ -161,3 +161,27 @@ def summary_lines(metrics: dict[str, Any]) -> list[str]:
 
 def _fmt(value: float | None) -> str:
     return "none" if value is None else f"{value:.4f}"
+
+
+def evaluate_scope(classifier: Any, texts: list[str], features: np.ndarray,
+                   intents: list[str], out_of_scope: Any | None = None
+                   ) -> tuple[dict[str, Any], list[str], np.ndarray]:
+    """Score in-scope rows (and ``out_of_scope``, an ``OutOfScopeRows``) once; returns the
+    ``scope_metrics`` at the classifier's temperature and thresholds, the 16-way predicted
+    intents and their calibrated confidences."""
+    from mmintent.core.intents import INTENTS
+
+    labels = np.array([INTENTS.index(i) for i in intents], dtype=np.int64)
+    rows = score_rows(classifier, texts, features, labels)
+    oos_rows = None if out_of_scope is None else score_rows(
+        classifier, out_of_scope.texts, out_of_scope.features)
+    calibration = classifier.calibration
+    metrics = scope_metrics(rows, oos_rows, calibration.temperature, calibration.thresholds,
+                            None if out_of_scope is None else out_of_scope.sources,
+                            None if out_of_scope is None else out_of_scope.categories)
+    metrics["calibrated"] = calibration.details is not None
+    metrics["detector"] = classifier.detector is not None
+    metrics["out_of_scope_file"] = None if out_of_scope is None else str(out_of_scope.data_file)
+    probabilities = softmax(rows.scores, calibration.temperature)
+    predicted = [INTENTS[i] for i in probabilities.argmax(axis=1)]
+    return metrics, predicted, probabilities.max(axis=1)

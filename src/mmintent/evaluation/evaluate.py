@@ -85,6 +85,13 @@ class EvaluationReport:
         lines.append("")
         lines.append(f"{m['n_errors']} misclassified rows; "
                      f"prediction took {m['predict_seconds']:.1f} s")
+        if "scope" in m:
+            from mmintent.scope_evaluation import summary_lines
+
+            lines += ["", "when not to act"
+                      + ("" if m["scope"]["calibrated"] else
+                         " (the model folder has no calibration: run mmintent calibrate)")]
+            lines += [f"  {line}" for line in summary_lines(m["scope"])]
         if self.out_dir is not None:
             lines.append(f"files written to {self.out_dir}: "
                          + ", ".join(path.name for path in self.files))
@@ -192,19 +199,39 @@ def write_outputs(report: EvaluationReport, out_dir: Path) -> list[Path]:
                    f"{report.model_name} on {report.data_file.name}: accuracy "
                    f"{m['accuracy']:.4f}, macro F1 {m['f1']:.4f} ({m['n_rows']} rows)")
     report.errors.to_csv(paths["errors.csv"], index=False, float_format="%.6f")
+    if "scope" in m:
+        from mmintent.evaluation.plots import plot_reliability
+
+        scope = m["scope"]
+        paths["reliability.png"] = plot_reliability(
+            {"before (T = 1)": scope["reliability_before"],
+             f"after (T = {scope['temperature']:.2f})": scope["reliability_after"]},
+            out_dir / "reliability.png",
+            f"{report.model_name} on {report.data_file.name}: ECE {scope['ece_before']:.4f} "
+            f"before, {scope['ece_after']:.4f} after")
     return list(paths.values())
 
 
 def evaluate_classifier(
     classifier: BatchPredictor, data: EvaluationData | Path, out_dir: Path | None = None,
     model_dir: Path | None = None, chunk_rows: int = CHUNK_ROWS, progress: bool = False,
+    scope: bool = False, out_of_scope: Any = None,
 ) -> EvaluationReport:
     """Evaluate an already loaded classifier on a data file or its loaded rows (see
-    ``evaluate``)."""
+    ``evaluate``). With ``scope`` (an ``IntentClassifier``) also the calibration, decision
+    and out-of-scope figures (``mmintent.scope_evaluation``; ``out_of_scope`` the loaded
+    out-of-scope rows or None), under ``metrics["scope"]``."""
     if not isinstance(data, EvaluationData):
         data = load_evaluation_data(Path(data))
     started = time.perf_counter()
-    predicted, confidence = predict_intents(classifier, data, chunk_rows, progress)
+    scope_values = None
+    if scope:
+        from mmintent.scope_evaluation import evaluate_scope
+
+        scope_values, predicted, confidence = evaluate_scope(
+            classifier, data.texts, data.features, data.intents, out_of_scope)
+    else:
+        predicted, confidence = predict_intents(classifier, data, chunk_rows, progress)
     seconds = time.perf_counter() - started
     unknown = sorted(set(predicted).difference(INTENTS))
     if unknown:
@@ -220,6 +247,8 @@ def evaluate_classifier(
     }
     if not math.isfinite(values["rows_per_second"]):
         values["rows_per_second"] = None
+    if scope_values is not None:
+        values["scope"] = scope_values
     report = EvaluationReport(
         model_name=classifier.name, data_file=data.data_file, metrics=values,
         confusion=metrics.confusion_matrix(data.intents, predicted),
@@ -234,11 +263,24 @@ def evaluate_classifier(
 def evaluate(
     model_dir: Path, data_file: Path, out_dir: Path | None = None,
     chunk_rows: int = CHUNK_ROWS, progress: bool = False,
+    out_of_scope_file: Path | None = None, scope: bool = True,
 ) -> EvaluationReport:
     """Load the model in ``model_dir``, predict every row of ``data_file`` and compute the
     metrics; with ``out_dir``, write metrics.json, per_intent.csv, confusion_matrix.csv,
-    confusion_matrix.png and errors.csv there. A missing or damaged model raises ModelError,
-    a bad data file DataError."""
+    confusion_matrix.png, errors.csv and reliability.png there. With ``scope`` also the
+    calibration and decision figures, and the out-of-scope ones on ``out_of_scope_file``
+    (by default ``out_of_scope_<name>.parquet`` beside ``data_file`` when it exists). A
+    missing or damaged model raises ModelError, a bad data file DataError."""
+    from mmintent.data.out_of_scope import FILE_PREFIX, load_out_of_scope
+
     data = load_evaluation_data(Path(data_file))  # fail on bad data before loading a model
+    out_of_scope = None
+    if scope:
+        if out_of_scope_file is None:
+            beside = Path(data_file).with_name(f"{FILE_PREFIX}{Path(data_file).name}")
+            out_of_scope_file = beside if beside.is_file() else None
+        if out_of_scope_file is not None:
+            out_of_scope = load_out_of_scope(Path(out_of_scope_file))
     classifier = IntentClassifier.load(model_dir)
-    return evaluate_classifier(classifier, data, out_dir, Path(model_dir), chunk_rows, progress)
+    return evaluate_classifier(classifier, data, out_dir, Path(model_dir), chunk_rows, progress,
+                               scope=scope, out_of_scope=out_of_scope)

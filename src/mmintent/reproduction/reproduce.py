@@ -220,7 +220,8 @@ def run_one(spec: RunSpec, data_dir: Path, runs_dir: Path, progress: bool = True
     else:
         _log(f"{spec.run_id}: trained earlier, evaluating", progress)
     _log(f"{spec.run_id}: evaluating on {data_dir / 'test.parquet'}", progress)
-    report = evaluate(folder / "model", data_dir / "test.parquet", folder / "eval")
+    # the paper's figures only: no calibration or out-of-scope measures
+    report = evaluate(folder / "model", data_dir / "test.parquet", folder / "eval", scope=False)
     _log(f"{spec.run_id}: test accuracy {report.metrics['accuracy']:.4f}", progress)
     return folder
 
