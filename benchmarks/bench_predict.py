@@ -5,7 +5,9 @@
 
 Each call is ``IntentClassifier.predict(text, features)`` on a row of the file, texts in file
 order (so most texts are new to the featurisation cache, as for live commands); also the
-throughput of ``predict_batch`` on the whole file.
+throughput of ``predict_batch`` on the whole file. A calibrated folder (``mmintent
+calibrate``) is timed with its decisions (the stop rule, the out-of-scope detector, the
+thresholds), and again without its detector, to show what the decisions cost.
 """
 
 from __future__ import annotations
@@ -36,22 +38,34 @@ def main() -> None:
     started = time.perf_counter()
     classifier = IntentClassifier.load(args.model)
     print(f"model {classifier.name} loaded in {time.perf_counter() - started:.2f} s")
-    for i in range(20):  # warm-up, not timed
-        classifier.predict(texts[-1 - i], features[-1 - i])
-    times, cpu_times = [], []
-    for i in range(min(args.n, len(texts) - 20)):
-        start, cpu_start = time.perf_counter(), time.thread_time()
-        classifier.predict(texts[i], features[i])
-        times.append(time.perf_counter() - start)
-        cpu_times.append(time.thread_time() - cpu_start)
-    ms, cpu_ms = np.array(times) * 1000, np.array(cpu_times) * 1000
-    print(f"predict(): {len(ms)} calls, one thread: p50 {np.percentile(ms, 50):.2f} ms, "
-          f"p90 {np.percentile(ms, 90):.2f} ms, p99 {np.percentile(ms, 99):.2f} ms, "
-          f"max {ms.max():.2f} ms")
-    # the thread's CPU time: the work itself, without the waits for a core of a busy machine
-    print(f"predict() CPU time of the calling thread: p50 {np.percentile(cpu_ms, 50):.2f} ms, "
-          f"p90 {np.percentile(cpu_ms, 90):.2f} ms (load average "
-          f"{' '.join(f'{v:.1f}' for v in os.getloadavg())})")
+    detector = classifier.detector
+    print(f"calibrated: {classifier.calibration.details is not None}, out-of-scope detector: "
+          f"{detector is not None}")
+    runs = [("with its decisions", detector)]
+    if detector is not None:
+        runs.append(("without the detector", None))
+    for label, used in runs:
+        classifier.detector = used
+        classifier.featurizer._text_cache.clear()
+        if detector is not None:
+            detector.featurizer._text_cache.clear()
+        for i in range(20):  # warm-up, not timed
+            classifier.predict(texts[-1 - i], features[-1 - i])
+        times, cpu_times = [], []
+        for i in range(min(args.n, len(texts) - 20)):
+            start, cpu_start = time.perf_counter(), time.thread_time()
+            classifier.predict(texts[i], features[i])
+            times.append(time.perf_counter() - start)
+            cpu_times.append(time.thread_time() - cpu_start)
+        ms, cpu_ms = np.array(times) * 1000, np.array(cpu_times) * 1000
+        print(f"predict() {label}: {len(ms)} calls, one thread: p50 "
+              f"{np.percentile(ms, 50):.2f} ms, p90 {np.percentile(ms, 90):.2f} ms, "
+              f"p99 {np.percentile(ms, 99):.2f} ms, max {ms.max():.2f} ms")
+        # the thread's CPU time: the work itself, without the waits for a core of a busy machine
+        print(f"  CPU time of the calling thread: p50 {np.percentile(cpu_ms, 50):.2f} ms, "
+              f"p90 {np.percentile(cpu_ms, 90):.2f} ms (load average "
+              f"{' '.join(f'{v:.1f}' for v in os.getloadavg())})")
+    classifier.detector = detector
     classifier.featurizer._text_cache.clear()
     start = time.perf_counter()
     classifier.predict_batch(texts, features)

@@ -14,8 +14,11 @@ The targets (``CalibrationTargets``), all on the valid split:
   loss of in-scope rows buys;
 - ask threshold: the highest calibrated confidence below which at most ``ask_budget`` of the
   remaining valid in-scope rows are asked.
-With the defaults (0.2 % each) at most 0.4 % of valid in-scope rows lose ``act``, inside the
-0.5 percentage points the project allows on the test split.
+With the defaults (0.4 % and 0.1 %) at most 0.5 % of valid in-scope rows lose ``act``, the
+0.5 percentage points the project allows; most of it goes to refusals, because the in-scope
+rows' highest out-of-scope scores are ALFRED annotations that describe another task ("cook a
+tomato in the microwave" for a pick-and-place trajectory), and the out-of-scope recall that a
+budget buys is bounded by them.
 """
 
 from __future__ import annotations
@@ -43,8 +46,8 @@ PLOT_FILE = "calibration.png"
 class CalibrationTargets:
     """What the thresholds are chosen for, on the valid split."""
 
-    refuse_budget: float = 0.002  # share of valid in-scope rows that may be refused
-    ask_budget: float = 0.002  # share of the remaining valid in-scope rows that may be asked
+    refuse_budget: float = 0.004  # share of valid in-scope rows that may be refused
+    ask_budget: float = 0.001  # share of the remaining valid in-scope rows that may be asked
 
     def __post_init__(self) -> None:
         for name in ("refuse_budget", "ask_budget"):

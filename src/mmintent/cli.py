@@ -242,10 +242,10 @@ def build_parser() -> argparse.ArgumentParser:
     calibrate.add_argument("--model", type=Path, required=True, help="model folder")
     calibrate.add_argument("--data", type=Path, required=True,
                            help="prepared data folder (train/valid and out_of_scope_train/valid)")
-    calibrate.add_argument("--refuse-budget", type=float, default=0.2, metavar="PERCENT",
-                           help="percent of valid in-scope rows that may be refused (default 0.2)")
-    calibrate.add_argument("--ask-budget", type=float, default=0.2, metavar="PERCENT",
-                           help="percent of valid in-scope rows that may be asked (default 0.2)")
+    calibrate.add_argument("--refuse-budget", type=float, default=0.4, metavar="PERCENT",
+                           help="percent of valid in-scope rows that may be refused (default 0.4)")
+    calibrate.add_argument("--ask-budget", type=float, default=0.1, metavar="PERCENT",
+                           help="percent of valid in-scope rows that may be asked (default 0.1)")
     calibrate.add_argument("--no-detector", dest="detector", action="store_false",
                            help="temperature and ask threshold only (no out-of-scope rows)")
     calibrate.add_argument("--quiet", action="store_true", help="no progress messages")

@@ -3,9 +3,12 @@
 A small network of its own beside the intent classifier, trained on the in-scope train texts
 against the out-of-scope train rows (``mmintent.data.out_of_scope``), reading the text only:
 
-    words + char 1-4-grams (its own vocabulary, so "microwave" and "thanks" have ids), the
-    mean of the classifier's dense token vectors (when it has them), log(1 + tokens)
-    -> 64 ReLU (dropout) -> one logit; the score is its sigmoid.
+    words, word bigrams and char 1-4-grams (its own vocabulary, so "microwave", "thanks" and
+    "two pens" have ids), the mean of the classifier's dense token vectors (when it has them),
+    log(1 + tokens) -> 64 ReLU (dropout) -> one logit; the score is its sigmoid.
+
+Word bigrams carry what single words cannot: "two pens", "in a mug" (a second object, a
+carried receptacle) are out of scope where "pens" and "mug" are not.
 
 Why a separate detector and not a 17th class or the classifier's own confidence: the
 classifier's top confidence ranks out-of-scope commands *above* in-scope ones (AUROC below
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -34,8 +38,8 @@ from torch import nn
 from torch.nn import functional as F
 
 from mmintent.core.errors import ModelError
-from mmintent.models.features import FeatureConfig, TextFeatures, TextFeaturizer
 from mmintent.core.jsonfiles import read_json
+from mmintent.models.features import FeatureConfig, TextFeatures, TextFeaturizer, tokenize
 
 DETECTOR_FILE = "out_of_scope.json"
 DETECTOR_WEIGHTS = "out_of_scope.safetensors"
@@ -53,7 +57,8 @@ class DetectorConfig:
     batch_size: int = 128  # texts per step
     learning_rate: float = 0.003  # Adam
     weight_decay: float = 1e-6  # L2 on every weight
-    min_count: int = 2  # a word or n-gram needs this many train texts' occurrences for an id
+    min_count: int = 2  # a word, bigram or n-gram needs this many train occurrences for an id
+    word_bigrams: bool = True  # pairs of neighbouring words as features too
     seed: int = 0  # initialisation and order of the texts
 
 
@@ -94,18 +99,33 @@ class DetectorInput:
 class OutOfScopeDetector:
     """``score(texts, dense_means)`` -> (N,) probabilities that each text is out of scope."""
 
-    def __init__(self, config: DetectorConfig, featurizer: TextFeaturizer, dense_dim: int,
-                 net: DetectorNet) -> None:
+    def __init__(self, config: DetectorConfig, featurizer: TextFeaturizer, bigrams: list[str],
+                 dense_dim: int, net: DetectorNet) -> None:
         self.config = config
         self.featurizer = featurizer
+        self.bigrams_ = bigrams
+        self._bigram_index = {b: featurizer.num_features + i for i, b in enumerate(bigrams)}
         self.dense_dim = dense_dim
         self.net = net.eval()
 
+    @property
+    def num_features(self) -> int:
+        """Rows of the network's table: the featurizer's features, then the bigrams."""
+        return self.featurizer.num_features + len(self.bigrams_)
+
     # -- input ---------------------------------------------------------------------------------
+    def encode(self, texts: Sequence[str]) -> list[tuple[TextFeatures, np.ndarray]]:
+        """Each text's sparse token features and its bigram ids."""
+        encoded = self.featurizer.transform_many(list(texts))
+        return [(features, self._bigram_ids(text)) for features, text in zip(encoded, texts)]
+
+    def _bigram_ids(self, text: str) -> np.ndarray:
+        ids = [self._bigram_index.get(pair) for pair in word_bigrams(text)]
+        return np.array([i for i in ids if i is not None], dtype=np.int64)
+
     def inputs(self, texts: Sequence[str], dense: np.ndarray | None) -> DetectorInput:
         """Featurise ``texts`` (N,); ``dense`` (N, D) the classifier's mean token vectors."""
-        encoded = self.featurizer.transform_many(list(texts))
-        return _inputs(encoded, dense if self.dense_dim else None)
+        return _inputs(self.encode(texts), dense if self.dense_dim else None)
 
     def score(self, texts: Sequence[str], dense: np.ndarray | None = None) -> np.ndarray:
         """(N,) float64 out-of-scope probabilities."""
@@ -126,7 +146,7 @@ class OutOfScopeDetector:
 
         content = {"format": DETECTOR_FORMAT, "format_version": DETECTOR_VERSION,
                    "config": asdict(self.config), "dense_dim": self.dense_dim,
-                   "vocabulary": self.featurizer.state()}
+                   "vocabulary": self.featurizer.state(), "bigrams": self.bigrams_}
         (folder / DETECTOR_FILE).write_text(json.dumps(content, ensure_ascii=False) + "\n",
                                             encoding="utf-8")
         tensors = {k: v.detach().contiguous() for k, v in self.net.state_dict().items()}
@@ -148,21 +168,39 @@ class OutOfScopeDetector:
             config = DetectorConfig(**content["config"])
             dense_dim = int(content["dense_dim"])
             featurizer = TextFeaturizer.from_state(content["vocabulary"], str(path))
+            bigrams = content["bigrams"]
         except (KeyError, TypeError, ValueError) as error:
             raise ModelError(f"{path}: malformed ({error})") from None
-        net = DetectorNet(featurizer.num_features, dense_dim, config)
+        if not isinstance(bigrams, list) or not all(isinstance(b, str) for b in bigrams) \
+                or len(set(bigrams)) != len(bigrams):
+            raise ModelError(f"{path}: 'bigrams' must be a list of distinct strings")
+        net = DetectorNet(featurizer.num_features + len(bigrams), dense_dim, config)
         _load_weights(net, folder / DETECTOR_WEIGHTS)
-        return cls(config, featurizer, dense_dim, net)
+        return cls(config, featurizer, bigrams, dense_dim, net)
 
 
-def _inputs(encoded: list[TextFeatures], dense: np.ndarray | None) -> DetectorInput:
-    ids = np.concatenate([t.ids for t in encoded]) if encoded else np.zeros(0, np.int64)
-    weights = np.concatenate([t.counts / max(t.num_tokens, 1) for t in encoded]) \
-        if encoded else np.zeros(0, np.float32)
-    sizes = np.array([len(t.ids) for t in encoded], dtype=np.int64)
+def word_bigrams(text: str) -> list[str]:
+    """Neighbouring pairs of word tokens (punctuation dropped), e.g. 'two pens'."""
+    words = [token for token in tokenize(text) if token[0].isalnum()]
+    return [f"{a} {b}" for a, b in zip(words, words[1:])]
+
+
+def _inputs(encoded: list[tuple[TextFeatures, np.ndarray]], dense: np.ndarray | None
+            ) -> DetectorInput:
+    """Each text's bag: its token features and bigrams, each weighted 1 / tokens."""
+    parts_ids, parts_weights, sizes, lengths = [], [], [], []
+    for features, bigrams in encoded:
+        scale = 1.0 / max(features.num_tokens, 1)
+        parts_ids += [features.ids, bigrams]
+        parts_weights += [features.counts * scale, np.full(len(bigrams), scale, np.float32)]
+        sizes.append(len(features.ids) + len(bigrams))
+        lengths.append(math.log1p(features.num_tokens))
+    ids = np.concatenate(parts_ids) if parts_ids else np.zeros(0, np.int64)
+    weights = np.concatenate(parts_weights) if parts_weights else np.zeros(0, np.float32)
+    sizes = np.array(sizes, dtype=np.int64)
     offsets = np.zeros(len(encoded), dtype=np.int64)
     np.cumsum(sizes[:-1], out=offsets[1:])
-    lengths = np.array([math.log1p(t.num_tokens) for t in encoded], dtype=np.float32)
+    lengths = np.array(lengths, dtype=np.float32)
     return DetectorInput(
         torch.from_numpy(ids), torch.from_numpy(weights.astype(np.float32)),
         torch.from_numpy(offsets), None if dense is None
@@ -208,10 +246,15 @@ def fit_detector(
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     featurizer = TextFeaturizer(FeatureConfig(min_count=config.min_count)).fit(texts)
+    pair_counts: Counter[str] = Counter()
+    if config.word_bigrams:
+        for text in set(texts):
+            pair_counts.update(word_bigrams(text))
+    bigrams = sorted(b for b, n in pair_counts.items() if n >= config.min_count)
     dense_dim = 0 if dense is None else int(dense.shape[1])
-    net = DetectorNet(featurizer.num_features, dense_dim, config)
-    detector = OutOfScopeDetector(config, featurizer, dense_dim, net)
-    encoded = featurizer.transform_many(list(texts))
+    net = DetectorNet(featurizer.num_features + len(bigrams), dense_dim, config)
+    detector = OutOfScopeDetector(config, featurizer, bigrams, dense_dim, net)
+    encoded = detector.encode(texts)
     optimizer = torch.optim.Adam(net.parameters(), lr=config.learning_rate,
                                  weight_decay=config.weight_decay)
     target = torch.as_tensor(labels, dtype=torch.float32)
