@@ -77,15 +77,28 @@ class CalibrationResult:
 
 def calibrate(model_dir: Path, data_dir: Path, targets: CalibrationTargets = CalibrationTargets(),
               detector: bool = True, detector_config: DetectorConfig = DetectorConfig(),
-              progress: bool = True) -> CalibrationResult:
+              progress: bool = True, threads: int = 1) -> CalibrationResult:
     """Fit and save the calibration of the model in ``model_dir`` on ``data_dir`` (train and
-    valid in-scope files; with ``detector``, also ``out_of_scope_train/valid.parquet``)."""
+    valid in-scope files; with ``detector``, also ``out_of_scope_train/valid.parquet``), with
+    ``threads`` torch threads (one by default: the work is small and the machine shared)."""
+    import torch
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        return _calibrate(Path(model_dir), Path(data_dir), targets, detector, detector_config,
+                          progress)
+    finally:
+        torch.set_num_threads(previous)
+
+
+def _calibrate(model_dir: Path, data_dir: Path, targets: CalibrationTargets, detector: bool,
+               detector_config: DetectorConfig, progress: bool) -> CalibrationResult:
     from mmintent.models.classifier import IntentClassifier
     from mmintent.evaluation.evaluate import load_evaluation_data
     from mmintent.evaluation.plots import plot_reliability
 
     started = time.perf_counter()
-    data_dir, model_dir = Path(data_dir), Path(model_dir)
     valid = load_evaluation_data(data_dir / "valid.parquet")
     oos_train = oos_valid = None
     if detector:
