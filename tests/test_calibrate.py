@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 from service_model import FACING, calibrated_model_dir, service_data_dir, service_model_dir
 
-from mmintent.calibrate import CalibrationTargets, calibrate
+from mmintent.scope.calibrate import CalibrationTargets, calibrate
 from mmintent.models.classifier import IntentClassifier
 from mmintent.cli import main
-from mmintent.decisions import CALIBRATION_FILE, Calibration
+from mmintent.scope.decisions import CALIBRATION_FILE, Calibration
 from mmintent.core.errors import DataError, MmintentError, ModelError
 from mmintent.core.intents import INTENTS
 from mmintent.serving.scene import parse_scene
-from mmintent.scope_detector import DETECTOR_FILE, DETECTOR_WEIGHTS
+from mmintent.scope.detector import DETECTOR_FILE, DETECTOR_WEIGHTS
 
 FEATURES = parse_scene(FACING).features()
 

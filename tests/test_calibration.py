@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mmintent.calibration import (
+from mmintent.scope.calibration import (
     auroc, expected_calibration_error, fit_temperature, floor_for_budget, fpr_at_tpr,
     negative_log_likelihood, reliability_bins, softmax, threshold_for_budget,
 )
@@ -78,3 +78,21 @@ def test_thresholds_respect_the_budget():
     assert (scores < floor).sum() == 10
     assert threshold_for_budget(scores, 0.0) > scores.max()
     assert floor_for_budget(scores, 0.0) == scores.min()
+
+
+def test_top_map_fixes_underconfidence_and_keeps_rankings():
+    from mmintent.scope.calibration import apply_top_map, fit_top_map
+
+    rng = np.random.default_rng(4)
+    # under-confident: rows at confidence c are right with probability sqrt(c)
+    probabilities = softmax(rng.normal(size=(5000, 6)) * 2.0)
+    top = probabilities.max(axis=1)
+    correct = rng.random(5000) < np.sqrt(top)
+    knots = fit_top_map(top, correct)
+    assert all(b >= a for a, b in zip(knots[1], knots[1][1:]))  # isotonic
+    mapped = apply_top_map(probabilities, knots)
+    assert np.allclose(mapped.sum(axis=1), 1.0)
+    assert (mapped.argmax(axis=1) == probabilities.argmax(axis=1)).all()
+    before = expected_calibration_error(top, correct)
+    after = expected_calibration_error(mapped.max(axis=1), correct)
+    assert before > 0.1 and after < 0.03

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from mmintent.stop import default_rule, normalize, parse_lexicon
+from mmintent.scope.stop import default_rule, normalize, parse_lexicon
 
 DATA = Path(__file__).parent / "data"
 

@@ -74,7 +74,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
 
 
 def _run_calibrate(args: argparse.Namespace) -> int:
-    from mmintent.calibrate import CalibrationTargets, calibrate
+    from mmintent.scope.calibrate import CalibrationTargets, calibrate
 
     result = calibrate(
         model_dir=args.model, data_dir=args.data,
@@ -143,7 +143,7 @@ def render_interpretation(answer: Interpretation, ranking_shown: int = RANKING_S
 
 
 def _run_predict(args: argparse.Namespace) -> int:
-    from mmintent.decisions import check_threshold
+    from mmintent.scope.decisions import check_threshold
     from mmintent.models.classifier import IntentClassifier
     from mmintent.serving.predict import check_text, interpret
     from mmintent.serving.scene import load_scene

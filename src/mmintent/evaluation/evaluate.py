@@ -86,7 +86,7 @@ class EvaluationReport:
         lines.append(f"{m['n_errors']} misclassified rows; "
                      f"prediction took {m['predict_seconds']:.1f} s")
         if "scope" in m:
-            from mmintent.scope_evaluation import summary_lines
+            from mmintent.scope.measures import summary_lines
 
             lines += ["", "when not to act"
                       + ("" if m["scope"]["calibrated"] else
@@ -205,7 +205,8 @@ def write_outputs(report: EvaluationReport, out_dir: Path) -> list[Path]:
         scope = m["scope"]
         paths["reliability.png"] = plot_reliability(
             {"before (T = 1)": scope["reliability_before"],
-             f"after (T = {scope['temperature']:.2f})": scope["reliability_after"]},
+             f"after (T = {scope['temperature']:.2f}"
+             + (", isotonic top)" if scope.get("top_map") else ")"): scope["reliability_after"]},
             out_dir / "reliability.png",
             f"{report.model_name} on {report.data_file.name}: ECE {scope['ece_before']:.4f} "
             f"before, {scope['ece_after']:.4f} after")
@@ -219,14 +220,14 @@ def evaluate_classifier(
 ) -> EvaluationReport:
     """Evaluate an already loaded classifier on a data file or its loaded rows (see
     ``evaluate``). With ``scope`` (an ``IntentClassifier``) also the calibration, decision
-    and out-of-scope figures (``mmintent.scope_evaluation``; ``out_of_scope`` the loaded
+    and out-of-scope figures (``mmintent.scope.measures``; ``out_of_scope`` the loaded
     out-of-scope rows or None), under ``metrics["scope"]``."""
     if not isinstance(data, EvaluationData):
         data = load_evaluation_data(Path(data))
     started = time.perf_counter()
     scope_values = None
     if scope:
-        from mmintent.scope_evaluation import evaluate_scope
+        from mmintent.scope.measures import evaluate_scope
 
         scope_values, predicted, confidence = evaluate_scope(
             classifier, data.texts, data.features, data.intents, out_of_scope)

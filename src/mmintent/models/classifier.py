@@ -35,7 +35,6 @@ import numpy as np
 import torch
 
 from mmintent import __version__
-from mmintent.calibration import softmax
 from mmintent.core.errors import DataError, ModelError
 from mmintent.core.intents import INTENTS
 from mmintent.core.jsonfiles import read_json
@@ -44,8 +43,8 @@ from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
 from mmintent.models.registry import MODELS, get_model
 from mmintent.models.weights import COMPACT, DENSE, compact_tensors, dense_tensors, masked_weights
-from mmintent.decisions import ACT, Calibration, Thresholds, decide
-from mmintent.scope_detector import OutOfScopeDetector
+from mmintent.scope.decisions import ACT, Calibration, Thresholds, decide
+from mmintent.scope.detector import OutOfScopeDetector
 
 FORMAT = "mmintent-model"
 FORMAT_VERSION = 3  # 1: the first; 2: adds "scene_features"; 3: compact weights file
@@ -88,7 +87,7 @@ class Prediction:
     # when the decision is ask, refuse or stop
     confidence: float  # in [0, 1]: calibrated; for refuse the out-of-scope score
     ranking: list[tuple[str, float]]  # (intent, calibrated confidence), best first, top 10
-    decision: str = ACT  # act | ask | refuse | stop (mmintent.decisions)
+    decision: str = ACT  # act | ask | refuse | stop (mmintent.scope.decisions)
     reason: str = ""  # why not act ('' for act)
     out_of_scope_score: float | None = None  # the detector's score; None without one
 
@@ -141,8 +140,7 @@ class IntentClassifier:
 
     def probabilities(self, rows: EncodedRows, batch_size: int = 512) -> np.ndarray:
         """(N, K) calibrated confidences of every intent for every row."""
-        return softmax(self.scores(rows, batch_size), self.calibration.temperature) \
-            .astype(np.float32)
+        return self.calibration.probabilities(self.scores(rows, batch_size)).astype(np.float32)
 
     def out_of_scope_scores(self, texts: Sequence[str], rows: EncodedRows) -> np.ndarray | None:
         """(N,) the detector's score of each of ``texts`` (rows = their encoding), or None
@@ -175,7 +173,7 @@ class IntentClassifier:
         with torch.inference_mode(), torch_threads(SINGLE_THREADS):
             scores, _ = self.model(collate(rows))
             oos = self.out_of_scope_scores([text], rows)
-        probabilities = softmax(scores.numpy(), self.calibration.temperature)[0]
+        probabilities = self.calibration.probabilities(scores.numpy())[0]
         return self._prediction(text, probabilities, None if oos is None else float(oos[0]),
                                 thresholds)
 

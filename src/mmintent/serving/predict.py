@@ -17,7 +17,7 @@ import numpy as np
 
 from mmintent.core.errors import DataError
 from mmintent.core.scene_features import SCENE_DIM, SceneFeatureValues
-from mmintent.decisions import ACT
+from mmintent.scope.decisions import ACT
 from mmintent.serving.plans import Plan, build_plan
 from mmintent.serving.scene import Scene, parse_features
 

@@ -3,9 +3,12 @@ calibration error, reliability bins, AUROC, FPR at 95 % TPR, and thresholds chos
 
 Temperature scaling (Guo et al. 2017) divides the scores by one learned T > 0 before the
 softmax: it keeps every ranking (so the 16-way accuracy is unchanged) and moves only how sure
-the confidences are, fitted by the negative log-likelihood of held-out rows. One parameter
-cannot overfit a validation split of thousands of rows, which richer maps (vector or matrix
-scaling, isotonic regression) can.
+the confidences are, fitted by the negative log-likelihood of held-out rows. One temperature
+moves every confidence the same way; DIET-M is well calibrated where it is sure (the top bin
+holds 91 % of the rows) and under-confident in between (rows at 0.6 are right 9 times in 10),
+which no temperature fixes. So after it, the top confidence goes through an isotonic map
+(pool-adjacent-violators on the valid rows, Zadrozny & Elkan 2002), the other confidences
+scaled to keep the sum 1: monotone, so the ranking and the accuracy stay as they are.
 """
 
 from __future__ import annotations
@@ -143,3 +146,52 @@ def floor_for_budget(scores: np.ndarray, budget: float) -> float:
     if allowed >= len(values):
         return 1.0
     return float(values[allowed])
+
+
+def fit_top_map(confidence: np.ndarray, correct: np.ndarray, min_rows: int = 50
+                ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """An isotonic map of the top confidence to the share of correct rows: pool adjacent
+    violators over the rows sorted by confidence, starting from blocks of at least
+    ``min_rows`` rows (a block's accuracy must rest on enough rows). Returns the knots (block
+    mean confidence, block accuracy), increasing; ``apply_top_map`` interpolates them."""
+    order = np.argsort(np.asarray(confidence, dtype=np.float64), kind="stable")
+    x = np.asarray(confidence, dtype=np.float64)[order]
+    y = np.asarray(correct, dtype=np.float64)[order]
+    if len(x) == 0:
+        raise ValueError("an isotonic map needs at least one row")
+    blocks = []  # [sum_x, sum_y, count]
+    for start in range(0, len(x), min_rows):
+        blocks.append([x[start:start + min_rows].sum(), y[start:start + min_rows].sum(),
+                       len(x[start:start + min_rows])])
+    if len(blocks) > 1 and blocks[-1][2] < min_rows:  # the last short block joins its neighbour
+        tail = blocks.pop()
+        blocks[-1] = [a + b for a, b in zip(blocks[-1], tail)]
+    merged: list[list[float]] = []
+    for block in blocks:
+        merged.append(block)
+        while len(merged) > 1 and merged[-2][1] / merged[-2][2] >= merged[-1][1] / merged[-1][2]:
+            last = merged.pop()
+            merged[-1] = [a + b for a, b in zip(merged[-1], last)]
+    xs = tuple(float(b[0] / b[2]) for b in merged)
+    ys = tuple(float(b[1] / b[2]) for b in merged)
+    return xs, ys
+
+
+def apply_top_map(probabilities: np.ndarray, knots: tuple[tuple[float, ...], tuple[float, ...]]
+                  ) -> np.ndarray:
+    """(N, K) probabilities with each row's top confidence mapped through ``knots`` (flat
+    beyond the ends) and the others scaled to keep the sum 1; a row whose mapped top would no
+    longer be the largest keeps its probabilities (the ranking never changes)."""
+    probabilities = np.asarray(probabilities, dtype=np.float64)
+    top_index = probabilities.argmax(axis=1)
+    rows = np.arange(len(probabilities))
+    top = probabilities[rows, top_index]
+    mapped = np.interp(top, knots[0], knots[1])
+    rest = np.clip(1.0 - top, 1e-12, None)
+    scale = np.where(top < 1.0, (1.0 - mapped) / rest, 0.0)
+    out = probabilities * scale[:, None]
+    out[rows, top_index] = mapped
+    second = np.sort(out, axis=1)[:, -2] if out.shape[1] > 1 else np.zeros(len(out))
+    keep = (mapped < second) | (top >= 1.0)
+    out[keep] = probabilities[keep]
+    return out

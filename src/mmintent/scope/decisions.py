@@ -1,6 +1,6 @@
 """What the robot should do with an answer: ``act``, ``ask``, ``refuse`` or ``stop``.
 
-- ``stop``: the command says stop or wait (``mmintent.stop``, a rule), whatever else it holds;
+- ``stop``: the command says stop or wait (``mmintent.scope.stop``, a rule), whatever else it holds;
   intent ``stop``, no plan.
 - ``refuse``: the out-of-scope detector's score is at least the refuse threshold (another
   skill, not a command, noise); intent ``out_of_scope``, no plan.
@@ -23,10 +23,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from mmintent.core.errors import DataError, ModelError
 from mmintent.core.jsonfiles import read_json
 from mmintent.data.out_of_scope import OUT_OF_SCOPE
-from mmintent.stop import StopRule, default_rule
+from mmintent.scope.stop import StopRule, default_rule
 
 ACT, ASK, REFUSE, STOP = "act", "ask", "refuse", "stop"
 DECISIONS = (ACT, ASK, REFUSE, STOP)
@@ -67,11 +69,22 @@ def check_threshold(value: Any, name: str) -> float | None:
 
 @dataclass(frozen=True)
 class Calibration:
-    """A model folder's calibration: its temperature and default thresholds."""
+    """A model folder's calibration: its temperature, top-confidence map and default
+    thresholds."""
 
     temperature: float = 1.0  # scores are divided by it before the softmax
     thresholds: Thresholds = Thresholds()
     details: dict[str, Any] | None = None  # how they were chosen and measured (the file)
+    top_map: tuple[tuple[float, ...], tuple[float, ...]] | None = None  # isotonic knots of
+    # the top confidence (mmintent.scope.calibration.fit_top_map); None: none
+
+    def probabilities(self, scores: np.ndarray) -> np.ndarray:
+        """(N, K) raw scores -> (N, K) calibrated confidences."""
+        from mmintent.scope.calibration import apply_top_map, softmax
+
+        probabilities = softmax(scores, self.temperature)
+        return probabilities if self.top_map is None else apply_top_map(probabilities,
+                                                                         self.top_map)
 
     @classmethod
     def load(cls, folder: Path) -> Calibration:
@@ -99,14 +112,36 @@ class Calibration:
             chosen = Thresholds(thresholds["ask"], thresholds["refuse"])
         except DataError as error:
             raise ModelError(f"{path}: {error}") from None
-        return cls(float(temperature), chosen, content)
+        return cls(float(temperature), chosen, content, _top_map(content.get("top_map"), path))
 
     def save(self, folder: Path) -> None:
         content = {**(self.details or {}), "format": CALIBRATION_FORMAT,
                    "format_version": CALIBRATION_VERSION, "temperature": self.temperature,
-                   "thresholds": {"ask": self.thresholds.ask, "refuse": self.thresholds.refuse}}
+                   "thresholds": {"ask": self.thresholds.ask, "refuse": self.thresholds.refuse},
+                   "top_map": None if self.top_map is None else
+                   {"confidence": list(self.top_map[0]), "accuracy": list(self.top_map[1])}}
         (Path(folder) / CALIBRATION_FILE).write_text(
             json.dumps(content, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+
+
+def _top_map(raw: Any, path: Path) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+    """The ``top_map`` of a calibration file: null, or increasing knots in [0, 1]."""
+    if raw is None:
+        return None
+    try:
+        xs, ys = raw["confidence"], raw["accuracy"]
+        knots = (tuple(float(x) for x in xs), tuple(float(y) for y in ys))
+    except (KeyError, TypeError, ValueError):
+        raise ModelError(f"{path}: 'top_map' must be null or an object with lists "
+                         "'confidence' and 'accuracy'") from None
+    values = knots[0] + knots[1]
+    if (not knots[0] or len(knots[0]) != len(knots[1])
+            or not all(math.isfinite(v) and 0.0 <= v <= 1.0 for v in values)
+            or any(b < a for a, b in zip(knots[0], knots[0][1:]))
+            or any(b < a for a, b in zip(knots[1], knots[1][1:]))):
+        raise ModelError(f"{path}: 'top_map' knots must be as many confidences as accuracies, "
+                         "increasing, in [0, 1]")
+    return knots
 
 
 @dataclass(frozen=True)

@@ -241,7 +241,7 @@ def fit_detector(
     is scored on the valid texts: the mean over ``valid_groups`` (a group id per out-of-scope
     valid text, e.g. its source; -1 for in-scope) of the AUROC of that group against the
     in-scope texts; the best epoch is kept. Returns the detector and the per-epoch history."""
-    from mmintent.calibration import auroc
+    from mmintent.scope.calibration import auroc
 
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)

@@ -6,7 +6,7 @@ verdicts. ``scope_metrics`` turns them, for a temperature and thresholds, into t
 ``mmintent evaluate`` and ``mmintent calibrate``:
 
 - ``ece_before`` / ``ece_after``: expected calibration error (15 bins) of the top confidence
-  on the in-scope rows at temperature 1 and at the model's temperature, with their
+  on the in-scope rows at temperature 1 and calibrated (the model's temperature and top map), with their
   reliability bins;
 - ``auroc``, ``fpr_at_95_tpr``: the detector's score separating out-of-scope rows (positive)
   from in-scope rows, beside the same figures for the classifier's own top confidence
@@ -25,11 +25,11 @@ from typing import Any
 
 import numpy as np
 
-from mmintent.calibration import (
+from mmintent.scope.calibration import (
     auroc, expected_calibration_error, fpr_at_tpr, reliability_bins, softmax,
 )
-from mmintent.decisions import ACT, ASK, REFUSE, STOP, Thresholds
-from mmintent.stop import default_rule
+from mmintent.scope.decisions import ACT, ASK, REFUSE, STOP, Calibration, Thresholds
+from mmintent.scope.stop import default_rule
 
 
 @dataclass
@@ -60,11 +60,11 @@ def score_rows(classifier: Any, texts: list[str], features: np.ndarray,
                       stopped, labels)
 
 
-def decisions(rows: ScoredRows, temperature: float, thresholds: Thresholds
+def decisions(rows: ScoredRows, calibration: Calibration, thresholds: Thresholds
               ) -> tuple[np.ndarray, np.ndarray]:
     """(N,) decision names and (N,) calibrated top confidences, as ``decisions.decide``
     makes them (stop, then refuse, then ask, else act)."""
-    confidence = softmax(rows.scores, temperature).max(axis=1)
+    confidence = calibration.probabilities(rows.scores).max(axis=1)
     out = np.full(len(confidence), ACT, dtype=object)
     if thresholds.ask is not None:
         out[confidence < thresholds.ask] = ASK
@@ -74,17 +74,20 @@ def decisions(rows: ScoredRows, temperature: float, thresholds: Thresholds
     return out, confidence
 
 
-def scope_metrics(in_scope: ScoredRows, out_of_scope: ScoredRows | None, temperature: float,
-                  thresholds: Thresholds, sources: list[str] | None = None,
+def scope_metrics(in_scope: ScoredRows, out_of_scope: ScoredRows | None,
+                  calibration: Calibration, thresholds: Thresholds,
+                  sources: list[str] | None = None,
                   categories: list[str] | None = None) -> dict[str, Any]:
-    """The figures listed in the module docstring (JSON-ready)."""
+    """The figures listed in the module docstring (JSON-ready), with ``calibration``'s
+    confidences as "after"."""
     before = softmax(in_scope.scores, 1.0)
-    after = softmax(in_scope.scores, temperature)
+    after = calibration.probabilities(in_scope.scores)
     correct = before.argmax(axis=1) == in_scope.labels
-    made, _ = decisions(in_scope, temperature, thresholds)
+    made, _ = decisions(in_scope, calibration, thresholds)
     counts = Counter(made.tolist())
     result: dict[str, Any] = {
-        "temperature": temperature,
+        "temperature": calibration.temperature,
+        "top_map": calibration.top_map is not None,
         "thresholds": {"ask": thresholds.ask, "refuse": thresholds.refuse},
         "in_scope_rows": int(len(made)),
         "accuracy": float(correct.mean()),
@@ -100,7 +103,7 @@ def scope_metrics(in_scope: ScoredRows, out_of_scope: ScoredRows | None, tempera
     }
     if out_of_scope is None:
         return result
-    oos_made, _ = decisions(out_of_scope, temperature, thresholds)
+    oos_made, _ = decisions(out_of_scope, calibration, thresholds)
     positive_conf = softmax(out_of_scope.scores, 1.0).max(axis=1)
     result.update({
         "out_of_scope_rows": int(len(oos_made)),
@@ -139,7 +142,8 @@ def scope_metrics(in_scope: ScoredRows, out_of_scope: ScoredRows | None, tempera
 def summary_lines(metrics: dict[str, Any]) -> list[str]:
     """A few readable lines of ``scope_metrics``."""
     m = metrics
-    lines = [f"calibration: temperature {m['temperature']:.3f}, ECE (15 bins) "
+    mapped = " and an isotonic map of the top confidence" if m.get("top_map") else ""
+    lines = [f"calibration: temperature {m['temperature']:.3f}{mapped}, ECE (15 bins) "
              f"{m['ece_before']:.4f} before, {m['ece_after']:.4f} after",
              f"thresholds: ask {_fmt(m['thresholds']['ask'])}, refuse "
              f"{_fmt(m['thresholds']['refuse'])}",
@@ -176,12 +180,12 @@ def evaluate_scope(classifier: Any, texts: list[str], features: np.ndarray,
     oos_rows = None if out_of_scope is None else score_rows(
         classifier, out_of_scope.texts, out_of_scope.features)
     calibration = classifier.calibration
-    metrics = scope_metrics(rows, oos_rows, calibration.temperature, calibration.thresholds,
+    metrics = scope_metrics(rows, oos_rows, calibration, calibration.thresholds,
                             None if out_of_scope is None else out_of_scope.sources,
                             None if out_of_scope is None else out_of_scope.categories)
     metrics["calibrated"] = calibration.details is not None
     metrics["detector"] = classifier.detector is not None
     metrics["out_of_scope_file"] = None if out_of_scope is None else str(out_of_scope.data_file)
-    probabilities = softmax(rows.scores, calibration.temperature)
+    probabilities = calibration.probabilities(rows.scores)
     predicted = [INTENTS[i] for i in probabilities.argmax(axis=1)]
     return metrics, predicted, probabilities.max(axis=1)

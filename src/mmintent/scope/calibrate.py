@@ -8,7 +8,9 @@ existed, without retraining; and it runs in about a minute, so the thresholds ca
 again for another target.
 
 The targets (``CalibrationTargets``), all on the valid split:
-- temperature: the T that minimises the NLL of the valid in-scope rows;
+- temperature: the T that minimises the NLL of the valid in-scope rows; then the isotonic map
+  of the top confidence to the share of valid rows that are right
+  (``mmintent.scope.calibration``);
 - refuse threshold: the lowest score at which at most ``refuse_budget`` of the valid in-scope
   rows (those the stop rule does not take) are refused: as much out-of-scope recall as that
   loss of in-scope rows buys;
@@ -31,13 +33,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from mmintent.calibration import fit_temperature, floor_for_budget, threshold_for_budget
-from mmintent.decisions import Calibration, Thresholds
+from mmintent.scope.calibration import (
+    fit_temperature, fit_top_map, floor_for_budget, softmax, threshold_for_budget,
+)
+from mmintent.scope.decisions import Calibration, Thresholds
 from mmintent.core.errors import DataError, MmintentError
 from mmintent.core.intents import INTENTS
 from mmintent.data.out_of_scope import SOURCES, load_out_of_scope, split_file
-from mmintent.scope_detector import DetectorConfig, fit_detector
-from mmintent.scope_evaluation import ScoredRows, score_rows, scope_metrics, summary_lines
+from mmintent.scope.detector import DetectorConfig, fit_detector
+from mmintent.scope.measures import ScoredRows, score_rows, scope_metrics, summary_lines
 
 PLOT_FILE = "calibration.png"
 
@@ -110,6 +114,9 @@ def _calibrate(model_dir: Path, data_dir: Path, targets: CalibrationTargets, det
     _say(progress, f"scoring {len(valid.texts):,} valid rows")
     valid_rows = score_rows(classifier, valid.texts, valid.features, labels)
     temperature = fit_temperature(valid_rows.scores, labels)
+    scaled = softmax(valid_rows.scores, temperature)
+    top_map = fit_top_map(scaled.max(axis=1), scaled.argmax(axis=1) == labels)
+    calibration = Calibration(temperature, top_map=top_map)
 
     history: list[dict[str, float]] = []
     oos_rows = None
@@ -119,21 +126,22 @@ def _calibrate(model_dir: Path, data_dir: Path, targets: CalibrationTargets, det
                                                      oos_valid, detector_config)
         valid_rows = score_rows(classifier, valid.texts, valid.features, labels)
         oos_rows = score_rows(classifier, oos_valid.texts, oos_valid.features)
-    thresholds = choose_thresholds(valid_rows, temperature, targets)
-    metrics = scope_metrics(valid_rows, oos_rows, temperature, thresholds,
+    thresholds = choose_thresholds(valid_rows, calibration, targets)
+    metrics = scope_metrics(valid_rows, oos_rows, calibration, thresholds,
                             oos_valid.sources if oos_valid else None,
                             oos_valid.categories if oos_valid else None)
     details = {"fitted_on": {"data": data_dir.name, "split": "valid"},
                "targets": asdict(targets), "valid": metrics,
                "detector": {"config": asdict(detector_config), "history": history}
                if detector else None}
-    classifier.calibration = Calibration(temperature, thresholds, details)
+    classifier.calibration = Calibration(temperature, thresholds, details, top_map)
     try:
         classifier.calibration.save(model_dir)
         if classifier.detector is not None:
             classifier.detector.save(model_dir)
         plot_reliability({"before (T = 1)": metrics["reliability_before"],
-                          f"after (T = {temperature:.2f})": metrics["reliability_after"]},
+                          f"after (T = {temperature:.2f}, isotonic top)":
+                          metrics["reliability_after"]},
                          model_dir / PLOT_FILE,
                          f"{classifier.name} on valid: ECE {metrics['ece_before']:.4f} before, "
                          f"{metrics['ece_after']:.4f} after")
@@ -143,17 +151,15 @@ def _calibrate(model_dir: Path, data_dir: Path, targets: CalibrationTargets, det
                              time.perf_counter() - started)
 
 
-def choose_thresholds(rows: ScoredRows, temperature: float, targets: CalibrationTargets
+def choose_thresholds(rows: ScoredRows, calibration: Calibration, targets: CalibrationTargets
                       ) -> Thresholds:
     """The refuse and ask thresholds of the module docstring, on in-scope ``rows``."""
-    from mmintent.calibration import softmax
-
     free = ~rows.stopped
     refuse = None
     if rows.out_of_scope is not None:
         refuse = threshold_for_budget(rows.out_of_scope[free], targets.refuse_budget)
         free &= rows.out_of_scope < refuse
-    confidence = softmax(rows.scores, temperature).max(axis=1)[free]
+    confidence = calibration.probabilities(rows.scores).max(axis=1)[free]
     ask = floor_for_budget(confidence, targets.ask_budget) if len(confidence) else None
     return Thresholds(ask, refuse)
 
