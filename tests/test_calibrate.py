@@ -100,6 +100,10 @@ def test_damaged_calibration_is_refused(calibrated, tmp_path):
     path.write_text(json.dumps(content))
     with pytest.raises(ModelError, match="temperature must be a positive number"):
         IntentClassifier.load(folder)
+    path.write_text(json.dumps({**content, "temperature": 1.0,
+                                "top_map": {"confidence": [0.9, 0.5], "accuracy": [0.5, 0.6]}}))
+    with pytest.raises(ModelError, match="'top_map' knots must be"):
+        IntentClassifier.load(folder)
     path.write_text(json.dumps({**content, "temperature": 1.0}))
     (folder / DETECTOR_WEIGHTS).unlink()
     with pytest.raises(ModelError, match="out_of_scope.safetensors: missing"):
