@@ -23,7 +23,7 @@ import torch
 from mmintent.models.classifier import IntentClassifier
 from mmintent.evaluation.evaluate import load_evaluation_data
 from mmintent.data.out_of_scope import load_out_of_scope, split_file
-from mmintent.scope.measures import evaluate_scope, summary_lines
+from mmintent.evaluation.scope import evaluate_scope, summary_lines
 from mmintent.scope.stop import default_rule
 
 STOP_VARIANTS = Path(__file__).resolve().parents[1] / "tests" / "data" / "stop_variants.txt"

@@ -38,7 +38,7 @@ def service_model_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def calibrated_model_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A copy of the session's MLP-M with a calibration and an out-of-scope detector
     (``mmintent calibrate`` on the synthetic data and its synthetic out-of-scope rows)."""
-    from mmintent.scope.calibrate import calibrate
+    from mmintent.evaluation.calibrate import calibrate
 
     if "calibrated" not in _TRAINED:
         source = service_model_dir(tmp_path_factory)

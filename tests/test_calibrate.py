@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from service_model import FACING, calibrated_model_dir, service_data_dir, service_model_dir
 
-from mmintent.scope.calibrate import CalibrationTargets, calibrate
+from mmintent.evaluation.calibrate import CalibrationTargets, calibrate
 from mmintent.models.classifier import IntentClassifier
 from mmintent.cli import main
 from mmintent.scope.decisions import CALIBRATION_FILE, Calibration

@@ -74,7 +74,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
 
 
 def _run_calibrate(args: argparse.Namespace) -> int:
-    from mmintent.scope.calibrate import CalibrationTargets, calibrate
+    from mmintent.evaluation.calibrate import CalibrationTargets, calibrate
 
     result = calibrate(
         model_dir=args.model, data_dir=args.data,

@@ -86,7 +86,7 @@ class EvaluationReport:
         lines.append(f"{m['n_errors']} misclassified rows; "
                      f"prediction took {m['predict_seconds']:.1f} s")
         if "scope" in m:
-            from mmintent.scope.measures import summary_lines
+            from mmintent.evaluation.scope import summary_lines
 
             lines += ["", "when not to act"
                       + ("" if m["scope"]["calibrated"] else
@@ -220,14 +220,14 @@ def evaluate_classifier(
 ) -> EvaluationReport:
     """Evaluate an already loaded classifier on a data file or its loaded rows (see
     ``evaluate``). With ``scope`` (an ``IntentClassifier``) also the calibration, decision
-    and out-of-scope figures (``mmintent.scope.measures``; ``out_of_scope`` the loaded
+    and out-of-scope figures (``mmintent.evaluation.scope``; ``out_of_scope`` the loaded
     out-of-scope rows or None), under ``metrics["scope"]``."""
     if not isinstance(data, EvaluationData):
         data = load_evaluation_data(Path(data))
     started = time.perf_counter()
     scope_values = None
     if scope:
-        from mmintent.scope.measures import evaluate_scope
+        from mmintent.evaluation.scope import evaluate_scope
 
         scope_values, predicted, confidence = evaluate_scope(
             classifier, data.texts, data.features, data.intents, out_of_scope)

@@ -33,15 +33,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from mmintent.core.errors import DataError, MmintentError
+from mmintent.core.intents import INTENTS
+from mmintent.data.out_of_scope import SOURCES, load_out_of_scope, split_file
+from mmintent.evaluation.scope import ScoredRows, score_rows, scope_metrics, summary_lines
 from mmintent.scope.calibration import (
     fit_temperature, fit_top_map, floor_for_budget, softmax, threshold_for_budget,
 )
 from mmintent.scope.decisions import Calibration, Thresholds
-from mmintent.core.errors import DataError, MmintentError
-from mmintent.core.intents import INTENTS
-from mmintent.data.out_of_scope import SOURCES, load_out_of_scope, split_file
 from mmintent.scope.detector import DetectorConfig, fit_detector
-from mmintent.scope.measures import ScoredRows, score_rows, scope_metrics, summary_lines
 
 PLOT_FILE = "calibration.png"
 
