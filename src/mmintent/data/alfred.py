@@ -129,6 +129,10 @@ class PlanStep:
     location: GridLocation | None  # ``planner_action.location`` (GotoLocation steps)
     object_id: ObjectId | None  # ``planner_action.objectId``: the manipulated object
     receptacle_id: ObjectId | None  # ``planner_action.receptacleObjectId`` (PutObject steps)
+    # The type of the receptacle that holds the manipulated object when the step starts
+    # (``planner_action.coordinateReceptacleObjectId[0]``, e.g. ``SideTable`` for the table a
+    # picked-up alarm clock lay on); None where the plan does not say.
+    holder_type: str | None = None
 
 
 @dataclass(frozen=True)
@@ -327,7 +331,16 @@ def _plan_step(raw: Any, where: str) -> PlanStep:
         location=parsed("location", parse_location),
         object_id=parsed("objectId", parse_object_id),
         receptacle_id=parsed("receptacleObjectId", parse_object_id),
+        holder_type=_holder_type(planner.get("coordinateReceptacleObjectId")),
     )
+
+
+def _holder_type(raw: Any) -> str | None:
+    """The type in ``coordinateReceptacleObjectId`` (``[type, [bounds]]``); None if absent or
+    not of that shape (the field is informative, not needed to read a trajectory)."""
+    if isinstance(raw, list) and raw and isinstance(raw[0], str) and raw[0]:
+        return raw[0]
+    return None
 
 
 def _annotation(raw: Any, index: int, where: str) -> Annotation:
