@@ -159,3 +159,12 @@ def test_folder_task_type():
     assert folder_task_type(other) == "pick_and_place_with_movable_recep"
     assert folder_task_type(Path("tests_seen/trial_T1/traj_data.json")) is None
     assert folder_task_type(Path("mine/anything/traj_data.json")) is None
+
+
+def test_pick_up_step_names_the_receptacle_the_object_lies_on():
+    root = Path(__file__).parent / "fixtures" / "alfred" / "json_2.1.0" / "train"
+    folder = root / "pick_and_place_simple-Mug-None-CoffeeTable-201"
+    with_holder = read_trajectory(folder / "trial_T20200101_000000_000001" / "traj_data.json")
+    without = read_trajectory(folder / "trial_T20200101_000000_000002" / "traj_data.json")
+    assert with_holder.plan[1].holder_type == "SideTable"
+    assert without.plan[1].holder_type is None

@@ -376,3 +376,56 @@ def test_unwritable_output_is_a_clear_error(tmp_path):
     (tmp_path / "out" / "train.parquet").mkdir(parents=True)  # a folder where a file goes
     with pytest.raises(DataError, match="cannot write"):
         _build(tmp_path / "out")
+
+
+# The paper's columns, as they were before the entity columns were added after them.
+PAPER_COLUMNS = COLUMNS[:COLUMNS.index("augmented") + 1]
+# sha256 of those columns' values, row by row, of the fixture build with seed 0: the build the
+# paper's columns gave before entities were added. It must not change.
+PAPER_COLUMNS_DIGEST = "78d21f6a582b82305ac3e153bc158777538160e08e3c41b8553764bce3836aa8"
+
+
+def _values_digest(frames) -> str:
+    import hashlib
+    digest = hashlib.sha256()
+    for name in SPLITS:
+        for row in frames[name][list(PAPER_COLUMNS)].itertuples(index=False):
+            values = tuple(list(v) if hasattr(v, "__len__") and not isinstance(v, str) else v
+                           for v in row)
+            digest.update(repr(values).encode())
+    return digest.hexdigest()
+
+
+def test_paper_columns_unchanged_by_the_entity_columns(built):
+    _, _, frames = built
+    assert PAPER_COLUMNS == COLUMNS[:23] and COLUMNS[23:] == ("origin_type", "entities")
+    assert _values_digest(frames) == PAPER_COLUMNS_DIGEST
+
+
+def test_entities_are_spans_of_the_text_naming_the_rows_objects(built):
+    _, card, frames = built
+    named = Counter()
+    for frame in frames.values():
+        for row in frame.itertuples(index=False):
+            types = {"target": row.target_type, "receptacle": row.receptacle_type,
+                     "origin": row.origin_type}
+            previous_end = 0
+            for entity in row.entities:
+                assert row.text[entity["start"]:entity["end"]] == entity["value"]
+                assert entity["start"] >= previous_end  # in order, not overlapping
+                previous_end = entity["end"]
+                assert entity["object_type"] == types[entity["entity"]]
+                named[entity["entity"]] += 1
+    assert named["target"] and named["receptacle"]
+    origins = {row.trial_id: row.origin_type for frame in frames.values()
+               for row in frame.itertuples(index=False)}
+    assert origins["trial_T20200101_000000_000001"] == "SideTable"  # coordinateReceptacleObjectId
+    assert pd.isna(origins["trial_T20200101_000000_000002"])  # the plan does not say
+    p_counts = card.entity_segments["P"]
+    assert p_counts["instructions"] == card.annotations_used
+    assert 0 < p_counts["target"] <= p_counts["instructions"]
+    assert "receptacle" not in p_counts  # picking up is not about the receptacle
+    markdown = (built[0] / "datacard.md").read_text()
+    assert "## Entities" in markdown and "| P |" in markdown
+    data = json.loads((built[0] / "datacard.json").read_text())
+    assert data["splits"][0]["entity_rows"]["target"] > 0

@@ -36,6 +36,7 @@ class SplitStats:
     multi_intent: int  # rows of multi-intent commands (G1P ... G1PG2U)
     scenes: list[str]  # the floor plans in this split, sorted
     intent_counts: dict[str, int]  # rows per intent, every one of the 16 intents
+    entity_rows: dict[str, int] = field(default_factory=dict)  # role -> rows naming it
 
     def shares_pct(self) -> dict[str, float]:
         return {
@@ -86,6 +87,9 @@ class DataCard:
     builder_version: int = 0  # mmintent.data.dataset.BUILDER_VERSION of the code that built it
     out_of_scope: dict[str, Any] = field(default_factory=dict)  # mmintent.data.out_of_scope's
     # section: rows per split, source and category (empty when not built)
+    # segment (H, G1, P, G2, U) -> {"instructions": annotations used, role: how many of those
+    # instructions name the role}, over the annotations that gave rows
+    entity_segments: dict[str, dict[str, int]] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         data = asdict(self)
@@ -215,11 +219,39 @@ class DataCard:
         from mmintent.data.out_of_scope import markdown_section
 
         out += markdown_section(self.out_of_scope)
+        out += self._entities_markdown()
         if self.notes:
             out += ["## Notes", ""] + [f"- {note}" for note in self.notes] + [""]
         out += ["## Files", ""] + [f"- `{name}`: sha256 `{digest}`"
                                    for name, digest in self.files.items()] + [""]
         return "\n".join(out)
+
+
+    def _entities_markdown(self) -> list[str]:
+        if not self.entity_segments:
+            return []
+        out = ["## Entities", "",
+               "Mentions of the target, the receptacle and the target's origin (the receptacle "
+               "it lies on at the start), found by the object names table in each instruction "
+               "with the types of the annotation's plan (column `entities`). Share of the "
+               "instructions of each segment that name each role it is about:", "",
+               "| segment | instructions | target | receptacle | origin |",
+               "|---|---:|---:|---:|---:|"]
+        for segment in ("H", "G1", "P", "G2", "U"):
+            counts = self.entity_segments.get(segment)
+            if not counts:
+                continue
+            n = counts["instructions"]
+            cells = [f"{100 * counts[role] / n:.1f} %" if role in counts and n else "-"
+                     for role in ("target", "receptacle", "origin")]
+            out.append(f"| {segment} | {n:,} | " + " | ".join(cells) + " |")
+        out += ["", "Rows whose text names each role, per split:", "",
+                "| split | rows | target | receptacle | origin |", "|---|---:|---:|---:|---:|"]
+        for stats in self.splits:
+            cells = [f"{100 * stats.entity_rows.get(role, 0) / stats.instances:.1f} %"
+                     if stats.instances else "-" for role in ("target", "receptacle", "origin")]
+            out.append(f"| {stats.name} | {stats.instances:,} | " + " | ".join(cells) + " |")
+        return out + [""]
 
 
 def build_notes(settings: PlacementSettings) -> list[str]:

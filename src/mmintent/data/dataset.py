@@ -30,6 +30,7 @@ from mmintent.data.conditions import (
     sample_annotation,
 )
 from mmintent.data.datacard import DataCard, SplitStats, build_notes
+from mmintent.data.mentions import ROLES, SEGMENT_ROLES
 from mmintent.data.rows import Row, build_row, write_rows
 from mmintent.data.sources import DatasetSource, Skip, SourceItem
 from mmintent.data.sources.alfred import AlfredSource
@@ -37,8 +38,8 @@ from mmintent.data.splits import SPLIT_FRACTIONS, SPLIT_NAMES, assign_scenes, ch
 
 # The version of what the builder writes: raised with every change that changes the rows of
 # some source and seed, so that data built by older code is never reused as if current
-# (``mmintent reproduce`` keys its data on it).
-BUILDER_VERSION = 1
+# (``mmintent reproduce`` keys its data on it). 2: the entity columns after the paper's.
+BUILDER_VERSION = 2
 _COMMAND_ORDER = {command: i for i, command in enumerate(geometry.COMMANDS)}
 _SPLIT_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
@@ -162,6 +163,7 @@ def _build_rows(
                  "category": category})
             continue
         used += 1
+        _count_entity_segments(card, ann.segment_roles)
         per_command: Counter = Counter()
         for command, placement in pairs:
             k = per_command[command]
@@ -169,10 +171,21 @@ def _build_rows(
             row = build_row(f"{item.trial_id}:{ann.index}:{command}:{k}", item.scene,
                             item.trial_id, ann.index, command, ann.texts[command], placement,
                             item.target_type, item.receptacle_type)
+            row.origin_type = item.origin_type
+            row.entities = list(ann.entities.get(command, ()))
             _check_condition(placement.condition, SceneFeatureValues(*row.features),
                              placement.holding)
             rows.append(row)
     card.annotations_used += used
+
+
+def _count_entity_segments(card: DataCard, segment_roles: dict[str, tuple[str, ...]]) -> None:
+    """Count in ``card`` which roles each segment's instruction names (one annotation used)."""
+    for segment, named in segment_roles.items():
+        counts = card.entity_segments.setdefault(segment, {"instructions": 0})
+        counts["instructions"] += 1
+        for role in SEGMENT_ROLES[segment]:
+            counts[role] = counts.get(role, 0) + (role in named)
 
 
 def _check_condition(condition: str, features: SceneFeatureValues, holding: bool) -> None:
@@ -236,6 +249,9 @@ def _write(rows: list[Row], split_names: list[str], out_dir: Path, card: DataCar
             multi_intent=sum(1 for row in split_rows if row.multi_intent),
             scenes=sorted({row.scene for row in split_rows}, key=_scene_order),
             intent_counts={intent: intents.get(intent, 0) for intent in INTENTS},
+            entity_rows={role: sum(1 for row in split_rows
+                                   if any(e["entity"] == role for e in row.entities))
+                         for role in ROLES},
         ))
 
 

@@ -90,12 +90,17 @@ def label_command(
 ) -> list[Entity]:
     """The entities of a command made of ``pieces`` (segment, its text) joined by single
     spaces, as the dataset writes a command's text; offsets are into that joined text."""
+    return join_segments([(text, label_segment(text, segment, roles, names))
+                          for segment, text in pieces])
+
+
+def join_segments(labelled: Sequence[tuple[str, Sequence[Entity]]]) -> list[Entity]:
+    """The entities of texts joined by single spaces, from each text's own entities."""
     entities: list[Entity] = []
     offset = 0
-    for segment, text in pieces:
-        for entity in label_segment(text, segment, roles, names):
-            entities.append(Entity(entity.entity, entity.start + offset, entity.end + offset,
-                                   entity.value, entity.object_type))
+    for text, own in labelled:
+        entities.extend(Entity(e.entity, e.start + offset, e.end + offset, e.value,
+                               e.object_type) for e in own)
         offset += len(text) + 1
     return entities
 

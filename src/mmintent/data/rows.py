@@ -11,7 +11,7 @@ from __future__ import annotations
 import hashlib
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -60,6 +60,14 @@ COLUMNS: tuple[Column, ...] = (
     Column("intent", pa.string(), "the label: the actions joined by '+'"),
     Column("actions", pa.list_(pa.string()), "the label as a list of actions"),
     Column("augmented", pa.bool_(), "whether the row is a multi-intent (augmented) command"),
+    # Added after the paper's columns, which stay as they were.
+    Column("origin_type", pa.string(),
+           "the type of the receptacle the target lies on at the start (null if unknown)"),
+    Column("entities", pa.list_(pa.struct([
+        ("entity", pa.string()), ("start", pa.int64()), ("end", pa.int64()),
+        ("value", pa.string()), ("object_type", pa.string())])),
+           "the words naming the target, receptacle and origin: character spans into text "
+           "(mmintent.data.mentions)"),
 )
 SCHEMA = pa.schema([(column.name, column.type) for column in COLUMNS])
 COLUMN_NAMES: tuple[str, ...] = tuple(SCHEMA.names)
@@ -95,6 +103,8 @@ class Row:
     intent: str
     actions: list[str]
     augmented: bool
+    origin_type: str | None = None
+    entities: list[dict] = field(default_factory=list)
     start_pose: bool = False
 
 

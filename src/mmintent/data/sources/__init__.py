@@ -12,7 +12,8 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
 from mmintent.data.conditions import PlacementSettings, RealScene
 from mmintent.data.datacard import DataCard
 
@@ -25,6 +26,10 @@ class SourceAnnotation:
     index: int  # the annotation's index within its trajectory
     texts: Mapping[str, str]  # command -> its words; empty when ``problem`` is set
     problem: str | None = None  # "category: detail" of an unusable annotation, else None
+    # command -> the entities of its text (``mmintent.data.mentions``, as row values)
+    entities: Mapping[str, list[dict]] = field(default_factory=dict)
+    # segment (H, G1, P, G2, U) -> the roles its instruction names, for the data card
+    segment_roles: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -38,6 +43,7 @@ class SourceItem:
     receptacle_type: str  # object type of the receptacle, e.g. Shelf
     real: RealScene  # the real positions the placements start from
     annotations: tuple[SourceAnnotation, ...]
+    origin_type: str | None = None  # the receptacle the target lies on at the start
 
 
 class Skip(Exception):

@@ -28,6 +28,7 @@ from mmintent.data.alfred import (
 )
 from mmintent.data.conditions import PlacementSettings, RealScene, Room
 from mmintent.data.datacard import DataCard
+from mmintent.data.mentions import join_segments, label_segment
 from mmintent.data.sources import DatasetSource, Skip, SourceAnnotation, SourceItem
 
 TASK_TYPE = "pick_and_place_simple"
@@ -158,20 +159,47 @@ class AlfredSource(DatasetSource):
         known += [step.location.point for step in steps if step.location is not None]
         room = Room.around(known, settings.room_pad_m, settings.min_room_side_m)
         real = RealScene(start.point, start.rotation_deg, target.point, receptacle.point, room)
+        roles = {"target": target.kind, "receptacle": receptacle.kind,
+                 "origin": steps[1].holder_type}
         return SourceItem(path=str(trajectory.path), scene=trajectory.scene.floor_plan,
                           trial_id=trajectory.task_id, target_type=target.kind,
                           receptacle_type=receptacle.kind, real=real,
-                          annotations=_annotations(trajectory))
+                          annotations=_annotations(trajectory, roles),
+                          origin_type=steps[1].holder_type)
 
 
-def _annotations(trajectory: Trajectory) -> tuple[SourceAnnotation, ...]:
+def _annotations(trajectory: Trajectory, roles: dict[str, str | None]
+                 ) -> tuple[SourceAnnotation, ...]:
     annotations = []
     for ann in trajectory.annotations:
         problem = _annotation_problem(ann.task_desc, ann.high_descs)
-        texts = {} if problem else {c: command_text(c, ann.task_desc, ann.high_descs)
-                                    for c in geometry.COMMANDS}
-        annotations.append(SourceAnnotation(ann.index, texts, problem))
+        if problem:
+            annotations.append(SourceAnnotation(ann.index, {}, problem))
+            continue
+        texts = {c: command_text(c, ann.task_desc, ann.high_descs) for c in geometry.COMMANDS}
+        entities, segment_roles = _command_entities(ann.task_desc, ann.high_descs, roles, texts)
+        annotations.append(SourceAnnotation(ann.index, texts, None, entities, segment_roles))
     return tuple(annotations)
+
+
+def _command_entities(task_desc: str, high_descs: tuple[str, ...],
+                      roles: dict[str, str | None], texts: dict[str, str]
+                      ) -> tuple[dict[str, list[dict]], dict[str, tuple[str, ...]]]:
+    """The entities of each command's text (as row values): each segment's instruction
+    labelled once, a run's entities joined with the offsets of its text; and the roles each
+    segment's instruction names."""
+    pieces = {"H": segment_text(task_desc)}
+    pieces.update((s, segment_text(high_descs[i])) for s, i in SEGMENT_INDEX.items())
+    own = {segment: label_segment(text, segment, roles) for segment, text in pieces.items()}
+    entities: dict[str, list[dict]] = {}
+    for command in geometry.COMMANDS:
+        segments = ("H",) if command == "H" else geometry.command_segments(command)
+        if " ".join(pieces[s] for s in segments) != texts[command]:  # a bug otherwise
+            raise RuntimeError(f"entity offsets of {command} are not into its text")
+        entities[command] = [e.to_dict() for e in join_segments(
+            [(pieces[s], own[s]) for s in segments])]
+    segment_roles = {s: tuple(sorted({e.entity for e in found})) for s, found in own.items()}
+    return entities, segment_roles
 
 
 def _annotation_problem(task_desc: str, high_descs: tuple[str, ...]) -> str | None:
