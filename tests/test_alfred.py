@@ -167,4 +167,6 @@ def test_pick_up_step_names_the_receptacle_the_object_lies_on():
     with_holder = read_trajectory(folder / "trial_T20200101_000000_000001" / "traj_data.json")
     without = read_trajectory(folder / "trial_T20200101_000000_000002" / "traj_data.json")
     assert with_holder.plan[1].holder_type == "SideTable"
-    assert without.plan[1].holder_type is None
+    # quarter-metre [x, x, z, z, y, y] -> metres (x, y, z)
+    assert with_holder.plan[1].holder_point == pytest.approx((-0.31, 0.0, 5.99))
+    assert without.plan[1].holder_type is None and without.plan[1].holder_point is None

@@ -79,7 +79,8 @@ def check_shares(frames: dict, tolerance_pp: float = 1.0) -> None:
 def test_files_and_columns(built):
     out, card, frames = built
     assert sorted(p.name for p in out.iterdir()) == [
-        "datacard.json", "datacard.md", "test.parquet", "train.parquet", "valid.parquet"]
+        "datacard.json", "datacard.md", "rooms.parquet", "test.parquet", "train.parquet",
+        "valid.parquet"]
     for name, frame in frames.items():
         assert tuple(frame.columns) == COLUMNS
         assert set(frame["split"]) == {name}
@@ -197,7 +198,7 @@ def test_augment_50_keeps_multi_intent_of_half_the_train_annotations(built, tmp_
 def test_single_split(tmp_path):
     card = prepare(ROOT / "valid_seen", tmp_path, single_split="unseen", progress=False)
     assert sorted(p.name for p in tmp_path.iterdir()) == [
-        "datacard.json", "datacard.md", "unseen.parquet"]
+        "datacard.json", "datacard.md", "rooms.parquet", "unseen.parquet"]
     frame = pd.read_parquet(tmp_path / "unseen.parquet")
     assert set(frame["split"]) == {"unseen"}
     assert len(frame) == 28 * 4 == card.written_instances
@@ -398,7 +399,8 @@ def _values_digest(frames) -> str:
 
 def test_paper_columns_unchanged_by_the_entity_columns(built):
     _, _, frames = built
-    assert PAPER_COLUMNS == COLUMNS[:23] and COLUMNS[23:] == ("origin_type", "entities")
+    assert PAPER_COLUMNS == COLUMNS[:23]
+    assert COLUMNS[23:] == ("origin_type", "entities", "target_id", "receptacle_id", "origin_id")
     assert _values_digest(frames) == PAPER_COLUMNS_DIGEST
 
 

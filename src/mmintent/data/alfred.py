@@ -62,6 +62,7 @@ class ObjectId:
     y: float  # metres (height)
     z: float  # metres
     part: str | None  # the sub-object the id names, e.g. ``SinkBasin``; None for most objects
+    text: str = field(default="", compare=False)  # as ALFRED writes it: ``Sink|..|SinkBasin``
 
     @property
     def point(self) -> Point:
@@ -133,6 +134,10 @@ class PlanStep:
     # (``planner_action.coordinateReceptacleObjectId[0]``, e.g. ``SideTable`` for the table a
     # picked-up alarm clock lay on); None where the plan does not say.
     holder_type: str | None = None
+    # Where that receptacle is, (x, y, z) in metres: the same field's coordinates are in
+    # quarter metres, [x, x, z, z, y, y] (they agree with the receptacle's own object id to
+    # 2 cm in 86 % of ALFRED's pick-up steps; the rest name a receptacle no id gives).
+    holder_point: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -195,7 +200,7 @@ def parse_object_id(text: str) -> ObjectId:
     if not all(math.isfinite(value) for value in (x, y, z)):
         raise ValueError(f"bad object id {text!r}: x, y, z must be finite")
     part = parts[4] if len(parts) == 5 and parts[4] else None
-    return ObjectId(parts[0], x, y, z, part)
+    return ObjectId(parts[0], x, y, z, part, text)
 
 
 def read_trajectory(path: str | Path, split: str = "") -> Trajectory:
@@ -332,6 +337,7 @@ def _plan_step(raw: Any, where: str) -> PlanStep:
         object_id=parsed("objectId", parse_object_id),
         receptacle_id=parsed("receptacleObjectId", parse_object_id),
         holder_type=_holder_type(planner.get("coordinateReceptacleObjectId")),
+        holder_point=_holder_point(planner.get("coordinateReceptacleObjectId")),
     )
 
 
@@ -341,6 +347,20 @@ def _holder_type(raw: Any) -> str | None:
     if isinstance(raw, list) and raw and isinstance(raw[0], str) and raw[0]:
         return raw[0]
     return None
+
+
+def _holder_point(raw: Any) -> tuple[float, float, float] | None:
+    """The (x, y, z) in metres of ``coordinateReceptacleObjectId``'s quarter-metre
+    ``[x, x, z, z, y, y]``; None if absent or not of that shape."""
+    if _holder_type(raw) is None or len(raw) < 2 or not isinstance(raw[1], list):
+        return None
+    values = raw[1]
+    if len(values) != 6 or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+            for v in values):
+        return None
+    x, z, y = ((values[i] + values[i + 1]) / 8.0 for i in (0, 2, 4))
+    return (x, y, z)
 
 
 def _annotation(raw: Any, index: int, where: str) -> Annotation:

@@ -90,6 +90,8 @@ class DataCard:
     # segment (H, G1, P, G2, U) -> {"instructions": annotations used, role: how many of those
     # instructions name the role}, over the annotations that gave rows
     entity_segments: dict[str, dict[str, int]] = field(default_factory=dict)
+    rooms: dict[str, Any] = field(default_factory=dict)  # data.rooms.room_stats of rooms.parquet
+    room_evidence_unreadable: int = 0  # other task types' files that could not be read
 
     def to_dict(self) -> dict[str, Any]:
         data = asdict(self)
@@ -220,12 +222,35 @@ class DataCard:
 
         out += markdown_section(self.out_of_scope)
         out += self._entities_markdown()
+        out += self._rooms_markdown()
         if self.notes:
             out += ["## Notes", ""] + [f"- {note}" for note in self.notes] + [""]
         out += ["## Files", ""] + [f"- `{name}`: sha256 `{digest}`"
                                    for name, digest in self.files.items()] + [""]
         return "\n".join(out)
 
+
+    def _rooms_markdown(self) -> list[str]:
+        rooms = self.rooms
+        if not rooms:
+            return []
+        out = ["## Rooms", "",
+               f"`rooms.parquet` holds the real room of each of the {rooms['rooms']:,} "
+               "trajectories: its movable objects (`scene.object_poses`) and the receptacles its "
+               "floor plan's plans name (every task type), "
+               f"{rooms['objects_min']} to {rooms['objects_max']} objects (median "
+               f"{rooms['objects_median']}). The rows' `target_id`, `receptacle_id` and "
+               "`origin_id` are ids in it.", "",
+               "| object | located in its room | of a type with several objects there |",
+               "|---|---:|---:|"]
+        for role in ("target", "receptacle", "origin"):
+            located, several = rooms[f"{role}_located"], rooms[f"{role}_several_of_type"]
+            share = f" ({100 * several / located:.1f} %)" if located else ""
+            out.append(f"| {role} | {located:,} | {several:,}{share} |")
+        if self.room_evidence_unreadable:
+            out.append(f"\nUnreadable files of other task types (no room evidence): "
+                       f"{self.room_evidence_unreadable:,}.")
+        return out + [""]
 
     def _entities_markdown(self) -> list[str]:
         if not self.entity_segments:
@@ -280,7 +305,8 @@ def build_notes(settings: PlacementSettings) -> list[str]:
         "changes train only; it applies to the split named train (with --single-split too). "
         "Below 100 % the train shares differ from Table 5 by design.",
         "Trajectories in task folders of another task type (the official layout names the type "
-        "in the folder) and the test splits are counted without being read.",
+        "in the folder) give no rows; they are read only for the receptacles their plans name "
+        "(the rooms). The test splits are counted without being read.",
         "Two builds with the same source and settings give byte-identical Parquet files; of the "
         "card only build_seconds differs.",
     ]

@@ -11,6 +11,7 @@ ALFRED. Labels are ``geometry.command_actions`` of each row's own features, and 
 
 from __future__ import annotations
 
+import hashlib
 import math
 import re
 import time
@@ -31,6 +32,7 @@ from mmintent.data.conditions import (
 )
 from mmintent.data.datacard import DataCard, SplitStats, build_notes
 from mmintent.data.mentions import ROLES, SEGMENT_ROLES
+from mmintent.data.rooms import RealRoom, room_stats, write_rooms
 from mmintent.data.rows import Row, build_row, write_rows
 from mmintent.data.sources import DatasetSource, Skip, SourceItem
 from mmintent.data.sources.alfred import AlfredSource
@@ -91,6 +93,7 @@ def build_dataset(
     card.notes = build_notes(settings)
 
     rows: list[Row] = []
+    rooms: dict[str, RealRoom] = {}
     seen_trials: dict[str, str] = {}
     skipped: Counter = Counter()
     for entry in source.items(card, settings, progress):
@@ -109,6 +112,8 @@ def build_dataset(
         else:
             card.trajectories_used += 1
             seen_trials[entry.trial_id] = entry.path
+            if entry.room is not None:
+                rooms[entry.trial_id] = entry.room
     card.skipped_trajectories = dict(sorted((k, n) for k, n in skipped.items() if n))
     card.skipped_annotations = dict(sorted(Counter(
         entry["category"] for entry in card.skipped_annotation_list).items()))
@@ -123,6 +128,8 @@ def build_dataset(
     split_names = _assign_splits(rows, seed, single_split, fractions)
     rows = _drop_unaugmented(rows, seed, augment_pct)
     _write(rows, split_names, out_dir, card)
+    if rooms:
+        _write_rooms(rooms, rows, out_dir, card)
     card.written_instances = len(rows)
     card.start_pose_instances = sum(row.start_pose for row in rows)
     card.build_seconds = round(time.perf_counter() - started, 3)
@@ -173,6 +180,10 @@ def _build_rows(
                             item.target_type, item.receptacle_type)
             row.origin_type = item.origin_type
             row.entities = list(ann.entities.get(command, ()))
+            if item.room is not None:
+                row.target_id = item.room.target_id
+                row.receptacle_id = item.room.receptacle_id
+                row.origin_id = item.room.origin_id
             _check_condition(placement.condition, SceneFeatureValues(*row.features),
                              placement.holding)
             rows.append(row)
@@ -253,6 +264,20 @@ def _write(rows: list[Row], split_names: list[str], out_dir: Path, card: DataCar
                                    if any(e["entity"] == role for e in row.entities))
                          for role in ROLES},
         ))
+
+
+def _write_rooms(rooms: dict[str, RealRoom], rows: list[Row], out_dir: Path,
+                 card: DataCard) -> None:
+    """``rooms.parquet``: the real rooms of the trajectories that have written rows."""
+    split_of = {row.trial_id: row.split for row in rows}
+    kept = {trial: room for trial, room in rooms.items() if trial in split_of}
+    path = out_dir / "rooms.parquet"
+    try:
+        write_rooms(path, kept, split_of)
+    except OSError as error:
+        raise DataError(f"cannot write {path}: {error}") from None
+    card.files[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
+    card.rooms = room_stats(kept)
 
 
 def _scene_order(scene: str) -> tuple[int, str]:

@@ -68,6 +68,10 @@ COLUMNS: tuple[Column, ...] = (
         ("value", pa.string()), ("object_type", pa.string())])),
            "the words naming the target, receptacle and origin: character spans into text "
            "(mmintent.data.mentions)"),
+    Column("target_id", pa.string(), "the target's id in the trajectory's real room "
+                                     "(rooms.parquet, mmintent.data.rooms); null if unknown"),
+    Column("receptacle_id", pa.string(), "the receptacle's id in the real room"),
+    Column("origin_id", pa.string(), "the origin's id in the real room (null if unknown)"),
 )
 SCHEMA = pa.schema([(column.name, column.type) for column in COLUMNS])
 COLUMN_NAMES: tuple[str, ...] = tuple(SCHEMA.names)
@@ -105,6 +109,9 @@ class Row:
     augmented: bool
     origin_type: str | None = None
     entities: list[dict] = field(default_factory=list)
+    target_id: str | None = None
+    receptacle_id: str | None = None
+    origin_id: str | None = None
     start_pose: bool = False
 
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 from mmintent.data.conditions import PlacementSettings, RealScene
 from mmintent.data.datacard import DataCard
+from mmintent.data.rooms import RealRoom
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,7 @@ class SourceItem:
     real: RealScene  # the real positions the placements start from
     annotations: tuple[SourceAnnotation, ...]
     origin_type: str | None = None  # the receptacle the target lies on at the start
+    room: RealRoom | None = None  # the trajectory's real room, where the source knows it
 
 
 class Skip(Exception):

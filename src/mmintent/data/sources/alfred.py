@@ -13,6 +13,7 @@ from __future__ import annotations
 import sys
 import unicodedata
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 from mmintent.core import geometry
@@ -29,6 +30,7 @@ from mmintent.data.alfred import (
 from mmintent.data.conditions import PlacementSettings, RealScene, Room
 from mmintent.data.datacard import DataCard
 from mmintent.data.mentions import join_segments, label_segment
+from mmintent.data.rooms import FloorPlanReceptacles, build_room
 from mmintent.data.sources import DatasetSource, Skip, SourceAnnotation, SourceItem
 
 TASK_TYPE = "pick_and_place_simple"
@@ -71,22 +73,44 @@ class AlfredSource(DatasetSource):
 
     def items(self, card: DataCard, settings: PlacementSettings,
               progress: bool) -> Iterator[SourceItem | Skip]:
-        files = self._discover(card)
-        # counted from the folders, not read
+        """The trajectories, each with its real room: the rooms need the receptacles of every
+        trajectory of a floor plan, so all are read before the first is given."""
+        files, others = self._discover(card)
+        # counted from the folders, not read for rows
         yield Skip("no plan", count=sum(card.no_plan.values()))
         yield Skip("other task type", count=sum(card.other_task_types.values()))
         if progress:
             from tqdm import tqdm
             files = tqdm(files, desc="reading ALFRED", unit="traj", file=sys.stderr)
+        receptacles = FloorPlanReceptacles()
+        entries: list[tuple[SourceItem, Trajectory] | Skip] = []
         for split_folder, path in files:
             try:
-                yield self._item(path, split_folder, settings, card)
+                entries.append(self._item(path, split_folder, settings, card))
             except Skip as skip:
-                yield skip
+                entries.append(skip)
+                continue
+            receptacles.add(entries[-1][1])
+        for split_folder, path in others:
+            try:
+                receptacles.add(read_trajectory(path, split_folder))
+            except DataError:
+                card.room_evidence_unreadable += 1  # it only lacks evidence for the rooms
+        for entry in entries:
+            if isinstance(entry, Skip):
+                yield entry
+                continue
+            item, trajectory = entry
+            steps = [step for step in trajectory.plan if step.action != "NoOp"]
+            room = build_room(trajectory, receptacles, steps[1].object_id,
+                              steps[3].receptacle_id, item.origin_type)
+            yield replace(item, room=room)
 
-    def _discover(self, card: DataCard) -> list[tuple[str, Path]]:
-        """The trajectory files to read, as (split folder, path); counts in ``card`` what is
-        not worth reading: the test splits (they carry no plan) and the task folders of other
+    def _discover(self, card: DataCard
+                  ) -> tuple[list[tuple[str, Path]], list[tuple[str, Path]]]:
+        """The trajectory files to read for rows, as (split folder, path), and those of other
+        task types (read only for the receptacles of the rooms); counts in ``card`` what
+        gives no rows: the test splits (they carry no plan) and the task folders of other
         task types (their name says so in the official layout)."""
         alfred_dir = self.alfred_dir
         if not alfred_dir.exists():
@@ -117,17 +141,18 @@ class AlfredSource(DatasetSource):
                 "--single-split NAME to build one split from any folder of trajectories")
         if card.trajectories_found == 0:
             raise DataError(f"no {TRAJECTORY_FILE} files under {alfred_dir}")
-        to_read = []
+        to_read, others = [], []
         for split_folder, path in files:
             task_type = folder_task_type(path)
             if task_type is None or task_type == TASK_TYPE:
                 to_read.append((split_folder, path))
             else:
                 card.other_task_types[task_type] = card.other_task_types.get(task_type, 0) + 1
-        return to_read
+                others.append((split_folder, path))
+        return to_read, others
 
     def _item(self, path: Path, split_folder: str, settings: PlacementSettings,
-              card: DataCard) -> SourceItem:
+              card: DataCard) -> tuple[SourceItem, Trajectory]:
         try:
             trajectory = read_trajectory(path, split_folder)
         except DataError as error:
@@ -165,7 +190,7 @@ class AlfredSource(DatasetSource):
                           trial_id=trajectory.task_id, target_type=target.kind,
                           receptacle_type=receptacle.kind, real=real,
                           annotations=_annotations(trajectory, roles),
-                          origin_type=steps[1].holder_type)
+                          origin_type=steps[1].holder_type), trajectory
 
 
 def _annotations(trajectory: Trajectory, roles: dict[str, str | None]
