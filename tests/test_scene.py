@@ -199,3 +199,87 @@ def test_documented_examples_are_valid():
 def test_example_scene_file_loads():
     scene = load_scene(DOC.parent / "examples" / "scene.json")
     assert scene.target.type == "Book" and not scene.holding
+
+
+# ---- the room form --------------------------------------------------------------------------
+
+def room_dict(holding=None, **changes):
+    room = {
+        "agent": {"x": 0.0, "z": 0.0, "heading_deg": 0.0},
+        "holding": holding,
+        "objects": [
+            {"id": "Pen_1", "type": "Pen", "x": 0.3, "z": 0.1},
+            {"id": "Pen_2", "type": "Pen", "x": 2.0, "z": 1.0, "y": 0.8},
+            {"id": "Drawer_1", "type": "Drawer", "x": -1.0, "z": 2.0, "y": 0.2},
+        ],
+    }
+    room.update(changes)
+    return room
+
+
+def _fault(data, **kwargs):
+    with pytest.raises(DataError) as error:
+        parse_scene(data, **kwargs)
+    return str(error.value)
+
+
+def test_a_room_validates_and_knows_what_is_held():
+    scene = parse_scene(room_dict(holding="Pen_2"))
+    assert scene.is_room and scene.held.id == "Pen_2" and scene.objects[1].y == 0.8
+    assert parse_scene(room_dict()).held is None
+    assert parse_scene(room_dict(objects=[])).objects == []  # an empty room is a room
+    with pytest.raises(DataError, match="ground the command first"):
+        scene.features()
+
+
+@pytest.mark.parametrize(("data", "field", "words"), [
+    (room_dict(objects=[{"id": "Pen_1", "type": "Pen", "x": 0.0, "z": 0.0},
+                        {"id": "Pen_1", "type": "Pen", "x": 1.0, "z": 0.0}]),
+     "objects[1].id", "duplicate id 'Pen_1' (also objects[0])"),
+    (room_dict(holding="Pen_9"), "holding", "'Pen_9' is not the id of an object"),
+    (room_dict(holding=True), "holding", "null or the id of the held object"),
+    (room_dict(objects=[{"id": "Pen_1", "type": "pen holder", "x": 0.0, "z": 0.0}]),
+     "objects[0].type", "ALFRED object type"),
+    (room_dict(objects=[{"id": "Pen 1", "type": "Pen", "x": 0.0, "z": 0.0}]),
+     "objects[0].id", "without spaces"),
+    (room_dict(objects=[{"id": "Pen_1", "type": "Pen", "x": 0.0}]), "objects[0].z",
+     "field required"),
+    ({**room_dict(), "target": {"type": "Book", "x": 0.3, "z": 0.0}}, "target",
+     "not both"),
+    ({"agent": {"x": 0.0, "z": 0.0, "heading_deg": 0.0}, "holding": False}, "scene",
+     "no objects"),
+    (scene_dict(holding="Pen_1"), "holding", "true or false"),
+])
+def test_bad_rooms_are_named(data, field, words):
+    message = _fault(data)
+    assert f"{field}: " in message and words in message, message
+
+
+def test_the_object_limit_is_configurable():
+    many = room_dict(objects=[{"id": f"Pen_{i}", "type": "Pen", "x": 0.0, "z": float(i)}
+                              for i in range(501)])
+    assert "objects: has 501 objects, at most 500 are accepted" in _fault(many)
+    assert len(parse_scene(many, max_objects=600).objects) == 501
+    assert "at most 2 are accepted" in _fault(room_dict(), max_objects=2)
+    with pytest.raises(DataError, match="positive integer"):
+        parse_scene(room_dict(), max_objects=0)
+
+
+def test_schema_knows_the_two_forms():
+    validator = jsonschema.Draft202012Validator(scene_json_schema())
+    assert not list(validator.iter_errors(room_dict(holding="Pen_1")))
+    assert not list(validator.iter_errors(scene_dict()))
+    both = {**room_dict(), "target": {"type": "Book", "x": 0.3, "z": 0.0},
+            "receptacle": {"type": "Shelf", "x": 1.0, "z": 0.0}}
+    for bad in (both, room_dict(holding=True), scene_dict(holding=None)):
+        assert list(validator.iter_errors(bad))
+        with pytest.raises(DataError):
+            parse_scene(bad)
+
+
+def test_real_alfred_room_example_loads():
+    """docs/examples/room.json is the room of a test-split ALFRED trajectory (FloorPlan203)."""
+    scene = load_scene(DOC.parent / "examples" / "room.json")
+    assert scene.is_room and len(scene.objects) >= 20
+    types = [o.type for o in scene.objects]
+    assert types.count("KeyChain") >= 2 and "SideTable" in types

@@ -265,3 +265,19 @@ def read_rooms(path: str | Path) -> dict[str, RealRoom]:
         rooms[row["trial_id"]] = RealRoom(row["trial_id"], row["floor_plan"], objects,
                                           row["target_id"], row["receptacle_id"], row["origin_id"])
     return rooms
+
+
+def room_scene(room: RealRoom, agent: tuple[float, float], heading_deg: float,
+               holding: bool, target_at: tuple[float, float] | None = None) -> dict:
+    """``room`` as a scene in the room form (``docs/scene-format.md``), the agent at ``agent``
+    facing ``heading_deg``; holding the task's target if ``holding``, else the target at
+    ``target_at`` (a dataset row's placement) or where it is in the room."""
+    objects = []
+    for room_object in room.objects:
+        x, z = room_object.x, room_object.z
+        if room_object.id == room.target_id:
+            x, z = agent if holding else (target_at or (x, z))
+        objects.append({"id": room_object.id, "type": room_object.type, "x": x, "z": z,
+                        "y": room_object.y})
+    return {"agent": {"x": agent[0], "z": agent[1], "heading_deg": heading_deg},
+            "holding": room.target_id if holding else None, "objects": objects}

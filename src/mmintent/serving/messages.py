@@ -47,6 +47,13 @@ _MESSAGES = {
 }
 
 
+# pydantic's names of a union's branches, which it puts in an error's location
+_UNION_TAGS = frozenset({"bool", "str", "int", "float", "none", "constrained-str"})
+# The scene's own checks, whose messages already say what is wrong with which value.
+_OWN_MESSAGES = ("duplicate_id", "both_forms", "holding_form", "unknown_id", "no_objects",
+                 "missing_pair")
+
+
 def describe_errors(
     errors: Sequence[Mapping[str, Any]], skip_prefix: int = 0, root: str = "body"
 ) -> list[dict[str, str]]:
@@ -57,7 +64,8 @@ def describe_errors(
     for error in errors:
         loc = tuple(error.get("loc", ()))[skip_prefix:]
         # pydantic puts union branch names in the location (e.g. ``list[...]``); drop them
-        loc = tuple(p for p in loc if not (isinstance(p, str) and ("[" in p or "(" in p)))
+        loc = tuple(p for p in loc if not (isinstance(p, str) and (
+            "[" in p or "(" in p or p in _UNION_TAGS)))
         field = field_path(loc) or root
         kind = str(error.get("type", ""))
         message = _MESSAGES.get(kind) or str(error.get("msg", "invalid value"))
@@ -67,11 +75,16 @@ def describe_errors(
         if kind in ("too_short", "too_long") and field.endswith("features"):
             count = len(given) if isinstance(given, (list, tuple)) else "?"
             message = f"expected exactly {SCENE_DIM} numbers {features_text()}, got {count}"
+        elif kind == "string_pattern_mismatch" and field.endswith(".id"):
+            message = f"expected an id of 1 to 128 characters without spaces, got {_shown(given)}"
+        elif kind == "too_long" and field.endswith("objects"):
+            count = len(given) if isinstance(given, (list, tuple)) else "?"
+            message = f"has {count} objects, at most {ctx.get('max_length')} are accepted"
         elif kind == "string_too_long" and isinstance(given, str):
             message = (f"has {len(given)} characters, at most {ctx.get('max_length')} "
                        f"are accepted")
         elif kind not in ("missing", "extra_forbidden", "value_error", "too_short",
-                          "too_long") and "input" in error:
+                          "too_long", *_OWN_MESSAGES) and "input" in error:
             message = f"{message}, got {_shown(given)}"
         described.append({"field": field, "message": message, "type": kind})
     return described
