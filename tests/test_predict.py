@@ -162,3 +162,57 @@ def test_predict_process_exit_code(tmp_path):
     assert done.returncode == 2
     assert "bearing_deg must be a finite number" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+# ---- a room -----------------------------------------------------------------------------
+
+def room(book=(0.3, -0.1), holding=None):
+    """A room with two books (the second across the room) and a shelf."""
+    return parse_scene({"agent": {"x": 0.0, "z": 0.0, "heading_deg": 0.0}, "holding": holding,
+                        "objects": [
+                            {"id": "Book_3", "type": "Book", "x": book[0], "z": book[1]},
+                            {"id": "Book_7", "type": "Book", "x": 4.0, "z": 4.0},
+                            {"id": "Shelf_1", "type": "Shelf", "x": -1.5, "z": 2.0}]})
+
+
+def test_a_room_gives_a_plan_on_its_own_ids(classifier):
+    answer = interpret(classifier, "pick up the book", scene=room()).to_dict()
+    assert answer["plan"] == "RotateAgent(toward=Book_3, degrees=108), PickUpObject(Book_3)"
+    assert answer["grounding"]["target"] == {"id": "Book_3", "type": "Book"}
+    assert answer["grounding"]["receptacle"] is None
+    assert answer["decision"] == "act" and answer["reason"] == ""
+    (entity,) = answer["entities"]
+    assert (entity["entity"], entity["value"], entity["object_type"]) == ("target", "book",
+                                                                          "Book")
+    assert "no receptacle named" in " ".join(answer["notes"])
+
+
+def test_a_room_while_holding(classifier):
+    answer = interpret(classifier, "put it on the shelf", scene=room(holding="Book_7"))
+    assert answer.grounding.target.id == "Book_7"
+    assert answer.plan.actions[-1].text() == "PutObject(Book_7, Shelf_1)"
+
+
+def test_a_room_without_the_named_object_asks(classifier):
+    answer = interpret(classifier, "pick up the apple", scene=room())
+    assert answer.decision == "ask"
+    assert "no Apple in the scene" in answer.reason
+    assert answer.to_dict()["grounding"]["candidates"] == {"target": []}
+
+
+def test_rooms_and_two_object_scenes_in_one_batch(classifier):
+    answers = interpret_batch(classifier, ["pick up the book", "pick up the book"],
+                              [room(), parse_scene(ANGLED)], [None, None])
+    assert answers[0].plan.text() == answers[1].plan.text().replace("Book", "Book_3")
+    assert answers[1].grounding is None and answers[1].to_dict()["grounding"] is None
+
+
+def test_cli_predict_with_a_real_alfred_room(model_dir, capsys):
+    from pathlib import Path
+    room_file = Path(__file__).resolve().parents[1] / "docs" / "examples" / "room.json"
+    text = "Pick up the keys that are behind the white vase, on the black end table."
+    assert main(["predict", "--model", str(model_dir), text, "--scene", str(room_file),
+                 "--json"]) == 0
+    answer = json.loads(capsys.readouterr().out)
+    assert answer["grounding"]["target"] == {"id": "KeyChain_2", "type": "KeyChain"}
+    assert "KeyChain_2" in answer["plan"]

@@ -406,3 +406,67 @@ def test_limits_must_be_positive(model_dir):
         create_app(model_dir, max_text_chars=0)
     with pytest.raises(MmintentError, match="max_batch must be a positive integer"):
         create_app(model_dir, max_batch=-1)
+
+
+# ---- rooms ------------------------------------------------------------------------------
+
+ROOM_FILE = Path(__file__).resolve().parents[1] / "docs" / "examples" / "room.json"
+KEYS = "Pick up the keys that are behind the white vase, on the black end table."
+
+
+def test_parse_a_real_alfred_room(client):
+    """docs/examples/room.json is the room of a test-split ALFRED trajectory."""
+    room = json.loads(ROOM_FILE.read_text())
+    answer = client.post("/parse", json={"text": KEYS, "scene": room}).json()
+    assert answer["grounding"]["target"] == {"id": "KeyChain_2", "type": "KeyChain"}
+    assert answer["grounding"]["origin"]["type"] in ("SideTable", "Vase")
+    assert answer["decision"] == "act" and answer["grounded"] is True
+    assert answer["actions"][-1]["text"] == "PickUpObject(KeyChain_2)"
+    assert [e["object_type"] for e in answer["entities"]][0] == "KeyChain"
+    assert all(e["extractor"] == "NamesTable" for e in answer["entities"])
+    missing = client.post("/parse", json={"text": "pick up the apple", "scene": room}).json()
+    assert missing["decision"] == "ask" and "no Apple in the scene" in missing["reason"]
+
+
+def test_batch_mixes_rooms_and_two_object_scenes(client):
+    room = json.loads(ROOM_FILE.read_text())
+    items = [{"text": KEYS, "scene": room}, {"text": "pick up the book", "scene": ANGLED},
+             {"text": "put the keys on the sofa", "scene": {**room, "holding": "KeyChain_2"}}]
+    results = client.post("/parse/batch", json={"items": items}).json()["results"]
+    assert results[0]["grounding"]["target"]["id"] == "KeyChain_2"
+    assert results[1]["grounding"] is None and results[1]["decision"] == "act"
+    assert results[2]["grounding"]["receptacle"]["type"] == "Sofa"
+    assert results[2]["actions"][-1]["text"] == "PutObject(KeyChain_2, Sofa_1)"
+
+
+@pytest.mark.parametrize(("change", "field", "words"), [
+    ({"holding": "KeyChain_9"}, "scene.holding", "'KeyChain_9' is not the id"),
+    ({"objects": [{"id": "A", "type": "Pen", "x": 0.0, "z": 0.0},
+                  {"id": "A", "type": "Pen", "x": 1.0, "z": 0.0}]},
+     "scene.objects[1].id", "duplicate id 'A'"),
+    ({"objects": [{"id": "A", "type": "pen!", "x": 0.0, "z": 0.0}]}, "scene.objects[0].type",
+     "ALFRED object type"),
+    ({"target": {"type": "Book", "x": 0.3, "z": -0.1}}, "scene.target", "not both"),
+])
+def test_bad_rooms_are_422_naming_the_field(client, change, field, words):
+    room = {**json.loads(ROOM_FILE.read_text()), **change}
+    response = client.post("/parse", json={"text": "pick up the pen", "scene": room})
+    assert response.status_code == 422
+    details = response.json()["details"]
+    assert any(d["field"] == field and words in d["message"] for d in details), details
+    # one bad item of a batch names its index
+    batch = client.post("/parse/batch", json={"items": [
+        {"text": "pick up the book", "scene": ANGLED}, {"text": "x", "scene": room}]})
+    assert batch.status_code == 422
+    assert any(d["field"].startswith("items[1].scene") for d in batch.json()["details"])
+
+
+def test_the_object_limit_of_serve(model_dir):
+    app = create_app(model_dir, max_objects=10)
+    room = json.loads(ROOM_FILE.read_text())
+    with ThreadServer(app) as base:
+        response = httpx.post(f"{base}/parse", json={"text": KEYS, "scene": room})
+        assert response.status_code == 422
+        assert "has 40 objects, at most 10 are accepted" in response.json()["message"]
+        small = {**room, "objects": room["objects"][:10]}
+        assert httpx.post(f"{base}/parse", json={"text": KEYS, "scene": small}).status_code == 200

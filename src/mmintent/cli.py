@@ -125,8 +125,7 @@ def render_interpretation(answer: Interpretation, ranking_shown: int = RANKING_S
     lines = [
         f"text:       {answer.text}",
         f"features:   {named}",
-        f"decision:   {prediction.decision}"
-        + (f" ({prediction.reason})" if prediction.reason else ""),
+        f"decision:   {answer.decision}" + (f" ({answer.reason})" if answer.reason else ""),
         f"intent:     {prediction.intent} (confidence {prediction.confidence:.3f})",
     ]
     if prediction.out_of_scope_score is not None:
@@ -134,10 +133,20 @@ def render_interpretation(answer: Interpretation, ranking_shown: int = RANKING_S
     lines.append("ranking:")
     for rank, (name, confidence) in enumerate(prediction.ranking[:ranking_shown], 1):
         lines.append(f"  {rank:2d}. {name:<48s} {confidence:.3f}")
+    if answer.entities:
+        lines.append("entities:   " + ", ".join(
+            f"{e.entity}={e.value!r} ({e.object_type})" for e in answer.entities))
+    if answer.grounding is not None:
+        grounding = answer.grounding
+        for role in ("target", "receptacle", "origin"):
+            chosen = getattr(grounding, role)
+            rule = grounding.rules.get(role, "")
+            shown = chosen.id if chosen is not None else "none"
+            lines.append(f"{role + ':':<11s} {shown}" + (f" ({rule})" if rule else ""))
     lines.append("plan:" if answer.plan.actions else "plan:       none")
     for number, step in enumerate(answer.plan.actions, 1):
         lines.append(f"  {number}. {step.text()}")
-    for note in answer.plan.notes:
+    for note in (*answer.notes, *answer.plan.notes):
         lines.append(f"note: {note}")
     return "\n".join(lines)
 
@@ -177,7 +186,8 @@ def _run_serve(args: argparse.Namespace) -> int:
     from mmintent.serving.server import serve
 
     serve(model_dir=args.model, host=args.host, port=args.port,
-          max_text_chars=args.max_text_chars, max_batch=args.max_batch)
+          max_text_chars=args.max_text_chars, max_batch=args.max_batch,
+          max_objects=args.max_objects)
     return 0
 
 
@@ -289,6 +299,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="longest command accepted, in characters (default 1000)")
     serve.add_argument("--max-batch", type=int, default=64, metavar="N",
                        help="most items in one /parse/batch request (default 64)")
+    serve.add_argument("--max-objects", type=int, default=500, metavar="N",
+                       help="most objects in a room scene (default 500)")
 
     info = add("info", _run_info, "Describe a model folder: its training data, settings, "
                                   "seed, scores and code version (default: the bundled model).")

@@ -166,6 +166,37 @@ def plan_for_scene(intent: str, scene: Scene) -> Plan:
     return Plan(intent=intent, actions=tuple(actions), grounded=True, notes=tuple(notes))
 
 
+def plan_for_room(intent: str, scene: Scene, grounding: Any) -> tuple[Plan, list[str]]:
+    """The plan of ``intent`` in the room ``scene`` on its own object ids (the grounding's
+    target and receptacle), and what the plan needs that the grounding could not give: the
+    object of a step whose object the words do not name (the plan then names its role, as
+    with features only, and the answer asks)."""
+    agent = scene.agent.position
+    holding = scene.held is not None
+    objects = {TARGET_ROLE: grounding.target, RECEPTACLE_ROLE: grounding.receptacle}
+    if objects[TARGET_ROLE] is None and grounding.origin is not None:
+        objects[TARGET_ROLE] = None  # still unknown: going to its origin is not picking it
+    positions = {role: (agent if role == TARGET_ROLE and holding else obj.position)
+                 for role, obj in objects.items() if obj is not None}
+
+    def rotate_args(role: str) -> dict[str, Any]:
+        if role not in positions:
+            return {"degrees": None}
+        return {"degrees": _whole_degrees(signed_turn_deg(agent, scene.agent.heading_deg,
+                                                          positions[role]))}
+
+    names = {role: (obj.id if obj is not None else role) for role, obj in objects.items()}
+    actions, notes = _walk(intent, holding, names[TARGET_ROLE], names[RECEPTACLE_ROLE],
+                           rotate_args)
+    missing = []
+    for step in actions:
+        for value in step.args.values():
+            if value in (TARGET_ROLE, RECEPTACLE_ROLE) and objects[value] is None:
+                missing.append(value)
+    return Plan(intent=intent, actions=tuple(actions), grounded=not missing,
+                notes=tuple(notes)), sorted(set(missing))
+
+
 def features_holding(features: Sequence[float]) -> bool:
     """Whether 4 scene features describe an agent holding the target: then d(agent, target)
     is exactly 0 (``geometry.scene_features`` puts a held target at the agent)."""

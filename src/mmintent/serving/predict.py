@@ -17,8 +17,9 @@ import numpy as np
 
 from mmintent.core.errors import DataError
 from mmintent.core.scene_features import SCENE_DIM, SceneFeatureValues
-from mmintent.scope.decisions import ACT
-from mmintent.serving.plans import Plan, build_plan
+from mmintent.scope.decisions import ACT, ASK
+from mmintent.serving.grounding import Entity, Grounding, find_entities, ground, grounded_features
+from mmintent.serving.plans import Plan, build_plan, plan_for_room
 from mmintent.serving.scene import Scene, parse_features
 
 if TYPE_CHECKING:
@@ -47,6 +48,25 @@ class Interpretation:
     features: SceneFeatureValues  # the scene features the model saw
     prediction: Prediction  # the decision, intent, confidence and ranking (best first)
     plan: Plan  # the predicted intent's concrete steps (none unless the decision is act)
+    entities: tuple[Entity, ...] = ()  # the objects the words name (a room only)
+    grounding: Grounding | None = None  # which of the room's objects they are (a room only)
+    grounding_decision: str = ACT  # ask when the room does not say which object is meant
+    grounding_reason: str = ""  # why, ready to be said to the person ('' for act)
+    notes: tuple[str, ...] = ()  # what the grounding had to stand in for
+
+    @property
+    def decision(self) -> str:
+        """The model's decision (act, ask, refuse, stop), or ask where it would act but the
+        room does not say which object the command means."""
+        if self.prediction.decision != ACT:
+            return self.prediction.decision
+        return self.grounding_decision
+
+    @property
+    def reason(self) -> str:
+        if self.prediction.decision != ACT:
+            return self.prediction.reason
+        return self.grounding_reason
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON answer: the ``decision`` (act / ask / refuse / stop) and its ``reason``,
@@ -55,38 +75,70 @@ class Interpretation:
         score = self.prediction.out_of_scope_score
         return {
             "text": self.text,
-            "decision": self.prediction.decision,
-            "reason": self.prediction.reason,
+            "decision": self.decision,
+            "reason": self.reason,
             "intent": {"name": self.prediction.intent,
                        "confidence": float(self.prediction.confidence)},
             "intent_ranking": [
                 {"name": name, "confidence": float(confidence)}
                 for name, confidence in self.prediction.ranking
             ],
-            "entities": [],
+            "entities": [entity.to_dict() for entity in self.entities],
             "actions": [step.to_dict() for step in self.plan.actions],
             "plan": self.plan.text(),
             "grounded": self.plan.grounded,
+            "grounding": None if self.grounding is None else self.grounding.to_dict(),
             "out_of_scope_score": None if score is None else float(score),
             "features": [float(value) for value in self.features],
-            "notes": list(self.plan.notes),
+            "notes": list(self.notes) + list(self.plan.notes),
         }
 
 
-def _context_features(scene: Scene | None, features: Sequence[float] | None
-                      ) -> SceneFeatureValues:
-    """The scene features of one item: computed from its scene, or its given features
-    validated (features validated where they entered pass through unchanged)."""
+@dataclass(frozen=True)
+class _Context:
+    """What one item gives the model, and, for a room, how its objects were found."""
+
+    features: SceneFeatureValues
+    entities: tuple[Entity, ...] = ()
+    grounding: Grounding | None = None
+    notes: tuple[str, ...] = ()
+
+
+def _context(text: str, scene: Scene | None, features: Sequence[float] | None) -> _Context:
+    """The scene features of one item: computed from its scene (a room once its objects are
+    grounded), or its given features validated (features validated where they entered pass
+    through unchanged)."""
     if (scene is None) == (features is None):
         raise DataError("give exactly one of a scene or the scene features")
-    return scene.features() if scene is not None else parse_features(features)
+    if scene is None:
+        return _Context(parse_features(features))
+    if not scene.is_room:
+        return _Context(scene.features())
+    entities = tuple(find_entities(text, scene))
+    grounding = ground(text, scene, entities)
+    values, notes = grounded_features(scene, grounding)
+    return _Context(values, entities, grounding, tuple(notes))
 
 
-def _plan(prediction: Prediction, scene: Scene | None, context: tuple[float, ...]) -> Plan:
-    """The plan of an ``act``; no steps for the other decisions."""
-    if prediction.decision == ACT:
-        return build_plan(prediction.intent, scene=scene, features=context)
-    return Plan(intent=prediction.intent, actions=(), grounded=scene is not None)
+def _answer(text: str, scene: Scene | None, context: _Context,
+            prediction: Prediction) -> Interpretation:
+    """The answer: the plan of an ``act`` (on the room's ids for a room), no steps for the
+    other decisions; in a room, ``ask`` where the grounding cannot say which object is meant or
+    a step of the plan needs an object the words do not name."""
+    if context.grounding is None:
+        if prediction.decision == ACT:
+            plan = build_plan(prediction.intent, scene=scene, features=context.features)
+        else:
+            plan = Plan(intent=prediction.intent, actions=(), grounded=scene is not None)
+        return Interpretation(text, context.features, prediction, plan)
+    plan, missing = plan_for_room(prediction.intent, scene, context.grounding)
+    reasons = [context.grounding.reason] if context.grounding.reason else []
+    reasons += [f"the command names no {role}: which object?" for role in missing]
+    decision = ASK if reasons else ACT
+    if prediction.decision != ACT or decision != ACT:
+        plan = Plan(intent=prediction.intent, actions=(), grounded=False, notes=plan.notes)
+    return Interpretation(text, context.features, prediction, plan, context.entities,
+                          context.grounding, decision, "; ".join(reasons), context.notes)
 
 
 def interpret_batch(
@@ -106,8 +158,9 @@ def interpret_batch(
     thresholds = list(thresholds) if thresholds is not None else [(None, None)] * len(texts)
     if len(thresholds) != len(texts):
         raise ValueError("thresholds must have one entry per text")
-    contexts = [_context_features(s, f) for s, f in zip(scenes, features)]
-    matrix = np.asarray(contexts, dtype=np.float64).reshape(len(texts), SCENE_DIM)  # (N, D)
+    contexts = [_context(t, s, f) for t, s, f in zip(texts, scenes, features)]
+    matrix = np.asarray([c.features for c in contexts], dtype=np.float64).reshape(
+        len(texts), SCENE_DIM)  # (N, D)
     groups: dict[tuple[float | None, float | None], list[int]] = {}
     for i, pair in enumerate(thresholds):
         groups.setdefault(tuple(pair), []).append(i)
@@ -117,11 +170,8 @@ def interpret_batch(
                                          ask_threshold=ask, refuse_threshold=refuse)
         for i, prediction in zip(members, batch):
             predictions[i] = prediction
-    return [
-        Interpretation(text=text, features=context, prediction=prediction,
-                       plan=_plan(prediction, scene, context))
-        for text, scene, context, prediction in zip(texts, scenes, contexts, predictions)
-    ]
+    return [_answer(text, scene, context, prediction)
+            for text, scene, context, prediction in zip(texts, scenes, contexts, predictions)]
 
 
 def interpret(
@@ -134,9 +184,8 @@ def interpret(
 ) -> Interpretation:
     """Interpret one command in a scene, or with its scene features (thresholds given
     here replace the model folder's)."""
-    context = _context_features(scene, features)
-    prediction = classifier.predict(text, context, ask_threshold=ask_threshold,
+    context = _context(text, scene, features)
+    prediction = classifier.predict(text, context.features, ask_threshold=ask_threshold,
                                     refuse_threshold=refuse_threshold)
-    return Interpretation(text=text, features=context, prediction=prediction,
-                          plan=_plan(prediction, scene, context))
+    return _answer(text, scene, context, prediction)
 

@@ -35,7 +35,7 @@ from mmintent.models.classifier import IntentClassifier
 from mmintent.serving.microbatching import MicroBatcher
 from mmintent.serving.predict import interpret_batch
 from mmintent.serving.messages import describe_errors, summarize_errors
-from mmintent.serving.scene import Scene, SceneFeatures
+from mmintent.serving.scene import DEFAULT_MAX_OBJECTS, SceneFeatures, scene_model
 
 LOG = logging.getLogger("mmintent.server")
 
@@ -69,17 +69,25 @@ class ParseResponse(BaseModel):
     decision: Literal["act", "ask", "refuse", "stop"] = Field(
         description="act: run the plan; ask: in scope but unsure (intent nlu_fallback, the "
                     "ranking lists the candidates); refuse: out of scope (intent out_of_scope); "
-                    "stop: the command says stop or wait (intent stop)")
-    reason: str = Field(description="why the decision is not act ('' for act)")
+                    "stop: the command says stop or wait (intent stop); in a room also ask "
+                    "when the room does not say which object the command means")
+    reason: str = Field(description="why the decision is not act ('' for act), ready to be "
+                                    "said to the person")
     intent: IntentScore
     intent_ranking: list[IntentScore] = Field(description="best first")
     entities: list[dict[str, Any]] = Field(
-        description="always empty: entity linking is outside the model (Rasa compatibility)")
+        description="the objects the words name, shaped as Rasa's entities (entity: target, "
+                    "receptacle or origin; value, start, end, confidence_entity, extractor) "
+                    "plus object_type; found for a room scene, else empty")
     actions: list[PlanStep] = Field(description="the plan, in order")
     plan: str = Field(description="the plan as text",
                       examples=["RotateAgent(toward=Book, degrees=95), PickUpObject(Book)"])
     grounded: bool = Field(description="true when the plan comes from a scene (object types, "
                                        "signed turns), false from features only")
+    grounding: dict[str, Any] | None = Field(
+        default=None, description="for a room: the target, receptacle and origin objects "
+                                  "({id, type} or null), the rule that chose each, and the "
+                                  "candidates where the room does not say which")
     out_of_scope_score: float | None = Field(
         ge=0.0, le=1.0, description="the out-of-scope detector's score (null when the model "
                                     "folder has no detector)")
@@ -147,8 +155,11 @@ def _not_blank(text: str) -> str:
     return text
 
 
-def request_models(max_text_chars: int, max_batch: int) -> tuple[type[BaseModel], type[BaseModel]]:
+def request_models(max_text_chars: int, max_batch: int,
+                   max_objects: int = DEFAULT_MAX_OBJECTS
+                   ) -> tuple[type[BaseModel], type[BaseModel]]:
     """The request models (parse, batch) for the given limits."""
+    RoomScene = scene_model(max_objects)
     command = Annotated[
         str,
         Field(strict=True, max_length=max_text_chars,
@@ -169,7 +180,9 @@ def request_models(max_text_chars: int, max_batch: int) -> tuple[type[BaseModel]
         ]})
 
         text: command
-        scene: Scene | None = Field(default=None, description="the scene (or give features)")
+        scene: RoomScene | None = Field(  # type: ignore[valid-type]
+            default=None, description="the scene: a room, or the command's two objects (or "
+                                      "give features)")
         features: SceneFeatures | None = Field(
             default=None, description="the 4 scene features (or give scene)")
         thresholds: RequestThresholds | None = Field(
@@ -225,6 +238,7 @@ def create_app(
     max_text_chars: int = DEFAULT_MAX_TEXT_CHARS,
     max_batch: int = DEFAULT_MAX_BATCH,
     classifier: Any = None,
+    max_objects: int = DEFAULT_MAX_OBJECTS,
 ):
     """The FastAPI app serving the model in ``model_dir`` (None: the bundled model), loaded
     in the lifespan handler
@@ -235,11 +249,12 @@ def create_app(
     from fastapi.responses import JSONResponse
     from starlette.exceptions import HTTPException
 
-    check_limits(max_text_chars, max_batch)
+    check_limits(max_text_chars, max_batch, max_objects)
     model_dir = bundled_or(model_dir)
-    ParseRequest, BatchRequest = request_models(max_text_chars, max_batch)
+    ParseRequest, BatchRequest = request_models(max_text_chars, max_batch, max_objects)
     # room for every item at its longest text (JSON escapes take up to 6 bytes a character)
-    max_body_bytes = 16_384 + max_batch * (6 * max_text_chars + 4096)
+    # and its largest room (an object takes up to ~250 bytes)
+    max_body_bytes = 16_384 + max_batch * (6 * max_text_chars + 4096 + 256 * max_objects)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -358,9 +373,11 @@ def create_app(
     return app
 
 
-def check_limits(max_text_chars: int, max_batch: int) -> None:
+def check_limits(max_text_chars: int, max_batch: int,
+                 max_objects: int = DEFAULT_MAX_OBJECTS) -> None:
     """Refuse limits that are not positive integers."""
-    for name, value in (("max_text_chars", max_text_chars), ("max_batch", max_batch)):
+    for name, value in (("max_text_chars", max_text_chars), ("max_batch", max_batch),
+                        ("max_objects", max_objects)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise MmintentError(f"{name} must be a positive integer, got {value!r}")
 
@@ -397,6 +414,7 @@ def serve(
     max_text_chars: int = DEFAULT_MAX_TEXT_CHARS,
     max_batch: int = DEFAULT_MAX_BATCH,
     torch_threads: int = DEFAULT_TORCH_THREADS,
+    max_objects: int = DEFAULT_MAX_OBJECTS,
 ) -> None:
     """``mmintent serve``: load the model (default: the bundled one; a missing or damaged
     model directory raises
@@ -409,7 +427,7 @@ def serve(
     import torch
     import uvicorn
 
-    check_limits(max_text_chars, max_batch)
+    check_limits(max_text_chars, max_batch, max_objects)
     if torch_threads < 1:
         raise MmintentError(f"torch_threads must be a positive integer, got {torch_threads!r}")
     torch.set_num_threads(torch_threads)
@@ -417,7 +435,7 @@ def serve(
     classifier = IntentClassifier.load(model_dir)
     check_listen(host, port)
     app = create_app(model_dir, max_text_chars=max_text_chars, max_batch=max_batch,
-                     classifier=classifier)
+                     classifier=classifier, max_objects=max_objects)
     print(f"mmintent: serving the {classifier.name} model of {model_dir} on "
           f"http://{host}:{port} (API docs at /docs)", flush=True)
     uvicorn.run(app, host=host, port=port, log_level="info", access_log=False)

@@ -1,0 +1,148 @@
+"""Entities and grounding measured in real ALFRED rooms: each test row placed in its
+trajectory's room (``rooms.parquet``), its command's entities and objects compared with the
+truth the dataset carries (the ``entities`` column; ``target_id``, ``receptacle_id``).
+
+- Entities: precision, recall and F1 per role on exact character spans (a span counts when
+  its role, start and end all match).
+- Grounding, for the target and the receptacle apart, over the rows whose command names the
+  object (it has an entity of that role) or, for the target, where the agent holds it, and,
+  for the target, whose placement left it where it lies in the room (some conditions move it
+  next to or away from the receptacle, away from the place the words describe): the
+  type right; the object right where the room holds one object of that type and where it
+  holds several (the words' cues against the nearest-object baseline); ``ask`` answers are
+  counted apart from wrong ones.
+- With a model, the end-to-end plan: the predicted intent right and every action's argument
+  of the right type.
+"""
+
+from __future__ import annotations
+
+from collections import Counter, defaultdict
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from mmintent.data.rooms import RealRoom, room_scene
+from mmintent.serving.grounding import find_entities, ground, grounded_features
+from mmintent.serving.scene import parse_scene
+
+ROLES = ("target", "receptacle", "origin")
+
+
+@dataclass
+class SpanCounts:
+    true_positive: int = 0
+    predicted: int = 0
+    gold: int = 0
+
+    def scores(self) -> dict[str, float]:
+        p = self.true_positive / self.predicted if self.predicted else 0.0
+        r = self.true_positive / self.gold if self.gold else 0.0
+        f = 2 * p * r / (p + r) if p + r else 0.0
+        return {"precision": p, "recall": r, "f1": f, "support": self.gold}
+
+
+@dataclass
+class GroundingCounts:
+    """One role's grounding outcomes."""
+
+    rows: int = 0
+    type_right: int = 0
+    outcomes: dict[str, Counter] = field(default_factory=lambda: defaultdict(Counter))
+
+    def add(self, several: bool, method: str, outcome: str) -> None:
+        self.outcomes[(("several" if several else "one"), method)][outcome] += 1
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"rows": self.rows,
+                               "type_accuracy": self.type_right / self.rows if self.rows else 0.0}
+        for (kind, method), counts in sorted(self.outcomes.items()):
+            n = sum(counts.values())
+            out[f"{kind}_of_type_{method}"] = {
+                "rows": n, "right": counts["right"], "wrong": counts["wrong"],
+                "ask": counts["ask"], "accuracy": counts["right"] / n if n else 0.0}
+        return out
+
+
+def entity_spans(entities: Iterable[Mapping[str, Any]]) -> set[tuple[str, int, int]]:
+    return {(e["entity"], int(e["start"]), int(e["end"])) for e in entities}
+
+
+def evaluate_grounding(rows: pd.DataFrame, rooms: Mapping[str, RealRoom],
+                       classifier: Any = None) -> dict[str, Any]:
+    """The figures of the module docstring over ``rows`` (dataset rows with the entity and
+    room columns) in ``rooms``."""
+    spans = {role: SpanCounts() for role in ROLES}
+    counts = {role: GroundingCounts() for role in ("target", "receptacle")}
+    texts, features, plan_truth = [], [], []
+    for row in rows.itertuples(index=False):
+        room = rooms[row.trial_id]
+        scene = parse_scene(room_scene(room, (row.agent_x, row.agent_z), row.agent_heading,
+                                       bool(row.holding), (row.target_x, row.target_z)))
+        entities = find_entities(row.text, scene)
+        predicted = {(e.entity, e.start, e.end) for e in entities}
+        gold = entity_spans(row.entities)
+        for role in ROLES:
+            p = {s for s in predicted if s[0] == role}
+            g = {s for s in gold if s[0] == role}
+            spans[role].true_positive += len(p & g)
+            spans[role].predicted += len(p)
+            spans[role].gold += len(g)
+        gold_roles = {e["entity"] for e in row.entities}
+        results = {method: ground(row.text, scene, entities, cues=(method == "cues"))
+                   for method in ("cues", "nearest")}
+        truth = {"target": row.target_id, "receptacle": row.receptacle_id}
+        for role in ("target", "receptacle"):
+            named = role in gold_roles or (role == "target" and row.holding)
+            if not named or pd.isna(truth[role]):
+                continue
+            if role == "target" and not row.holding:
+                real = room.get(truth[role])
+                if abs(real.x - row.target_x) > 0.01 or abs(real.z - row.target_z) > 0.01:
+                    continue  # the placement moved it
+            true_type = room.get(truth[role]).type
+            several = len(room.of_type(true_type)) > 1
+            counts[role].rows += 1
+            chosen = getattr(results["cues"], role)
+            counts[role].type_right += chosen is not None and chosen.type == true_type
+            for method, result in results.items():
+                chosen = getattr(result, role)
+                if result.candidates.get(role) is not None:
+                    outcome = "ask"
+                else:
+                    outcome = "right" if chosen is not None and chosen.id == truth[role] else "wrong"
+                counts[role].add(several, method, outcome)
+        if classifier is not None:
+            values, _ = grounded_features(scene, results["cues"])
+            texts.append(row.text)
+            features.append(list(values))
+            plan_truth.append((row.intent, results["cues"], row.target_type, row.receptacle_type))
+    report: dict[str, Any] = {
+        "rows": len(rows),
+        "entities": {role: spans[role].scores() for role in ROLES},
+        "grounding": {role: c.to_dict() for role, c in counts.items()},
+        "extractor": "NamesTable rules (mmintent.serving.grounding)",
+    }
+    if classifier is not None and texts:
+        predictions = classifier.predict_batch(texts, np.asarray(features, dtype=np.float64))
+        right = intent_right = 0
+        for prediction, (intent, grounding, target_type, receptacle_type) in zip(
+                predictions, plan_truth):
+            ok_intent = prediction.intent == intent
+            intent_right += ok_intent
+            needs = set(prediction.intent.split("+"))
+            ok_args = True
+            if needs & {"PickUpObject", "PutObject", "RotateAgent", "GoToLocation"}:
+                ok_args = grounding.target is not None and grounding.target.type == target_type
+            if "PutObject" in needs or ("GoToLocation" in needs and "PickUpObject" not in needs
+                                        and grounding.target is not None
+                                        and grounding.target is grounding.receptacle):
+                ok_args = ok_args and grounding.receptacle is not None and (
+                    grounding.receptacle.type == receptacle_type)
+            right += ok_intent and ok_args and grounding.decision == "act"
+        report["end_to_end"] = {"rows": len(texts), "intent_accuracy": intent_right / len(texts),
+                                "plan_accuracy": right / len(texts)}
+    return report

@@ -1,0 +1,334 @@
+"""Grounding: which objects of the room the command's words mean.
+
+Two steps, both documented rules:
+
+1. **Entities** (``find_entities``): the names table (``mmintent.data.object_names``) finds the
+   mentions of object types in the text; each mention gets a role from the words before it:
+   after "from", "off", "out of", "by", "near", "next to", "beside" it is the ``origin`` (where
+   the target is); after "on", "in", "into", "onto", "inside", "to", "at" it is the
+   ``receptacle`` once the target is named (or while holding) in a command that places
+   something ("put", "place", "set", "move", "bring", ...), and the ``origin`` in one that
+   does not ("pick up the keys on the end table", "walk to the desk"); otherwise the first
+   mention is the ``target``, and a later one of the target's type is the target again. A name of several
+   types keeps those the room holds. These entities have Rasa's shape and
+   ``extractor: "NamesTable"``; a model's entity head can replace them.
+2. **Objects** (``ground``):
+   - the target: while the agent holds an object, the held object is the target unless the
+     words name a target of another type ("it", "put it in the drawer", an unnamed target all
+     mean the held object); otherwise the objects of the named type;
+   - the receptacle: the objects of the type its last mention names (a command walks past
+     places before it names where the object goes), the target left out;
+   - among several objects of one type: the words' cues first (the origin: the objects nearest
+     to an object of the origin's type, within ``ORIGIN_RADIUS_M``; "top"/"upper"/"highest" and
+     "bottom"/"lower"/"lowest" by height; "left"/"right" by the side the agent sees them on;
+     "far"/"farthest"), then the nearest to the agent, the baseline: a person asking for "the
+     mug" without saying which usually means the one in front of them, and walking to the
+     nearest is the cheapest mistake to correct. Two candidates within ``TIE_MARGIN_M`` of each
+     other are a tie: the decision is then ``ask``.
+   - No object of the named type in the room, or an unnamed object the plan needs: ``ask``,
+     with a question-ready reason ("no Book in the scene") and the candidates.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from mmintent.core.geometry import scene_features, signed_turn_deg
+from mmintent.core.scene_features import SceneFeatureValues
+from mmintent.data.object_names import ObjectNames, default_names, token_spans
+from mmintent.serving.scene import RoomObject, Scene
+
+EXTRACTOR = "NamesTable"
+ORIGIN_RADIUS_M = 1.5  # an object lies on or by an origin object at most this far (x, z)
+TIE_MARGIN_M = 0.1  # two candidates this close in distance to the agent are a tie
+_WINDOW = 3  # words before a mention that decide its role
+CUE_WINDOW = 3  # words on each side of a mention whose position cues apply to it
+_ORIGIN_CUES = ("from", "off", "out of", "by", "near", "next to", "beside", "besides",
+                "behind", "left of", "right of", "in front of", "under")
+_RECEPTACLE_CUES = ("on", "in", "into", "onto", "inside", "to", "at", "on top of", "in to",
+                    "on to", "inside of")
+_PLACING = frozenset({"put", "place", "set", "drop", "leave", "throw", "toss", "insert", "move",
+                      "bring", "carry", "return", "hang", "dump", "deposit", "lay", "store",
+                      "stick", "stash", "deliver", "transfer", "relocate", "take", "putting",
+                      "placing", "moving", "bringing", "taking", "carrying"})
+_PICKING = frozenset({"pick", "grab", "take", "get", "lift", "remove", "retrieve", "collect",
+                      "picking", "grabbing", "taking", "holding", "hold", "carry", "carrying"})
+# Words of moving on: after them a place is no longer where the target is.
+_MOTION = frozenset({"walk", "go", "turn", "head", "move", "carry", "bring", "take", "put",
+                     "place", "set", "then", "and", "face", "proceed", "cross", "step", "drop"})
+_TOP = ("top", "upper", "highest", "high", "above")
+_BOTTOM = ("bottom", "lower", "lowest", "low", "below")
+_LEFT, _RIGHT, _FAR = ("left", "leftmost"), ("right", "rightmost"), ("far", "farthest",
+                                                                      "furthest", "farther")
+
+
+@dataclass(frozen=True)
+class Entity:
+    """A mention of an object, in the shape of Rasa's ``/model/parse`` entities."""
+
+    entity: str  # target, receptacle or origin
+    start: int
+    end: int
+    value: str
+    object_type: str  # the ALFRED type it names (the room's, where the name has several)
+    object_types: tuple[str, ...]  # every type it may name
+    confidence_entity: float = 1.0
+    extractor: str = EXTRACTOR
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"entity": self.entity, "start": self.start, "end": self.end,
+                "value": self.value, "object_type": self.object_type,
+                "confidence_entity": self.confidence_entity, "extractor": self.extractor}
+
+
+def find_entities(text: str, scene: Scene | None = None,
+                  names: ObjectNames | None = None) -> list[Entity]:
+    """The mentions of objects in ``text`` with their roles (the module's rules)."""
+    names = names or default_names()
+    room = scene is not None and scene.is_room
+    room_types = {o.type for o in scene.objects} if room else set()
+    held = scene.held if room else None
+    tokens = [t for t, _, _ in token_spans(text)]
+    placing = bool(_PLACING & set(tokens)) or held is not None
+    entities: list[Entity] = []
+    target_types: tuple[str, ...] = (held.type,) if held is not None else ()
+    picked = held is not None  # the words have had the target picked up (or it is held)
+    last_target_end = -1  # token index after the last target mention
+    placed_target = False  # a placing word came before the last target mention, in its sentence
+    for mention in names.find(text):
+        types = tuple(t for t in mention.types if t in room_types) or mention.types
+        before_tokens = tokens[max(0, mention.token_start - _WINDOW):mention.token_start]
+        before = " ".join(before_tokens)
+        since_target = tokens[last_target_end:mention.token_start] if last_target_end >= 0 else []
+        describes_target = (0 <= last_target_end and not placed_target
+                            and not (_MOTION & set(since_target)))
+        if set(types) & set(target_types) and not _ends_with_cue(before, _ORIGIN_CUES):
+            role = "target"
+        elif _ends_with_cue(before, _ORIGIN_CUES) and (target_types or held is None):
+            role = "origin"
+        elif _ends_with_cue(before, _RECEPTACLE_CUES):
+            role = ("receptacle" if (picked or placing) and target_types
+                    and not describes_target else "origin")
+        elif not target_types:
+            role = "target"
+        else:
+            role = "receptacle" if picked or placing else "origin"
+        if role == "target":
+            target_types = target_types or types
+            last_target_end = mention.token_end
+            sentence = tokens[:mention.token_start]
+            for stop in (".", "!", "?", ";"):
+                if stop in sentence:
+                    sentence = sentence[len(sentence) - sentence[::-1].index(stop):]
+            placed_target = bool(_PLACING & set(sentence))
+            picked = picked or bool(_PICKING & set(tokens[:mention.token_start]))
+        entities.append(Entity(role, mention.start, mention.end, mention.value, types[0], types))
+    return entities
+
+
+def _ends_with_cue(before: str, cues: Sequence[str]) -> bool:
+    words = before.split()
+    for cue in cues:
+        parts = cue.split()
+        for skip in range(0, 3):  # "on the", "in a", "from the small"
+            end = len(words) - skip
+            if end >= len(parts) and words[end - len(parts):end] == parts and all(
+                    w in ("the", "a", "an", "this", "that", "your", "my", "its") or w.isalpha()
+                    for w in words[end:]):
+                return True
+    return False
+
+
+@dataclass(frozen=True)
+class Grounding:
+    """The objects a command means in a room, and whether to act or ask."""
+
+    target: RoomObject | None
+    receptacle: RoomObject | None
+    origin: RoomObject | None  # where the words say the target is, if they say
+    decision: str  # act or ask
+    reason: str  # why ask, ready to be said to the person ('' for act)
+    candidates: dict[str, list[str]] = field(default_factory=dict)  # role -> ids to choose from
+    rules: dict[str, str] = field(default_factory=dict)  # role -> the rule that chose
+    notes: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        def brief(room_object: RoomObject | None) -> dict[str, str] | None:
+            return None if room_object is None else {"id": room_object.id,
+                                                    "type": room_object.type}
+        return {"target": brief(self.target), "receptacle": brief(self.receptacle),
+                "origin": brief(self.origin), "decision": self.decision, "reason": self.reason,
+                "candidates": {k: list(v) for k, v in self.candidates.items()},
+                "rules": dict(self.rules)}
+
+
+def ground(text: str, scene: Scene, entities: Sequence[Entity] | None = None,
+           cues: bool = True) -> Grounding:
+    """The target, receptacle and origin of ``text`` in the room ``scene``; ``cues=False``
+    leaves out the words' cues among several objects of one type (the nearest-object
+    baseline)."""
+    if entities is None:
+        entities = find_entities(text, scene)
+    spans = token_spans(text)
+    by_role = {role: [e for e in entities if e.entity == role]
+               for role in ("target", "receptacle", "origin")}
+    agent = scene.agent.position
+    reasons: list[str] = []
+    candidates: dict[str, list[str]] = {}
+    rules: dict[str, str] = {}
+
+    held = scene.held
+    target = None
+    named_target = by_role["target"][0] if by_role["target"] else None
+    if held is not None and (named_target is None or held.type in named_target.object_types):
+        target, rules["target"] = held, "the held object"
+    elif named_target is not None:
+        target = _choose("target", named_target, scene,
+                         _near_words(spans, named_target, entities) if cues else set(),
+                         origin_types_of(by_role) if cues else set(), reasons, candidates,
+                         rules)
+    receptacle = None
+    if by_role["receptacle"]:
+        named_receptacle = by_role["receptacle"][-1]
+        receptacle = _choose("receptacle", named_receptacle, scene,
+                             _near_words(spans, named_receptacle, entities) if cues else set(),
+                             set(),
+                             reasons, candidates, rules,
+                             exclude=target)
+    origin = None
+    origin_types = origin_types_of(by_role)
+    origins = [o for o in scene.objects if o.type in origin_types]
+    if origins:  # the origin object nearest to the target (or to the agent)
+        near = target.position if target is not None else agent
+        origin = min(origins, key=lambda o: (math.dist(o.position, near), o.id))
+    decision = "ask" if reasons else "act"
+    return Grounding(target, receptacle, origin, decision, "; ".join(reasons), candidates,
+                     rules)
+
+
+def _near_words(spans: list[tuple[str, int, int]], entity: Entity,
+                entities: Sequence[Entity] = ()) -> set[str]:
+    """The words of the phrase of a mention where "top", "left" or "far" tell its objects
+    apart: up to CUE_WINDOW words before it ("the top drawer"), and a phrase right after it
+    that ends before any other mention ("the cabinet on the left", not the "top" of "the mug
+    in the top drawer")."""
+    inside = [i for i, (_, start, end) in enumerate(spans)
+              if start >= entity.start and end <= entity.end]
+    if not inside:
+        return set()
+    first, last = inside[0], inside[-1]
+    others = {i for i, (_, start, _) in enumerate(spans)
+              for e in entities if e is not entity and e.start == start}
+    before = [w for w, _, _ in spans[max(0, first - CUE_WINDOW):first]]
+    after = []
+    for i in range(last + 1, min(len(spans), last + 1 + CUE_WINDOW)):
+        if i in others or not spans[i][0].isalpha():
+            break
+        after.append(spans[i][0])
+    else:
+        if last + 1 + CUE_WINDOW in others:
+            after = []
+    if after and (last + 1 + len(after)) in others:
+        after = []
+    return set(before) | set(after)
+
+
+def origin_types_of(by_role: dict[str, list[Entity]]) -> set[str]:
+    """The types every origin mention may name."""
+    return {t for entity in by_role["origin"] for t in entity.object_types}
+
+
+def _choose(role: str, entity: Entity, scene: Scene, words: set[str], origin_types: set[str],
+            reasons: list[str], candidates: dict[str, list[str]], rules: dict[str, str],
+            exclude: RoomObject | None = None) -> RoomObject | None:
+    """One object of the types ``entity`` names, by the module's rules."""
+    agent = scene.agent.position
+    pool = [o for o in scene.objects if o.type in entity.object_types and o is not exclude]
+    if not pool:
+        reasons.append(f"no {entity.object_type} in the scene")
+        candidates[role] = []
+        return None
+    if len(pool) == 1:
+        rules[role] = f"the only {pool[0].type}"
+        return pool[0]
+    chosen, rule = pool, ""
+    origins = [o for o in scene.objects if o.type in origin_types and o.type not in
+               entity.object_types]
+    if origins:
+        def to_origin(candidate: RoomObject) -> float:
+            return min(math.dist(candidate.position, o.position) for o in origins)
+        nearest = min(to_origin(c) for c in chosen)
+        near = [c for c in chosen if to_origin(c) <= min(nearest + TIE_MARGIN_M,
+                                                          ORIGIN_RADIUS_M)]
+        if near and len(near) < len(chosen):
+            chosen, rule = near, f"the one by the {origins[0].type}"
+            if len(near) == 1:
+                rules[role] = rule
+                return near[0]
+    if len(chosen) > 1:
+        cue = _word_cue(words, chosen, scene)
+        if cue is not None:
+            cue_rule, picked = cue
+            rules[role] = (f"{rule}, " if rule else "") + cue_rule
+            return picked
+    ordered = sorted(chosen, key=lambda o: (math.dist(o.position, agent), o.id))
+    if len(ordered) > 1 and (math.dist(ordered[1].position, agent)
+                             - math.dist(ordered[0].position, agent)) < TIE_MARGIN_M:
+        nearest = math.dist(ordered[0].position, agent)
+        tied = [o for o in ordered if math.dist(o.position, agent) - nearest < TIE_MARGIN_M]
+        reasons.append(f"{len(tied)} {ordered[0].type} objects are equally near: which one "
+                       f"({', '.join(o.id for o in tied)})?")
+        candidates[role] = [o.id for o in tied]
+        return ordered[0]
+    rules[role] = (f"{rule}, " if rule else "") + f"the nearest of {len(ordered)} {ordered[0].type}"
+    return ordered[0]
+
+
+def _word_cue(words: set[str], pool: list[RoomObject], scene: Scene
+              ) -> tuple[str, RoomObject] | None:
+    """The object the words' position cue picks among ``pool``, if they give one."""
+    heights = [o for o in pool if o.y is not None]
+    if words & set(_TOP) and len(heights) == len(pool):
+        return "the highest (top)", max(pool, key=lambda o: (o.y, o.id))
+    if words & set(_BOTTOM) and len(heights) == len(pool):
+        return "the lowest (bottom)", min(pool, key=lambda o: (o.y, o.id))
+    agent, heading = scene.agent.position, scene.agent.heading_deg
+    if words & set(_LEFT) and not words & set(_RIGHT):
+        return "the leftmost", min(pool, key=lambda o: (signed_turn_deg(agent, heading,
+                                                                       o.position), o.id))
+    if words & set(_RIGHT) and not words & set(_LEFT):
+        return "the rightmost", max(pool, key=lambda o: (signed_turn_deg(agent, heading,
+                                                                        o.position), o.id))
+    if words & set(_FAR):
+        return "the farthest", max(pool, key=lambda o: (math.dist(o.position, agent), o.id))
+    return None
+
+
+def grounded_features(scene: Scene, grounding: Grounding) -> tuple[SceneFeatureValues, list[str]]:
+    """The scene features of a grounded room, with notes on what stood in for an object the
+    words did not name: a target not named is taken at its origin if the words give one
+    (where the person sends the robot), else at the agent; a receptacle not named, at the
+    target (the model then sees it as near, which the commands that need no receptacle do
+    not depend on)."""
+    notes = []
+    agent = scene.agent.position
+    holding = scene.held is not None and grounding.target is scene.held
+    if grounding.target is not None:
+        target_at = grounding.target.position
+    elif grounding.origin is not None:
+        target_at = grounding.origin.position
+        notes.append(f"no target named: its features are taken at {grounding.origin.id}, "
+                     "where the words say it is")
+    else:
+        target_at = agent
+        notes.append("no target named: its features are taken at the agent")
+    if grounding.receptacle is not None:
+        receptacle_at = grounding.receptacle.position
+    else:
+        receptacle_at = agent if holding else target_at
+        notes.append("no receptacle named: its features are taken at the target")
+    return scene_features(agent, scene.agent.heading_deg, target_at, receptacle_at,
+                          holding), notes
