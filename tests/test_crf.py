@@ -37,7 +37,7 @@ def test_likelihood_decoding_and_marginals_equal_brute_force():
     emissions = torch.randn(2, 4, 4)
     mask = torch.tensor([[True] * 4, [True, True, True, False]])
     tags = torch.tensor([[0, 1, 2, 3], [3, 3, 1, 0]])
-    log_likelihood = crf.log_likelihood(emissions, tags, mask)
+    log_likelihood = crf.log_likelihood(emissions, tags, mask).detach()
     paths, confidences = crf.decode(emissions, mask)
     for b, n in enumerate((4, 3)):
         scores = _all_paths_scores(crf, emissions[b], n)
