@@ -70,6 +70,13 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     report = evaluate(model_dir=args.model, data_file=args.data, out_dir=args.out,
                       out_of_scope_file=args.out_of_scope)
     print(report.summary())
+    if args.rooms is not None:
+        from mmintent.evaluation.grounding import evaluate_in_rooms, grounding_summary
+        from mmintent.models.classifier import IntentClassifier
+
+        figures = evaluate_in_rooms(IntentClassifier.load(args.model), args.data, args.rooms,
+                                    args.out)
+        print(grounding_summary(figures))
     return 0
 
 
@@ -245,6 +252,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--out-of-scope", type=Path, default=None, metavar="FILE",
                           help="out-of-scope rows for the detection figures (default: "
                                "out_of_scope_<data file name> beside --data, when it exists)")
+    evaluate.add_argument("--rooms", type=Path, default=None, metavar="ROOMS.parquet",
+                          help="also place each row in its real room (prepare's rooms.parquet) "
+                               "and report entities, grounding and plans (grounding.json)")
 
     calibrate = add("calibrate", _run_calibrate,
                     "Fit a trained model's temperature, out-of-scope detector and ask / refuse "

@@ -17,15 +17,18 @@ truth the dataset carries (the ``entities`` column; ``target_id``, ``receptacle_
 
 from __future__ import annotations
 
+import json
 from collections import Counter, defaultdict
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from mmintent.data.rooms import RealRoom, room_scene
+from mmintent.core.errors import DataError
+from mmintent.data.rooms import RealRoom, read_rooms, room_scene
 from mmintent.serving.grounding import find_entities, ground, grounded_features
 from mmintent.serving.scene import parse_scene
 
@@ -146,3 +149,59 @@ def evaluate_grounding(rows: pd.DataFrame, rooms: Mapping[str, RealRoom],
         report["end_to_end"] = {"rows": len(texts), "intent_accuracy": intent_right / len(texts),
                                 "plan_accuracy": right / len(texts)}
     return report
+
+
+REQUIRED_COLUMNS = ("trial_id", "text", "features", "intent", "holding", "agent_x", "agent_z",
+                    "agent_heading", "target_type", "target_x", "target_z", "receptacle_type",
+                    "entities", "target_id", "receptacle_id")
+
+
+def evaluate_in_rooms(classifier: Any, data_file: Path, rooms_file: Path,
+                      out_dir: Path | None = None) -> dict[str, Any]:
+    """``evaluate_grounding`` of the rows of ``data_file`` in the rooms of ``rooms_file``
+    (``mmintent prepare`` writes both); with ``out_dir``, also ``grounding.json`` there.
+    DataError naming the file and what is missing if they do not fit together."""
+    data_file, rooms_file = Path(data_file), Path(rooms_file)
+    try:
+        rows = pd.read_parquet(data_file)
+    except Exception as error:  # pyarrow raises several types for damaged files
+        raise DataError(f"{data_file}: not a readable Parquet file ({error})") from None
+    missing = [c for c in REQUIRED_COLUMNS if c not in rows.columns]
+    if missing:
+        raise DataError(f"{data_file}: missing column(s) {', '.join(missing)} needed to place "
+                        "rows in their rooms (build the data with mmintent prepare)")
+    rooms = read_rooms(rooms_file)
+    absent = sorted(set(rows["trial_id"]) - set(rooms))
+    if absent:
+        raise DataError(f"{rooms_file}: no room for trial {absent[0]!r} of {data_file} "
+                        f"({len(absent)} trial(s) missing): use the rooms.parquet of the same "
+                        "build")
+    figures = evaluate_grounding(rows, rooms, classifier)
+    figures["data_file"], figures["rooms_file"] = str(data_file), str(rooms_file)
+    if out_dir is not None:
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        (Path(out_dir) / "grounding.json").write_text(json.dumps(figures, indent=2) + "\n",
+                                                      encoding="utf-8")
+    return figures
+
+
+def grounding_summary(figures: dict[str, Any]) -> str:
+    """A few lines for the terminal."""
+    lines = [f"in real rooms ({figures['rows']:,} rows, entities by {figures['extractor']}):"]
+    for role, scores in figures["entities"].items():
+        lines.append(f"  entities {role:<10s} P {scores['precision']:.3f}  R "
+                     f"{scores['recall']:.3f}  F1 {scores['f1']:.3f}  ({scores['support']:,})")
+    for role, counts in figures["grounding"].items():
+        parts = [f"type right {counts['type_accuracy']:.3f}"]
+        for kind in ("one", "several"):
+            for method in ("cues", "nearest"):
+                entry = counts.get(f"{kind}_of_type_{method}")
+                if entry and (method == "cues" or kind == "several"):
+                    parts.append(f"{kind} of type ({method}) {entry['accuracy']:.3f}, "
+                                 f"{entry['ask']} ask of {entry['rows']:,}")
+        lines.append(f"  grounding {role:<10s}" + "; ".join(parts))
+    if "end_to_end" in figures:
+        end = figures["end_to_end"]
+        lines.append(f"  end to end: intent {end['intent_accuracy']:.3f}, plan "
+                     f"{end['plan_accuracy']:.3f}")
+    return "\n".join(lines)
