@@ -14,6 +14,7 @@ name, returning its character span. A multi-word name also matches hyphenated an
 
 from __future__ import annotations
 
+import json
 import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, replace
@@ -176,7 +177,6 @@ def default_names() -> ObjectNames:
         text = resources.files("mmintent.data").joinpath(TABLE_FILE).read_text(encoding="utf-8")
     except OSError as error:
         raise DataError(f"{source}: cannot read the object names table ({error})") from None
-    import json
     try:
         raw = json.loads(text)
     except json.JSONDecodeError as error:
