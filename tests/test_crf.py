@@ -58,13 +58,13 @@ def test_training_the_crf_learns_a_transition_rule():
     emissions = torch.zeros(8, 5, 3)
     tags = torch.tensor([[0, 1, 2, 1, 2]] * 8)
     mask = torch.ones(8, 5, dtype=torch.bool)
-    first = float(-crf.log_likelihood(emissions, tags, mask).mean())
+    first = float(-crf.log_likelihood(emissions, tags, mask).mean().detach())
     for _ in range(100):
         optimizer.zero_grad()
         loss = -crf.log_likelihood(emissions, tags, mask).mean()
         loss.backward()
         optimizer.step()
-    assert float(loss) < first / 4
+    assert float(loss.detach()) < first / 4
     (path,), _ = crf.decode(emissions[:1] + torch.tensor([[[0.0, 0.0, 0.0]] * 5]),
                             mask[:1])
     assert path[1:] == [1, 2, 1, 2] or path[1:] == [2, 1, 2, 1]

@@ -189,7 +189,7 @@ def grounding_summary(figures: dict[str, Any]) -> str:
     """A few lines for the terminal."""
     lines = [f"in real rooms ({figures['rows']:,} rows, entities by {figures['extractor']}):"]
     for role, scores in figures["entities"].items():
-        lines.append(f"  entities {role:<10s} P {scores['precision']:.3f}  R "
+        lines.append(f"  entities {role:<11s}P {scores['precision']:.3f}  R "
                      f"{scores['recall']:.3f}  F1 {scores['f1']:.3f}  ({scores['support']:,})")
     for role, counts in figures["grounding"].items():
         parts = [f"type right {counts['type_accuracy']:.3f}"]
@@ -199,7 +199,7 @@ def grounding_summary(figures: dict[str, Any]) -> str:
                 if entry and (method == "cues" or kind == "several"):
                     parts.append(f"{kind} of type ({method}) {entry['accuracy']:.3f}, "
                                  f"{entry['ask']} ask of {entry['rows']:,}")
-        lines.append(f"  grounding {role:<10s}" + "; ".join(parts))
+        lines.append(f"  grounding {role:<11s}" + "; ".join(parts))
     if "end_to_end" in figures:
         end = figures["end_to_end"]
         lines.append(f"  end to end: intent {end['intent_accuracy']:.3f}, plan "
