@@ -164,7 +164,7 @@ def _count(kind: str, object_types: list[str], text: str, names: ObjectNames,
         if object_type in named:
             entry.found[kind] += 1
         else:
-            entry.unmatched_words.update(set(words))
+            entry.unmatched_words.update(list(dict.fromkeys(words)))  # once per instruction
 
 
 def _count_unnamed(text: str, names: ObjectNames, coverage: Coverage) -> None:
@@ -176,6 +176,12 @@ def _count_unnamed(text: str, names: ObjectNames, coverage: Coverage) -> None:
         if (tokens[i - 1][0] in _DETERMINERS and i not in starts and word.isalpha()
                 and word not in STOPWORDS):
             coverage.unnamed_words[word] += 1
+
+
+def _most_common(counts: Counter, n: int) -> list[tuple[str, int]]:
+    """The ``n`` most frequent words, ties in alphabetical order (the report is the same on
+    every run)."""
+    return sorted(counts.items(), key=lambda item: (-item[1], item[0]))[:n]
 
 
 def _pct(value: float | None) -> str:
@@ -228,7 +234,7 @@ def to_markdown(coverage: Coverage, names: ObjectNames) -> str:
             n = entry.expected[kind]
             cells.append(f"{_pct(entry.share(kind))} ({n})" if n else "")
         words = ", ".join(f"{w} {n}" for w, n in
-                          entry.unmatched_words.most_common(TOP_WORDS_PER_TYPE))
+                          _most_common(entry.unmatched_words, TOP_WORDS_PER_TYPE))
         lines.append(f"| {object_type} | {sum(entry.expected.values()):,} | "
                      f"{_pct(entry.share())} | {' | '.join(cells)} | {words} |")
     missing = [t for t in names.types if t not in coverage.types]
@@ -248,7 +254,7 @@ def to_markdown(coverage: Coverage, names: ObjectNames) -> str:
         "| word | count |",
         "|---|---:|",
     ]
-    lines += [f"| {w} | {n:,} |" for w, n in coverage.unnamed_words.most_common(TOP_WORDS)]
+    lines += [f"| {w} | {n:,} |" for w, n in _most_common(coverage.unnamed_words, TOP_WORDS)]
     return "\n".join(lines) + "\n"
 
 
