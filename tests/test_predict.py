@@ -215,4 +215,6 @@ def test_cli_predict_with_a_real_alfred_room(model_dir, capsys):
                  "--json"]) == 0
     answer = json.loads(capsys.readouterr().out)
     assert answer["grounding"]["target"] == {"id": "KeyChain_2", "type": "KeyChain"}
-    assert "KeyChain_2" in answer["plan"]
+    # the small test model adds a PutObject: the plan would need a receptacle, so it asks
+    assert answer["decision"] == "ask" and answer["plan"] == ""
+    assert "names no receptacle" in answer["reason"]

@@ -420,13 +420,14 @@ def test_parse_a_real_alfred_room(client):
     answer = client.post("/parse", json={"text": KEYS, "scene": room}).json()
     assert answer["grounding"]["target"] == {"id": "KeyChain_2", "type": "KeyChain"}
     assert answer["grounding"]["origin"]["type"] in ("SideTable", "Vase")
-    assert "PickUpObject(KeyChain_2)" in [a["text"] for a in answer["actions"]]
-    # the small test model may add a PutObject: then the plan lacks a receptacle and asks
-    if any(a["args"].get("receptacle") == "receptacle" for a in answer["actions"]):
-        assert answer["decision"] == "ask" and answer["grounded"] is False
+    # the small test model may add a PutObject: then the plan lacks a receptacle and asks,
+    # with no steps (an answer that is not act has none)
+    if "PutObject" in answer["intent"]["name"]:
+        assert answer["decision"] == "ask" and answer["actions"] == []
         assert "names no receptacle" in answer["reason"]
     else:
         assert answer["decision"] == "act" and answer["grounded"] is True
+        assert "PickUpObject(KeyChain_2)" in [a["text"] for a in answer["actions"]]
     assert [e["object_type"] for e in answer["entities"]][0] == "KeyChain"
     assert all(e["extractor"] == "NamesTable" for e in answer["entities"])
     missing = client.post("/parse", json={"text": "pick up the apple", "scene": room}).json()

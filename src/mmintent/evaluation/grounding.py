@@ -145,7 +145,8 @@ def evaluate_grounding(rows: pd.DataFrame, rooms: Mapping[str, RealRoom],
                                         and grounding.target is grounding.receptacle):
                 ok_args = ok_args and grounding.receptacle is not None and (
                     grounding.receptacle.type == receptacle_type)
-            right += ok_intent and ok_args and grounding.decision == "act"
+            acts = grounding.decision == "act" and getattr(prediction, "decision", "act") == "act"
+            right += ok_intent and ok_args and acts
         report["end_to_end"] = {"rows": len(texts), "intent_accuracy": intent_right / len(texts),
                                 "plan_accuracy": right / len(texts)}
     return report
