@@ -5,8 +5,10 @@
 
 The steps are the README's quickstart with the code's defaults: ``prepare`` (seed 0, 100 %
 augmentation) into WORK/data, ``train`` DIET-M (its default settings, seed 0) into
-WORK/model, ``evaluate`` it on the test split into WORK/eval, then the model folder in the
-compact format with ``bundle.json`` (training data, seed, scores, code version) into OUT.
+WORK/model, ``calibrate`` it there (temperature, out-of-scope detector, ask / refuse
+thresholds, with the default budgets), ``evaluate`` it on the test split into WORK/eval, then
+the model folder in the compact format with ``bundle.json`` (training data, seed, scores,
+code version) into OUT.
 Nothing in OUT depends on the time or the paths, so the same code on the same machine writes
 the same bytes. Run it whenever the default settings change (``tests/test_bundled.py`` fails
 until then) and commit OUT.
@@ -15,7 +17,8 @@ until then) and commit OUT.
 trained by ``mmintent train --model diet-m --data WORK/data --out MODEL_DIR`` (seed 0, no
 --config), after checking that its settings are the code's defaults and its vocabulary and
 scene statistics those of WORK/data's train split: training is deterministic, so that folder
-holds the weights this script would train. ``--epochs N`` trains fewer epochs, for trying the
+holds the weights this script would train; it is copied to WORK/model and calibrated there,
+never changed in place. ``--epochs N`` trains fewer epochs, for trying the
 script; the result is not the default model and is refused for the package's folder.
 """
 
@@ -64,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def build(args: argparse.Namespace) -> None:
     from mmintent.data.dataset import prepare
+    from mmintent.evaluation.calibrate import calibrate
     from mmintent.evaluation.evaluate import evaluate
     from mmintent.models.classifier import IntentClassifier
     from mmintent.training.training import train
@@ -72,21 +76,26 @@ def build(args: argparse.Namespace) -> None:
         raise MmintentError("give --trained or --epochs, not both")
     code = source_version()  # before anything is written next to the bundled folder
     data_dir, started = args.work / "data", time.perf_counter()
-    card = prepare(args.alfred, data_dir, seed=SEED, augment_pct=100.0, progress=not args.quiet)
+    card = prepare(args.alfred, data_dir, seed=SEED, augment_pct=100.0, out_of_scope=True,
+                   progress=not args.quiet)
     _stage("prepare", started, f"{card.written_instances} instances in {data_dir}")
 
-    started = time.perf_counter()
+    started, model_dir = time.perf_counter(), args.work / "model"
     if args.trained is not None:
-        model_dir = args.trained
-        check_trained(model_dir, data_dir)
-        _stage("train", started, f"reused {model_dir} (checked: default settings, seed "
+        check_trained(args.trained, data_dir)
+        shutil.rmtree(model_dir, ignore_errors=True)
+        shutil.copytree(args.trained, model_dir)
+        _stage("train", started, f"reused {args.trained} (checked: default settings, seed "
                                  f"{SEED}, trained on {data_dir})")
     else:
-        model_dir = args.work / "model"
         result = train(MODEL, data_dir, model_dir, seed=SEED, epochs=args.epochs,
                        progress=not args.quiet)
         _stage("train", started, f"best valid accuracy {result.best_valid_accuracy:.4f} at "
                                  f"epoch {result.best_epoch} of {result.epochs_run}")
+
+    started = time.perf_counter()
+    calibrated = calibrate(model_dir, data_dir, progress=not args.quiet)
+    _stage("calibrate", started, f"temperature {calibrated.temperature:.3f}")
 
     started = time.perf_counter()
     report = evaluate(model_dir, data_dir / "test.parquet", out_dir=args.work / "eval")
