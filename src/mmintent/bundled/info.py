@@ -100,6 +100,13 @@ def model_info(model_dir: str | Path | None = None, compare_defaults: bool = Tru
                            if compare_defaults else None),
         "trained_by": config.get("mmintent_version"),
     }
+    calibration = folder / "calibration.json"
+    if calibration.is_file():
+        fitted = read_json(calibration, error=ModelError)
+        if isinstance(fitted, dict):
+            info["calibration"] = {key: fitted.get(key) for key in
+                                   ("temperature", "thresholds", "targets")}
+            info["calibration"]["detector"] = (folder / "out_of_scope.json").is_file()
     if (folder / BUNDLE_FILE).is_file():
         bundle = bundle_info(folder)
         info.update(data=bundle.get("data"), test=bundle.get("test"), code=bundle.get("code"))
@@ -153,6 +160,16 @@ def render_info(info: dict[str, Any]) -> str:
                      f"({test['n_rows']:,} rows of the environment-disjoint test split)")
     else:
         lines.append("test accuracy:  not recorded (mmintent evaluate measures it)")
+    fitted = info.get("calibration")
+    if fitted and isinstance(fitted.get("thresholds"), dict):
+        thresholds = fitted["thresholds"]
+        lines.append(f"decisions:      calibrated on valid: temperature "
+                     f"{share(fitted.get('temperature'))}; ask below a confidence of "
+                     f"{share(thresholds.get('ask'))}, refuse at an out-of-scope score of "
+                     f"{share(thresholds.get('refuse'))}"
+                     + (" or more (the out-of-scope detector)" if fitted.get("detector") else ""))
+    else:
+        lines.append("decisions:      not calibrated (mmintent calibrate fits them)")
     lines.append(f"code:           {info.get('code') or info['trained_by'] or 'not recorded'}")
     lines.append(f"folder:         format {info['format_version']} ({info['weights_layout']} "
                  f"weights), {info['size_bytes'] / 1e6:.2f} MB")
