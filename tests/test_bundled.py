@@ -48,8 +48,13 @@ def test_a_changed_default_makes_the_bundled_model_stale(monkeypatch):
 def test_the_bundled_folder_is_small_compact_and_described():
     files = {path.name: path.stat().st_size for path in BUNDLED_DIR.iterdir()}
     assert set(files) == {"config.json", "vocabulary.json", "scene_stats.json",
-                          "model.safetensors", BUNDLE_FILE}
-    assert sum(files.values()) <= 5_000_000
+                          "model.safetensors", "calibration.json", "out_of_scope.json",
+                          "out_of_scope.safetensors", BUNDLE_FILE}
+    # DIET-M's own files within the 5 MB; with the out-of-scope detector's table
+    # (17,284 x 64 float32, dense) the folder stays within the wheel's 10 MB
+    model_files = ("config.json", "vocabulary.json", "scene_stats.json", "model.safetensors")
+    assert sum(files[name] for name in model_files) <= 5_000_000
+    assert sum(files.values()) <= 10_000_000
     config = _config()
     assert config["model"] == "diet-m" and config["format_version"] == FORMAT_VERSION
     assert config["training"]["seed"] == 0 and config["model_config"]["mask_seed"] == 0
@@ -138,7 +143,8 @@ def test_the_build_script_prepares_trains_evaluates_and_writes_a_compact_folder(
     assert bundle["test"]["accuracy"] == metrics["accuracy"]
     assert bundle["data"]["annotations"] > 0 and bundle["seed"] == 0
     assert json.loads((out / "config.json").read_text())["format_version"] == FORMAT_VERSION
-    assert IntentClassifier.load(out).name == "diet-m"
+    classifier = IntentClassifier.load(out)
+    assert classifier.name == "diet-m" and classifier.detector is not None  # calibrated
     assert "wrote" in done.stdout
     # a folder trained with other settings is not taken for the default model
     again = _build(tmp_path, "b", "--trained", str(tmp_path / "a" / "model"))
