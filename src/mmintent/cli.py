@@ -87,8 +87,32 @@ def _run_serve(args: argparse.Namespace) -> int:
     from mmintent.serving.server import serve
 
     serve(model_dir=args.model, host=args.host, port=args.port,
-          max_text_chars=args.max_text_chars, max_batch=args.max_batch)
+          max_text_chars=args.max_text_chars, max_batch=args.max_batch,
+          language_model=args.lm, max_audio_seconds=args.max_audio_seconds)
     return 0
+
+
+def _run_build_lm(args: argparse.Namespace) -> int:
+    from mmintent.speech.lm import LanguageModelSettings, build_language_model
+
+    report = build_language_model(args.data, args.out, LanguageModelSettings(order=args.order))
+    print(report.summary())
+    return 0
+
+
+def _run_listen(args: argparse.Namespace) -> int:
+    from mmintent.speech.listen import listen_command
+
+    return listen_command(
+        model_dir=args.model,
+        wav=args.wav,
+        mic=args.mic,
+        seconds=args.seconds,
+        scene_file=args.scene,
+        features=args.features,
+        language_model=args.lm,
+        as_json=args.json,
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -166,6 +190,37 @@ def build_parser() -> argparse.ArgumentParser:
                        help="longest command accepted, in characters (default 1000)")
     serve.add_argument("--max-batch", type=int, default=64, metavar="N",
                        help="most items in one /parse/batch request (default 64)")
+    serve.add_argument("--lm", default=None, metavar="DIR|general|none",
+                       help="language model of POST /parse/audio: a folder from build-lm, "
+                            "'general', or 'none' for no speech (default: MODEL/speech-lm "
+                            "if present, else general)")
+    serve.add_argument("--max-audio-seconds", type=float, default=60.0, metavar="S",
+                       help="longest recording accepted by /parse/audio (default 60)")
+
+    build_lm = add("build-lm", _run_build_lm,
+                   "Build the domain language model for speech from a train split.")
+    build_lm.add_argument("--data", type=Path, required=True,
+                          help="dataset folder (its train.parquet is read) or a Parquet file")
+    build_lm.add_argument("--out", type=Path, required=True,
+                          help="folder to write (MODEL_DIR/speech-lm is found by listen and "
+                               "serve without --lm)")
+    build_lm.add_argument("--order", type=int, default=3, help="n-gram order (default 3)")
+
+    listen = add("listen", _run_listen,
+                 "Recognise a spoken command offline, then predict its intent and plan.")
+    listen.add_argument("--model", type=Path, required=True, help="model folder")
+    audio = listen.add_mutually_exclusive_group(required=True)
+    audio.add_argument("--wav", type=Path, help="a 16 kHz mono 16-bit WAV file")
+    audio.add_argument("--mic", action="store_true", help="record from the microphone")
+    listen.add_argument("--seconds", type=float, default=5.0,
+                        help="with --mic: seconds to record (default 5)")
+    context = listen.add_mutually_exclusive_group(required=True)
+    context.add_argument("--scene", type=Path, help="scene JSON file")
+    context.add_argument("--features", help="the 4 scene features, comma-separated")
+    listen.add_argument("--lm", default=None, metavar="DIR|general",
+                        help="language model: a folder from build-lm or 'general' (default: "
+                             "MODEL/speech-lm if present, else general)")
+    listen.add_argument("--json", action="store_true", help="print the JSON of /parse/audio")
     return parser
 
 

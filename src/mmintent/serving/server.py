@@ -4,6 +4,8 @@ Endpoints (OpenAPI at ``/docs``):
 - ``POST /parse``: ``{"text", "scene"}`` or ``{"text", "features"}`` -> the intent, its
   ranking (Rasa ``/model/parse`` shape) and the plan (``mmintent.serving.predict.Interpretation``);
 - ``POST /parse/batch``: ``{"items": [...]}`` -> ``{"results": [...]}``, in order;
+- ``POST /parse/audio``: a spoken command (WAV) and its scene -> the transcript and the
+  ``/parse`` answer for it (``mmintent.serving.speech_api``);
 - ``GET /health``, ``GET /version``.
 
 Concurrent requests share model calls (``mmintent.serving.microbatching``); the model runs in one worker
@@ -33,12 +35,15 @@ from mmintent import __version__
 from mmintent.core.errors import DataError, MmintentError
 from mmintent.serving.microbatching import MicroBatcher
 from mmintent.serving.scene import Scene, SceneFeatures, describe_errors, summarize_errors
+from mmintent.serving.speech_api import AUDIO_PATH
 
 LOG = logging.getLogger("mmintent.server")
 
 DEFAULT_MAX_TEXT_CHARS = 1000
 DEFAULT_MAX_BATCH = 64
 DEFAULT_TORCH_THREADS = 1
+DEFAULT_MAX_AUDIO_SECONDS = 60.0
+DEFAULT_MAX_AUDIO_BYTES = 4 * 1024 * 1024
 
 
 # ---- response contract -------------------------------------------------------------------
@@ -112,6 +117,8 @@ class VersionResponse(BaseModel):
     package: str
     version: str
     model: ModelInfo
+    speech: dict[str, Any] | None = Field(
+        description="the recogniser of /parse/audio, null when the service has none")
 
 
 # ---- request contract --------------------------------------------------------------------
@@ -178,7 +185,8 @@ class JsonBodies:
         self.app = app
 
     async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
-        if scope["type"] == "http" and scope["method"] == "POST":
+        if scope["type"] == "http" and scope["method"] == "POST" \
+                and scope["path"] != AUDIO_PATH:  # audio bodies keep their own type
             headers = [(k, v) for k, v in scope["headers"] if k != b"content-type"]
             scope = {**scope, "headers": [*headers, (b"content-type", b"application/json")]}
         await self.app(scope, receive, send)
@@ -200,10 +208,16 @@ def create_app(
     max_text_chars: int = DEFAULT_MAX_TEXT_CHARS,
     max_batch: int = DEFAULT_MAX_BATCH,
     classifier: Any = None,
+    recognizer: Any = None,
+    speech_note: str = "this service runs without speech recognition",
+    max_audio_seconds: float = DEFAULT_MAX_AUDIO_SECONDS,
+    max_audio_bytes: int = DEFAULT_MAX_AUDIO_BYTES,
 ):
     """The FastAPI app serving the model in ``model_dir``, loaded in the lifespan handler
     (``classifier`` skips the load when the caller has already loaded it). A model that
-    cannot be loaded makes start-up fail with its ModelError."""
+    cannot be loaded makes start-up fail with its ModelError. ``recognizer``
+    (``mmintent.speech.recognizer.Recognizer``) answers ``/parse/audio``; without it that
+    endpoint answers 503 with ``speech_note``."""
     from fastapi import FastAPI, Request
     from fastapi.exceptions import RequestValidationError
     from fastapi.responses import JSONResponse
@@ -230,6 +244,8 @@ def create_app(
             return [a.to_dict() for a in answers]
 
         app.state.classifier = model
+        app.state.recognizer = recognizer
+        app.state.speech_note = speech_note
         app.state.batcher = MicroBatcher(answer, max_items=max(max_batch, DEFAULT_MAX_BATCH))
         app.state.started = time.monotonic()
         await app.state.batcher.start()
@@ -270,6 +286,10 @@ def create_app(
         answers = await request.app.state.batcher.submit(list(body.items))
         return JSONResponse({"results": answers})
 
+    from mmintent.serving.speech_api import audio_router
+
+    app.include_router(audio_router(max_audio_seconds, max_audio_bytes, errors))
+
     @app.get("/health", response_model=HealthResponse)
     async def health(request: Request) -> Any:
         """Liveness: the model is loaded and the service answers."""
@@ -287,6 +307,8 @@ def create_app(
             "version": __version__,
             "model": {"name": model.name, "uses_scene": bool(model.uses_scene),
                       "directory": model_dir.name, "config": _config_summary(model.config)},
+            "speech": (request.app.state.recognizer.describe()
+                       if request.app.state.recognizer is not None else None),
         }
 
     @app.exception_handler(RequestValidationError)
@@ -366,6 +388,8 @@ def serve(
     max_text_chars: int = DEFAULT_MAX_TEXT_CHARS,
     max_batch: int = DEFAULT_MAX_BATCH,
     torch_threads: int = DEFAULT_TORCH_THREADS,
+    language_model: str | Path | None = None,
+    max_audio_seconds: float = DEFAULT_MAX_AUDIO_SECONDS,
 ) -> None:
     """``mmintent serve``: load the model (a missing or damaged model directory raises
     ModelError before anything listens), then serve it with uvicorn until interrupted.
@@ -373,7 +397,12 @@ def serve(
     ``torch_threads`` is the process's torch intra-op thread count: one request is far too
     small to gain from several threads, and on a busy machine their spinning costs several
     times the work itself (DIET-M: ~4 ms a request with 1 thread, ~19 ms with 2 on 2 busy
-    cores)."""
+    cores).
+
+    ``language_model`` is that of ``/parse/audio``: a folder from ``build-lm``, "general",
+    or "none" (no speech); by default the model folder's ``speech-lm/``, else "general".
+    Without pocketsphinx installed, the service starts without speech unless one was asked
+    for."""
     import torch
     import uvicorn
 
@@ -383,10 +412,36 @@ def serve(
     if torch_threads < 1:
         raise MmintentError(f"torch_threads must be a positive integer, got {torch_threads!r}")
     torch.set_num_threads(torch_threads)
+    if not (isinstance(max_audio_seconds, (int, float)) and 0 < max_audio_seconds <= 600):
+        raise MmintentError(f"--max-audio-seconds must be in (0, 600], got {max_audio_seconds!r}")
     classifier = IntentClassifier.load(model_dir)
+    recognizer, speech_note = _load_recognizer(model_dir, language_model)
     check_listen(host, port)
+    # 16-bit mono at 16 kHz, plus room for the WAV's header and metadata chunks
+    max_audio_bytes = int(max_audio_seconds * 32_000) + 64 * 1024
     app = create_app(model_dir, max_text_chars=max_text_chars, max_batch=max_batch,
-                     classifier=classifier)
+                     classifier=classifier, recognizer=recognizer, speech_note=speech_note,
+                     max_audio_seconds=float(max_audio_seconds), max_audio_bytes=max_audio_bytes)
+    speech = (f"speech with the {recognizer.name} language model" if recognizer is not None
+              else speech_note)
     print(f"mmintent: serving the {classifier.name} model of {model_dir} on "
-          f"http://{host}:{port} (API docs at /docs)", flush=True)
+          f"http://{host}:{port} ({speech}; API docs at /docs)", flush=True)
     uvicorn.run(app, host=host, port=port, log_level="info", access_log=False)
+
+
+def _load_recognizer(model_dir: str | Path, language_model: str | Path | None):
+    """(recognizer or None, why there is none) for ``serve``."""
+    if language_model is not None and str(language_model) == "none":
+        return None, "this service was started with --lm none: no speech recognition"
+    from mmintent.speech.listen import default_language_model
+    from mmintent.speech.recognizer import Recognizer, resolve_language_model
+
+    try:
+        import pocketsphinx  # noqa: F401
+    except ImportError:
+        if language_model is not None:
+            raise MmintentError("--lm needs pocketsphinx: install mmintent[speech]") from None
+        LOG.warning("pocketsphinx is not installed: /parse/audio is unavailable")
+        return None, "speech recognition is not installed (pip install 'mmintent[speech]')"
+    spec = default_language_model(model_dir, language_model)
+    return Recognizer(resolve_language_model(spec)), ""

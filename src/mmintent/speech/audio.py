@@ -14,7 +14,7 @@ import struct
 from dataclasses import dataclass
 from pathlib import Path
 
-from mmintent.errors import DataError
+from mmintent.core.errors import DataError
 
 SAMPLE_RATE = 16_000  # Hz, what the acoustic model was trained on
 SAMPLE_BYTES = 2  # 16-bit signed little-endian PCM
@@ -22,6 +22,7 @@ DEFAULT_MAX_SECONDS = 60.0  # a command is a few seconds; the longest in the dat
 DEFAULT_MAX_BYTES = 4 * 1024 * 1024  # about 130 s of 16 kHz 16-bit mono: room for metadata chunks
 CONVERT_HINT = "convert it with `sox IN -r 16000 -c 1 -b 16 OUT.wav`"
 _PCM, _EXTENSIBLE = 0x0001, 0xFFFE
+_STREAMED = 0x7FFF0000  # data sizes from here up are placeholders (sox: 0x7FFFF000, others ~0)
 _PCM_SUBFORMAT = bytes.fromhex("0100000000001000800000aa00389b71")  # KSDATAFORMAT_SUBTYPE_PCM
 _OTHER_FORMATS = ((b"ID3", "an MP3 file"), (b"\xff\xfb", "an MP3 file"), (b"fLaC", "a FLAC file"),
                   (b"OggS", "an Ogg file"), (b"RIFX", "a big-endian RIFF file"),
@@ -29,7 +30,13 @@ _OTHER_FORMATS = ((b"ID3", "an MP3 file"), (b"\xff\xfb", "an MP3 file"), (b"fLaC
 
 
 class AudioError(DataError):
-    """A recording that is not a usable 16 kHz mono 16-bit PCM WAV."""
+    """A recording that is not a usable 16 kHz mono 16-bit PCM WAV. ``kind`` says which way:
+    "too_large" (bytes over the limit), "format" (not a WAV, or not 16 kHz mono 16-bit
+    PCM), "content" (a valid WAV that is empty or too long)."""
+
+    def __init__(self, message: str, kind: str = "format") -> None:
+        super().__init__(message)
+        self.kind = kind
 
 
 @dataclass(frozen=True)
@@ -61,8 +68,8 @@ def _chunks(data: bytes, source: str):
     while offset + 8 <= len(data):
         chunk_id, size = struct.unpack_from("<4sI", data, offset)
         body = offset + 8
-        if chunk_id == b"data" and size in (0, 0xFFFFFFFF):  # written by a stream: the rest
-            size = len(data) - body
+        if chunk_id == b"data" and (size == 0 or size >= _STREAMED):
+            size = len(data) - body  # written to a pipe, before its length was known: the rest
         if body + size > len(data):
             raise AudioError(f"{source}: truncated WAV: the {chunk_id.decode('latin-1')!r} "
                              f"chunk declares {size} bytes, {len(data) - body} are present")
@@ -75,9 +82,11 @@ def parse_wav(data: bytes, source: str = "the audio",
               max_bytes: int = DEFAULT_MAX_BYTES) -> Audio:
     """The samples of a WAV file's bytes, or AudioError naming ``source`` and the fault."""
     if len(data) > max_bytes:
-        raise AudioError(f"{source}: {len(data)} bytes, at most {max_bytes} are accepted")
+        raise AudioError(f"{source}: {len(data)} bytes, at most {max_bytes} are accepted",
+                         "too_large")
     if not data:
-        raise AudioError(f"{source}: empty (0 bytes), expected a 16 kHz mono 16-bit WAV")
+        raise AudioError(f"{source}: empty (0 bytes), expected a 16 kHz mono 16-bit WAV",
+                         "content")
     if len(data) < 12 or data[:4] != b"RIFF" or data[8:12] != b"WAVE":
         raise AudioError(f"{source}: not a WAV file (no RIFF/WAVE header){_looks_like(data)}; "
                          f"expected a 16 kHz mono 16-bit PCM WAV")
@@ -108,11 +117,11 @@ def parse_wav(data: bytes, source: str = "the audio",
         raise AudioError(f"{source}: {bits}-bit samples, expected 16-bit: {CONVERT_HINT}")
     samples = samples[: len(samples) - len(samples) % SAMPLE_BYTES]
     if not samples:
-        raise AudioError(f"{source}: no audio samples (the WAV is empty)")
+        raise AudioError(f"{source}: no audio samples (the WAV is empty)", "content")
     audio = Audio(samples, rate)
     if audio.seconds > max_seconds:
         raise AudioError(f"{source}: {audio.seconds:.1f} s long, at most {max_seconds:g} s "
-                         f"are accepted")
+                         f"are accepted", "content")
     return audio
 
 
@@ -124,7 +133,8 @@ def read_wav(path: str | Path, max_seconds: float = DEFAULT_MAX_SECONDS,
     try:
         size = path.stat().st_size
         if size > max_bytes:
-            raise AudioError(f"{source}: {size} bytes, at most {max_bytes} are accepted")
+            raise AudioError(f"{source}: {size} bytes, at most {max_bytes} are accepted",
+                             "too_large")
         data = path.read_bytes()
     except FileNotFoundError:
         raise AudioError(f"{source}: file not found") from None

@@ -27,8 +27,8 @@ from pathlib import Path
 from typing import Any
 
 from mmintent import __version__
-from mmintent.errors import DataError, ModelError
-from mmintent.jsonfiles import read_json
+from mmintent.core.errors import DataError, ModelError
+from mmintent.core.jsonfiles import read_json
 from mmintent.speech.ngram import UNK, fit_kneser_ney
 from mmintent.speech.pronunciation import (
     Pronouncer,

@@ -111,7 +111,7 @@ def fit_kneser_ney(sentences: Iterable[Sequence[str]], order: int = 3) -> NgramM
     if order < 1:
         raise ValueError(f"order must be at least 1, got {order}")
     raw: list[Counter[Gram]] = [Counter() for _ in range(order)]
-    for sentence in sentences:
+    for sentence in sorted(map(tuple, sentences)):  # sums in one order: the same bits
         words = (BOS, *sentence, EOS)
         for n in range(1, order + 1):
             for start in range(len(words) - n + 1):

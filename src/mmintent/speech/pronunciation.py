@@ -20,7 +20,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from mmintent.errors import DataError
+from mmintent.core.errors import DataError
 
 # phones after which the English -s suffix is said "IH Z" (bus's), "S" (cat's), else "Z"
 _SIBILANTS = {"S", "Z", "SH", "ZH", "CH", "JH"}

@@ -9,12 +9,15 @@ recordings given to it from several threads.
 
 from __future__ import annotations
 
+import hashlib
 import threading
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from mmintent.errors import ModelError
+import numpy as np
+
+from mmintent.core.errors import ModelError
 from mmintent.speech.audio import SAMPLE_RATE, Audio
 from mmintent.speech.lm import LanguageModel
 
@@ -27,6 +30,25 @@ class DecoderSettings:
     word_insertion_penalty: float = 0.65  # wip
     beam: float = 1e-48  # the HMM state beam (pocketsphinx default)
     word_beam: float = 7e-29  # wbeam (pocketsphinx default)
+    dither_lsb: float = 1.0  # seeded noise added to the samples, in 16-bit steps (0: none)
+
+
+def dither(pcm: bytes, amplitude_lsb: float) -> bytes:
+    """The samples plus triangular noise of +-``amplitude_lsb`` 16-bit steps, seeded by the
+    samples themselves (the same recording always gets the same noise).
+
+    Digital silence, the exact zeros between words that synthetic speech, noise gates and
+    some capture drivers produce, has a log energy of minus infinity; the acoustic model never
+    saw it in training, and the normalisation of the features derails on it (espeak-ng's
+    male voices: 47 % WER without, 12 % with). Noise one step high is far below any
+    microphone's own noise, so real recordings are unaffected."""
+    if amplitude_lsb <= 0 or not pcm:
+        return pcm
+    seed = int.from_bytes(hashlib.sha256(pcm).digest()[:8], "little")
+    rng = np.random.default_rng(seed)
+    values = np.frombuffer(pcm, dtype="<i2").astype(np.float64)
+    noise = (rng.random(values.size) - rng.random(values.size)) * amplitude_lsb
+    return np.clip(np.round(values + noise), -32768, 32767).astype("<i2").tobytes()
 
 
 @dataclass(frozen=True)
@@ -91,7 +113,8 @@ class Recognizer:
         with self._lock:
             started = time.thread_time()
             self._decoder.start_utt()
-            self._decoder.process_raw(audio.pcm, no_search=False, full_utt=True)
+            pcm = dither(audio.pcm, self.settings.dither_lsb)
+            self._decoder.process_raw(pcm, no_search=False, full_utt=True)
             self._decoder.end_utt()
             hypothesis = self._decoder.hyp()
             seconds = time.thread_time() - started
