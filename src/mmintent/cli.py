@@ -192,8 +192,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="most items in one /parse/batch request (default 64)")
     serve.add_argument("--lm", default=None, metavar="DIR|general|none",
                        help="language model of POST /parse/audio: a folder from build-lm, "
-                            "'general', or 'none' for no speech (default: MODEL/speech-lm "
-                            "if present, else general)")
+                            "'general', or 'none' (default: MODEL/speech-lm if present, "
+                            "else no speech)")
     serve.add_argument("--max-audio-seconds", type=float, default=60.0, metavar="S",
                        help="longest recording accepted by /parse/audio (default 60)")
 

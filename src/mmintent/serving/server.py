@@ -400,9 +400,9 @@ def serve(
     cores).
 
     ``language_model`` is that of ``/parse/audio``: a folder from ``build-lm``, "general",
-    or "none" (no speech); by default the model folder's ``speech-lm/``, else "general".
-    Without pocketsphinx installed, the service starts without speech unless one was asked
-    for."""
+    or "none" (no speech); by default the model folder's ``speech-lm/``, and no speech when
+    it has none. Without pocketsphinx installed, the service starts without speech unless
+    ``language_model`` asked for it."""
     import torch
     import uvicorn
 
@@ -430,12 +430,17 @@ def serve(
 
 
 def _load_recognizer(model_dir: str | Path, language_model: str | Path | None):
-    """(recognizer or None, why there is none) for ``serve``."""
+    """(recognizer or None, why there is none) for ``serve``: speech is on when the model
+    folder has its ``speech-lm/`` or ``--lm`` names a language model."""
+    from mmintent.speech.listen import DEFAULT_LM_FOLDER
+
     if language_model is not None and str(language_model) == "none":
         return None, "this service was started with --lm none: no speech recognition"
-    from mmintent.speech.listen import default_language_model
-    from mmintent.speech.recognizer import Recognizer, resolve_language_model
-
+    own = Path(model_dir) / DEFAULT_LM_FOLDER
+    if language_model is None and not own.is_dir():
+        return None, (f"this service has no language model for speech: build one with "
+                      f"`mmintent build-lm --data DATA_DIR --out {own}`, or start it with "
+                      f"--lm general")
     try:
         import pocketsphinx  # noqa: F401
     except ImportError:
@@ -443,5 +448,6 @@ def _load_recognizer(model_dir: str | Path, language_model: str | Path | None):
             raise MmintentError("--lm needs pocketsphinx: install mmintent[speech]") from None
         LOG.warning("pocketsphinx is not installed: /parse/audio is unavailable")
         return None, "speech recognition is not installed (pip install 'mmintent[speech]')"
-    spec = default_language_model(model_dir, language_model)
-    return Recognizer(resolve_language_model(spec)), ""
+    from mmintent.speech.recognizer import Recognizer, resolve_language_model
+
+    return Recognizer(resolve_language_model(language_model or own)), ""
