@@ -35,7 +35,7 @@ from mmintent import __version__
 from mmintent.core.errors import DataError, MmintentError
 from mmintent.serving.microbatching import MicroBatcher
 from mmintent.serving.scene import Scene, SceneFeatures, describe_errors, summarize_errors
-from mmintent.serving.speech_api import AUDIO_PATH
+from mmintent.serving.speech_api import AUDIO_PATH, load_recognizer
 
 LOG = logging.getLogger("mmintent.server")
 
@@ -415,7 +415,7 @@ def serve(
     if not (isinstance(max_audio_seconds, (int, float)) and 0 < max_audio_seconds <= 600):
         raise MmintentError(f"--max-audio-seconds must be in (0, 600], got {max_audio_seconds!r}")
     classifier = IntentClassifier.load(model_dir)
-    recognizer, speech_note = _load_recognizer(model_dir, language_model)
+    recognizer, speech_note = load_recognizer(model_dir, language_model)
     check_listen(host, port)
     # 16-bit mono at 16 kHz, plus room for the WAV's header and metadata chunks
     max_audio_bytes = int(max_audio_seconds * 32_000) + 64 * 1024
@@ -423,31 +423,8 @@ def serve(
                      classifier=classifier, recognizer=recognizer, speech_note=speech_note,
                      max_audio_seconds=float(max_audio_seconds), max_audio_bytes=max_audio_bytes)
     speech = (f"speech with the {recognizer.name} language model" if recognizer is not None
-              else speech_note)
+              else "no speech: see /parse/audio")
     print(f"mmintent: serving the {classifier.name} model of {model_dir} on "
           f"http://{host}:{port} ({speech}; API docs at /docs)", flush=True)
     uvicorn.run(app, host=host, port=port, log_level="info", access_log=False)
 
-
-def _load_recognizer(model_dir: str | Path, language_model: str | Path | None):
-    """(recognizer or None, why there is none) for ``serve``: speech is on when the model
-    folder has its ``speech-lm/`` or ``--lm`` names a language model."""
-    from mmintent.speech.listen import DEFAULT_LM_FOLDER
-
-    if language_model is not None and str(language_model) == "none":
-        return None, "this service was started with --lm none: no speech recognition"
-    own = Path(model_dir) / DEFAULT_LM_FOLDER
-    if language_model is None and not own.is_dir():
-        return None, (f"this service has no language model for speech: build one with "
-                      f"`mmintent build-lm --data DATA_DIR --out {own}`, or start it with "
-                      f"--lm general")
-    try:
-        import pocketsphinx  # noqa: F401
-    except ImportError:
-        if language_model is not None:
-            raise MmintentError("--lm needs pocketsphinx: install mmintent[speech]") from None
-        LOG.warning("pocketsphinx is not installed: /parse/audio is unavailable")
-        return None, "speech recognition is not installed (pip install 'mmintent[speech]')"
-    from mmintent.speech.recognizer import Recognizer, resolve_language_model
-
-    return Recognizer(resolve_language_model(language_model or own)), ""

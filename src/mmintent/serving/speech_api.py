@@ -15,12 +15,14 @@ thread, so the event loop keeps answering other requests meanwhile.
 """
 
 import json
+import logging
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, Field, ValidationError
 
-from mmintent.core.errors import DataError
+from mmintent.core.errors import DataError, MmintentError
 from mmintent.serving.scene import Scene, describe_errors, parse_features, summarize_errors
 from mmintent.speech.audio import AudioError, parse_wav
 
@@ -179,3 +181,28 @@ async def _multipart(request: Any, body_limit: int):
     scene, features = _context(text("scene"), text("features"),
                                "multipart parts 'scene' or 'features'")
     return wav, scene, features
+
+
+def load_recognizer(model_dir: str | Path, language_model: str | Path | None):
+    """(recognizer or None, why there is none) for ``mmintent serve``: speech is on when
+    the model folder has its ``speech-lm/`` or ``--lm`` names a language model."""
+    from mmintent.speech.listen import DEFAULT_LM_FOLDER
+
+    if language_model is not None and str(language_model) == "none":
+        return None, "this service was started with --lm none: no speech recognition"
+    own = Path(model_dir) / DEFAULT_LM_FOLDER
+    if language_model is None and not own.is_dir():
+        return None, (f"this service has no language model for speech: build one with "
+                      f"`mmintent build-lm --data DATA_DIR --out {own}`, or start it with "
+                      f"--lm general")
+    try:
+        import pocketsphinx  # noqa: F401
+    except ImportError:
+        if language_model is not None:
+            raise MmintentError("--lm needs pocketsphinx: install mmintent[speech]") from None
+        logging.getLogger("mmintent.server").warning(
+            "pocketsphinx is not installed: /parse/audio is unavailable")
+        return None, "speech recognition is not installed (pip install 'mmintent[speech]')"
+    from mmintent.speech.recognizer import Recognizer, resolve_language_model
+
+    return Recognizer(resolve_language_model(language_model or own)), ""

@@ -41,8 +41,8 @@ def dither(pcm: bytes, amplitude_lsb: float) -> bytes:
     some capture drivers produce, has a log energy of minus infinity; the acoustic model never
     saw it in training, and the normalisation of the features derails on it (espeak-ng's
     male voices on 20 valid commands: 46 % WER without, 22 % at 1 step, 16 % at 4). Noise a
-    few steps high is far below any
-    microphone's own noise, so real recordings are unaffected."""
+    few steps high is far below any microphone's own noise, so real recordings are not
+    changed by it in any way that matters."""
     if amplitude_lsb <= 0 or not pcm:
         return pcm
     seed = int.from_bytes(hashlib.sha256(pcm).digest()[:8], "little")
