@@ -7,26 +7,42 @@ Each subcommand has a ``_run_<name>`` handler that imports what it needs when it
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from mmintent import __version__
-from mmintent.core.errors import MmintentError
+from mmintent.core.errors import DataError, MmintentError
+from mmintent.models.registry import model_names
+from mmintent.core.scene_features import (
+    FEATURE_NAMES,
+    SCENE_DIM,
+    SceneFeatureValues,
+    check_feature_values,
+)
+
+if TYPE_CHECKING:
+    from mmintent.serving.predict import Interpretation
+
+RANKING_SHOWN = 5  # ranking entries printed by ``mmintent predict`` (--json carries all)
 
 
 def _run_prepare(args: argparse.Namespace) -> int:
-    from mmintent.data.dataset import prepare
+    from mmintent.data.dataset import build_dataset
+    from mmintent.data.sources.alfred import AlfredSource
+    from mmintent.data.sources.synthetic import SyntheticSource
 
-    card = prepare(
-        alfred_dir=args.alfred,
-        out_dir=args.out,
-        seed=args.seed,
-        augment_pct=args.augment,
-        single_split=args.single_split,
-        progress=not args.quiet,
-    )
+    if args.alfred is not None:
+        source = AlfredSource(args.alfred, args.single_split)
+    elif args.synthetic < 3:
+        raise DataError(f"--synthetic: at least 3 annotations (one scene per split), "
+                        f"got {args.synthetic}")
+    else:
+        source = SyntheticSource(args.synthetic, args.seed)
+    card = build_dataset(source, args.out, seed=args.seed, augment_pct=args.augment,
+                         single_split=args.single_split, progress=not args.quiet)
     print(card.summary())
     return 0
 
@@ -71,16 +87,68 @@ def _run_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_predict(args: argparse.Namespace) -> int:
-    from mmintent.serving.predict import predict_command
+def parse_features_option(text: str) -> SceneFeatureValues:
+    """``--features a,b,c,d``: the scene features as comma-separated finite numbers, in the
+    order of the feature table; MmintentError naming the feature otherwise."""
+    parts = [part.strip() for part in text.split(",")]
+    if len(parts) != SCENE_DIM:
+        raise DataError(f"--features: expected {SCENE_DIM} comma-separated numbers "
+                        f"({','.join(FEATURE_NAMES)}), got {len(parts)} in {text!r}")
+    values = []
+    for name, part in zip(FEATURE_NAMES, parts):
+        try:
+            values.append(float(part))
+        except ValueError:
+            raise DataError(f"--features: {name} must be a number, got {part!r}") from None
+    return check_feature_values(values, source="--features")
 
-    return predict_command(
-        model_dir=args.model,
-        text=args.text,
-        scene_file=args.scene,
-        features=args.features,
-        as_json=args.json,
-    )
+
+def render_interpretation(answer: Interpretation, ranking_shown: int = RANKING_SHOWN) -> str:
+    """``mmintent predict``'s readable report of one answer."""
+    named = "  ".join(f"{name}={value:.3f}" for name, value in zip(FEATURE_NAMES,
+                                                                    answer.features))
+    prediction = answer.prediction
+    lines = [
+        f"text:       {answer.text}",
+        f"features:   {named}",
+        f"intent:     {prediction.intent} (confidence {prediction.confidence:.3f})",
+        "ranking:",
+    ]
+    for rank, (name, confidence) in enumerate(prediction.ranking[:ranking_shown], 1):
+        lines.append(f"  {rank:2d}. {name:<48s} {confidence:.3f}")
+    lines.append("plan:")
+    for number, step in enumerate(answer.plan.actions, 1):
+        lines.append(f"  {number}. {step.text()}")
+    for note in answer.plan.notes:
+        lines.append(f"note: {note}")
+    return "\n".join(lines)
+
+
+def _run_predict(args: argparse.Namespace) -> int:
+    from mmintent.models.classifier import IntentClassifier
+    from mmintent.serving.predict import check_text, interpret
+    from mmintent.serving.scene import load_scene
+
+    text = check_text(args.text, field="the command")
+    scene = load_scene(args.scene) if args.scene is not None else None
+    features = parse_features_option(args.features) if args.features is not None else None
+    classifier = IntentClassifier.load(args.model)
+    answer = interpret(classifier, text, scene=scene, features=features)
+    if args.json:
+        print(json.dumps(answer.to_dict(), indent=2))
+    else:
+        print(render_interpretation(answer))
+        where = "bundled; 'mmintent info' describes it" if args.model is None else args.model
+        print(f"model:      {classifier.name} ({where})")
+    return 0
+
+
+def _run_info(args: argparse.Namespace) -> int:
+    from mmintent.bundled.info import model_info, render_info
+
+    info = model_info(args.model)
+    print(json.dumps(info, indent=2) if args.json else render_info(info))
+    return 0
 
 
 def _run_serve(args: argparse.Namespace) -> int:
@@ -101,18 +169,26 @@ def _run_build_lm(args: argparse.Namespace) -> int:
 
 
 def _run_listen(args: argparse.Namespace) -> int:
-    from mmintent.speech.listen import listen_command
+    from mmintent.serving.scene import load_scene
+    from mmintent.speech.listen import listen, spoken_answer
 
-    return listen_command(
-        model_dir=args.model,
-        wav=args.wav,
-        mic=args.mic,
-        seconds=args.seconds,
-        scene_file=args.scene,
-        features=args.features,
-        language_model=args.lm,
-        as_json=args.json,
-    )
+    scene = load_scene(args.scene) if args.scene is not None else None
+    features = parse_features_option(args.features) if args.features is not None else None
+    heard = listen(model_dir=args.model, wav=args.wav, mic=args.mic, seconds=args.seconds,
+                   scene=scene, features=features, language_model=args.lm)
+    transcript = heard.transcript
+    if args.json:
+        print(json.dumps(spoken_answer(transcript, heard.answer.to_dict(), heard.recognizer),
+                         indent=2))
+        return 0
+    print(f"transcript: {transcript.text}")
+    print(render_interpretation(heard.answer))
+    print(f"speech:     {transcript.audio_seconds:.1f} s of audio decoded in "
+          f"{transcript.decode_seconds:.2f} s (real-time factor "
+          f"{transcript.real_time_factor:.2f}), {heard.recognizer.name} language model")
+    where = "bundled; 'mmintent info' describes it" if args.model is None else args.model
+    print(f"model:      {heard.classifier.name} ({where})")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -120,7 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="mmintent",
         description="Multi-modal intent classification for assistive robots.",
     )
-    parser.add_argument("--version", action="version", version=f"mmintent {__version__}")
+    parser.add_argument("--version", action=_Version, nargs=0,
+                        help="show the version and the bundled model, and exit")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def add(name: str, handler: Callable[[argparse.Namespace], int], help_text: str):
@@ -129,9 +206,13 @@ def build_parser() -> argparse.ArgumentParser:
         return sub
 
     prepare = add("prepare", _run_prepare, "Build the situated intent dataset from ALFRED.")
-    prepare.add_argument("--alfred", type=Path, required=True,
-                         help="ALFRED json_2.1.0 folder (or, with --single-split, any folder "
-                              "of trajectories, e.g. one split folder of it)")
+    source = prepare.add_mutually_exclusive_group(required=True)
+    source.add_argument("--alfred", type=Path,
+                        help="ALFRED json_2.1.0 folder (or, with --single-split, any folder "
+                             "of trajectories, e.g. one split folder of it)")
+    source.add_argument("--synthetic", type=int, metavar="ANNOTATIONS",
+                        help="build from the synthetic source instead: this many made-up "
+                             "annotations, one room each")
     prepare.add_argument("--out", type=Path, required=True, help="output folder")
     prepare.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     prepare.add_argument("--augment", type=float, default=100.0, metavar="PERCENT",
@@ -142,8 +223,8 @@ def build_parser() -> argparse.ArgumentParser:
     prepare.add_argument("--quiet", action="store_true", help="no progress bar")
 
     train = add("train", _run_train, "Train a classifier on a prepared dataset.")
-    train.add_argument("--model", required=True,
-                       choices=["majority", "mlp", "mlp-m", "diet", "diet-m"])
+    train.add_argument("--model", required=True, choices=model_names(),
+                       help="the model to train: " + ", ".join(model_names()))
     train.add_argument("--data", type=Path, required=True,
                        help="folder with train.parquet and valid.parquet")
     train.add_argument("--out", type=Path, required=True, help="model folder to write")
@@ -174,16 +255,18 @@ def build_parser() -> argparse.ArgumentParser:
                            help="train nothing: write the report from the runs finished so far")
     reproduce.add_argument("--quiet", action="store_true", help="no progress bars")
 
+    default_model = "model folder (default: the bundled DIET-M, see 'mmintent info')"
     predict = add("predict", _run_predict, "Predict the intent and plan for one command.")
-    predict.add_argument("--model", type=Path, required=True, help="model folder")
+    predict.add_argument("--model", type=Path, default=None, help=default_model)
     predict.add_argument("text", help="the command, e.g. \"pick up the book\"")
     scene = predict.add_mutually_exclusive_group(required=True)
     scene.add_argument("--scene", type=Path, help="scene JSON file")
-    scene.add_argument("--features", help="the 4 scene features, comma-separated")
+    scene.add_argument("--features", help=f"the {SCENE_DIM} scene features, comma-separated: "
+                                          f"{','.join(FEATURE_NAMES)}")
     predict.add_argument("--json", action="store_true", help="print JSON")
 
     serve = add("serve", _run_serve, "Serve a model over HTTP.")
-    serve.add_argument("--model", type=Path, required=True, help="model folder")
+    serve.add_argument("--model", type=Path, default=None, help=default_model)
     serve.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     serve.add_argument("--port", type=int, default=8000, help="port (default 8000)")
     serve.add_argument("--max-text-chars", type=int, default=1000, metavar="N",
@@ -208,7 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     listen = add("listen", _run_listen,
                  "Recognise a spoken command offline, then predict its intent and plan.")
-    listen.add_argument("--model", type=Path, required=True, help="model folder")
+    listen.add_argument("--model", type=Path, default=None, help=default_model)
     audio = listen.add_mutually_exclusive_group(required=True)
     audio.add_argument("--wav", type=Path, help="a 16 kHz mono 16-bit WAV file")
     audio.add_argument("--mic", action="store_true", help="record from the microphone")
@@ -216,12 +299,29 @@ def build_parser() -> argparse.ArgumentParser:
                         help="with --mic: seconds to record (default 5)")
     context = listen.add_mutually_exclusive_group(required=True)
     context.add_argument("--scene", type=Path, help="scene JSON file")
-    context.add_argument("--features", help="the 4 scene features, comma-separated")
+    context.add_argument("--features", help=f"the {SCENE_DIM} scene features, comma-separated: "
+                                            f"{','.join(FEATURE_NAMES)}")
     listen.add_argument("--lm", default=None, metavar="DIR|general",
                         help="language model: a folder from build-lm or 'general' (default: "
                              "MODEL/speech-lm if present, else general)")
     listen.add_argument("--json", action="store_true", help="print the JSON of /parse/audio")
+
+    info = add("info", _run_info, "Describe a model folder: its training data, settings, "
+                                  "seed, scores and code version (default: the bundled model).")
+    info.add_argument("--model", type=Path, default=None,
+                      help="model folder (default: the bundled DIET-M)")
+    info.add_argument("--json", action="store_true", help="print JSON")
     return parser
+
+
+class _Version(argparse.Action):
+    """``--version``: the package's version and its bundled model, read only when asked."""
+
+    def __call__(self, parser, namespace, values, option_string=None):  # noqa: ANN001
+        from mmintent.bundled.info import version_text
+
+        print(version_text())
+        parser.exit()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -33,8 +33,11 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validat
 
 from mmintent import __version__
 from mmintent.core.errors import DataError, MmintentError
+from mmintent.models.classifier import IntentClassifier
 from mmintent.serving.microbatching import MicroBatcher
-from mmintent.serving.scene import Scene, SceneFeatures, describe_errors, summarize_errors
+from mmintent.serving.predict import interpret_batch
+from mmintent.serving.messages import describe_errors, summarize_errors
+from mmintent.serving.scene import Scene, SceneFeatures
 from mmintent.serving.speech_api import AUDIO_PATH, load_recognizer
 
 LOG = logging.getLogger("mmintent.server")
@@ -204,7 +207,7 @@ def _error(status: int, error: str, message: str, details: Sequence[dict] = ()):
 
 
 def create_app(
-    model_dir: str | Path,
+    model_dir: str | Path | None = None,
     max_text_chars: int = DEFAULT_MAX_TEXT_CHARS,
     max_batch: int = DEFAULT_MAX_BATCH,
     classifier: Any = None,
@@ -213,7 +216,8 @@ def create_app(
     max_audio_seconds: float = DEFAULT_MAX_AUDIO_SECONDS,
     max_audio_bytes: int = DEFAULT_MAX_AUDIO_BYTES,
 ):
-    """The FastAPI app serving the model in ``model_dir``, loaded in the lifespan handler
+    """The FastAPI app serving the model in ``model_dir`` (None: the bundled model), loaded
+    in the lifespan handler
     (``classifier`` skips the load when the caller has already loaded it). A model that
     cannot be loaded makes start-up fail with its ModelError. ``recognizer``
     (``mmintent.speech.recognizer.Recognizer``) answers ``/parse/audio``; without it that
@@ -223,18 +227,14 @@ def create_app(
     from fastapi.responses import JSONResponse
     from starlette.exceptions import HTTPException
 
-    from mmintent.serving.predict import interpret_batch
-
     check_limits(max_text_chars, max_batch)
-    model_dir = Path(model_dir)
+    model_dir = bundled_or(model_dir)
     ParseRequest, BatchRequest = request_models(max_text_chars, max_batch)
     # room for every item at its longest text (JSON escapes take up to 6 bytes a character)
     max_body_bytes = 16_384 + max_batch * (6 * max_text_chars + 4096)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        from mmintent.models.classifier import IntentClassifier
-
         model = classifier if classifier is not None else IntentClassifier.load(model_dir)
 
         def answer(items: list[Any]) -> list[dict[str, Any]]:
@@ -381,8 +381,15 @@ def check_listen(host: str, port: int) -> None:
                 f"cannot listen on {host}:{port}: {error.strerror or error}") from None
 
 
+def bundled_or(model_dir: str | Path | None) -> Path:
+    """``model_dir``, or the folder of the bundled model when it is None."""
+    from mmintent.bundled import BUNDLED_DIR
+
+    return BUNDLED_DIR if model_dir is None else Path(model_dir)
+
+
 def serve(
-    model_dir: str | Path,
+    model_dir: str | Path | None = None,
     host: str = "127.0.0.1",
     port: int = 8000,
     max_text_chars: int = DEFAULT_MAX_TEXT_CHARS,
@@ -391,7 +398,8 @@ def serve(
     language_model: str | Path | None = None,
     max_audio_seconds: float = DEFAULT_MAX_AUDIO_SECONDS,
 ) -> None:
-    """``mmintent serve``: load the model (a missing or damaged model directory raises
+    """``mmintent serve``: load the model (default: the bundled one; a missing or damaged
+    model directory raises
     ModelError before anything listens), then serve it with uvicorn until interrupted.
 
     ``torch_threads`` is the process's torch intra-op thread count: one request is far too
@@ -406,12 +414,11 @@ def serve(
     import torch
     import uvicorn
 
-    from mmintent.models.classifier import IntentClassifier
-
     check_limits(max_text_chars, max_batch)
     if torch_threads < 1:
         raise MmintentError(f"torch_threads must be a positive integer, got {torch_threads!r}")
     torch.set_num_threads(torch_threads)
+    model_dir = bundled_or(model_dir)
     if not (isinstance(max_audio_seconds, (int, float)) and 0 < max_audio_seconds <= 600):
         raise MmintentError(f"--max-audio-seconds must be in (0, 600], got {max_audio_seconds!r}")
     classifier = IntentClassifier.load(model_dir)

@@ -23,7 +23,8 @@ from typing import Any
 from pydantic import BaseModel, Field, ValidationError
 
 from mmintent.core.errors import DataError, MmintentError
-from mmintent.serving.scene import Scene, describe_errors, parse_features, summarize_errors
+from mmintent.serving.messages import describe_errors, summarize_errors
+from mmintent.serving.scene import Scene, parse_features
 from mmintent.speech.audio import AudioError, parse_wav
 
 AUDIO_PATH = "/parse/audio"

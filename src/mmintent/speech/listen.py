@@ -8,13 +8,19 @@ answer alike; the text part is ``mmintent.serving.predict``'s, unchanged.
 
 from __future__ import annotations
 
-import json
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mmintent.core.errors import DataError, MmintentError
 from mmintent.speech.audio import Audio
 from mmintent.speech.recognizer import Recognizer, Transcript, resolve_language_model
+
+if TYPE_CHECKING:
+    from mmintent.models.classifier import IntentClassifier
+    from mmintent.serving.predict import Interpretation
+    from mmintent.serving.scene import Scene
 
 DEFAULT_LM_FOLDER = "speech-lm"  # a model folder's own language model, when it has one
 
@@ -52,31 +58,38 @@ def spoken_answer(transcript: Transcript, answer: dict[str, Any],
     }
 
 
-def listen_command(
-    model_dir: str | Path,
+@dataclass(frozen=True)
+class Heard:
+    """A recording heard and answered."""
+
+    transcript: Transcript
+    answer: Interpretation  # the text path's answer for the transcript
+    recognizer: Recognizer
+    classifier: IntentClassifier
+
+
+def listen(
+    model_dir: str | Path | None,
     wav: str | Path | None,
     mic: bool,
     seconds: float,
-    scene_file: str | Path | None,
-    features: str | None,
+    scene: Scene | None,
+    features: Sequence[float] | None,
     language_model: str | Path | None = None,
-    as_json: bool = False,
     max_seconds: float | None = None,
-) -> int:
-    """``mmintent listen``: print the transcript of the recording (``wav``, or ``seconds``
-    from the microphone) and the intent and plan for it. Bad input raises a MmintentError
-    naming what is wrong (the CLI prints it and exits 2); returns 0."""
+) -> Heard:
+    """``mmintent listen``: the recording (``wav``, or ``seconds`` from the microphone)
+    heard and answered in its scene by the model of ``model_dir`` (default: the bundled
+    one). The recording is read and checked before any model loads; bad input raises a
+    MmintentError naming what is wrong."""
     from mmintent.models.classifier import IntentClassifier
     from mmintent.serving.predict import interpret
-    from mmintent.serving.scene import load_scene, parse_features_text
     from mmintent.speech.audio import DEFAULT_MAX_SECONDS, read_wav
 
     if (wav is None) == (not mic):
         raise MmintentError("give exactly one of --wav FILE or --mic")
-    if (scene_file is None) == (features is None):
-        raise DataError("give exactly one of --scene FILE or --features a,b,c,d")
-    scene = load_scene(scene_file) if scene_file is not None else None
-    values = parse_features_text(features) if features is not None else None
+    if (scene is None) == (features is None):
+        raise DataError("give exactly one of --scene FILE or --features")
     limit = DEFAULT_MAX_SECONDS if max_seconds is None else max_seconds
     if wav is not None:
         audio, source = read_wav(wav, max_seconds=limit), f"audio file {wav}"
@@ -84,18 +97,13 @@ def listen_command(
         from mmintent.speech.capture import record
 
         audio, source = record(seconds), "the microphone recording"
+    if model_dir is None:
+        from mmintent.bundled import BUNDLED_DIR
+
+        model_dir = BUNDLED_DIR
     classifier = IntentClassifier.load(model_dir)
     recognizer = Recognizer(resolve_language_model(default_language_model(model_dir,
                                                                           language_model)))
     transcript = hear(recognizer, audio, source)
-    answer = interpret(classifier, transcript.text, scene=scene, features=values)
-    if as_json:
-        print(json.dumps(spoken_answer(transcript, answer.to_dict(), recognizer), indent=2))
-    else:
-        print(f"transcript: {transcript.text}")
-        print(answer.render())
-        print(f"speech:     {transcript.audio_seconds:.1f} s of audio decoded in "
-              f"{transcript.decode_seconds:.2f} s (real-time factor "
-              f"{transcript.real_time_factor:.2f}), {recognizer.name} language model")
-        print(f"model:      {classifier.name} ({model_dir})")
-    return 0
+    answer = interpret(classifier, transcript.text, scene=scene, features=features)
+    return Heard(transcript, answer, recognizer, classifier)
