@@ -47,7 +47,7 @@ LM_FILE, DICT_FILE, META_FILE = "domain.lm", "domain.dict", "lm.json"
 class LanguageModelSettings:
     """How the domain language model is built."""
 
-    order: int = 3  # n-gram order; 3 and 4 give the same WER on the valid audio, 3 is smaller
+    order: int = 3  # n-gram order; 4 was no better on the valid split's audio and twice the size
 
 
 @dataclass
