@@ -146,3 +146,15 @@ def test_bad_folders_and_sources(tmp_path):
     with pytest.raises(DataError, match="order must be"):
         build_language_model(tmp_path / "empty.parquet", tmp_path / "out",
                              LanguageModelSettings(order=0))
+
+
+def test_a_damaged_model_file_is_a_model_error(tmp_path):
+    pytest.importorskip("pocketsphinx")
+    from mmintent.speech.recognizer import Recognizer
+
+    pd.DataFrame({"text": ["pick up the book", "put the book down"]}).to_parquet(
+        tmp_path / "train.parquet")
+    build_language_model(tmp_path, tmp_path / "lm")
+    (tmp_path / "lm" / LM_FILE).write_text("not an ARPA file\n")
+    with pytest.raises(ModelError, match="cannot be loaded by pocketsphinx"):
+        Recognizer(LanguageModel.load(tmp_path / "lm"))
