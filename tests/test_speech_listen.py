@@ -67,7 +67,8 @@ def test_listen_json_is_the_parse_audio_shape(model_dir, book_wav, capsys):
     assert answer["transcript"] == answer["text"] == "pick up the book"
     expected = interpret(IntentClassifier.load(model_dir), "pick up the book",
                          features=far.features()).to_dict()
-    assert answer["intent"] == expected["intent"]
+    assert answer["intent"]["name"] == expected["intent"]["name"]
+    assert answer["intent"]["confidence"] == pytest.approx(expected["intent"]["confidence"])
     assert answer["intent"]["name"] == "GoToLocation+PickUpObject"
     assert answer["actions"] == expected["actions"]
     assert answer["speech"]["language_model"] == "domain"

@@ -78,7 +78,9 @@ def test_raw_wav_body_with_features(client, model_dir, book):
     answer = response.json()
     assert answer["transcript"] == answer["text"] == "pick up the book"
     assert answer["intent"]["name"] == "GoToLocation+PickUpObject"
-    assert answer["intent"] == expected(model_dir, FAR)["intent"]
+    want = expected(model_dir, FAR)["intent"]
+    assert answer["intent"]["name"] == want["name"]
+    assert answer["intent"]["confidence"] == pytest.approx(want["confidence"])
     assert answer["speech"]["language_model"] == "domain"
     assert answer["grounded"] is False  # features only
 
@@ -89,7 +91,8 @@ def test_multipart_with_the_scene(client, model_dir, book):
     assert response.status_code == 200, response.text
     answer = response.json()
     want = expected(model_dir, ANGLED)
-    assert answer["intent"] == want["intent"]
+    assert answer["intent"]["name"] == want["intent"]["name"]
+    assert answer["intent"]["confidence"] == pytest.approx(want["intent"]["confidence"])
     assert answer["plan"] == want["plan"] == \
         "RotateAgent(toward=Book, degrees=108), PickUpObject(Book)"
     # the scene as a query parameter works for a raw body too

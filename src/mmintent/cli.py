@@ -192,7 +192,8 @@ def _run_build_lm(args: argparse.Namespace) -> int:
 
 def _run_listen(args: argparse.Namespace) -> int:
     from mmintent.serving.scene import load_scene
-    from mmintent.speech.listen import listen, spoken_answer
+    from mmintent.serving.listen import listen
+    from mmintent.speech.listen import spoken_answer
 
     scene = load_scene(args.scene) if args.scene is not None else None
     features = parse_features_option(args.features) if args.features is not None else None

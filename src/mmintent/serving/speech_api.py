@@ -44,6 +44,7 @@ class _Item:
     text: str
     scene: Scene | None
     features: tuple[float, ...] | None
+    thresholds: None = None  # the model's own act / ask / refuse thresholds
 
 
 class _Refused(Exception):
