@@ -70,6 +70,13 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     report = evaluate(model_dir=args.model, data_file=args.data, out_dir=args.out,
                       out_of_scope_file=args.out_of_scope)
     print(report.summary())
+    if args.rooms is not None:
+        from mmintent.evaluation.grounding import evaluate_in_rooms, grounding_summary
+        from mmintent.models.classifier import IntentClassifier
+
+        figures = evaluate_in_rooms(IntentClassifier.load(args.model), args.data, args.rooms,
+                                    args.out)
+        print(grounding_summary(figures))
     return 0
 
 
@@ -125,8 +132,7 @@ def render_interpretation(answer: Interpretation, ranking_shown: int = RANKING_S
     lines = [
         f"text:       {answer.text}",
         f"features:   {named}",
-        f"decision:   {prediction.decision}"
-        + (f" ({prediction.reason})" if prediction.reason else ""),
+        f"decision:   {answer.decision}" + (f" ({answer.reason})" if answer.reason else ""),
         f"intent:     {prediction.intent} (confidence {prediction.confidence:.3f})",
     ]
     if prediction.out_of_scope_score is not None:
@@ -134,10 +140,20 @@ def render_interpretation(answer: Interpretation, ranking_shown: int = RANKING_S
     lines.append("ranking:")
     for rank, (name, confidence) in enumerate(prediction.ranking[:ranking_shown], 1):
         lines.append(f"  {rank:2d}. {name:<48s} {confidence:.3f}")
+    if answer.entities:
+        lines.append("entities:   " + ", ".join(
+            f"{e.entity}={e.value!r} ({e.object_type})" for e in answer.entities))
+    if answer.grounding is not None:
+        grounding = answer.grounding
+        for role in ("target", "receptacle", "origin"):
+            chosen = getattr(grounding, role)
+            rule = grounding.rules.get(role, "")
+            shown = chosen.id if chosen is not None else "none"
+            lines.append(f"{role + ':':<11s} {shown}" + (f" ({rule})" if rule else ""))
     lines.append("plan:" if answer.plan.actions else "plan:       none")
     for number, step in enumerate(answer.plan.actions, 1):
         lines.append(f"  {number}. {step.text()}")
-    for note in answer.plan.notes:
+    for note in (*answer.notes, *answer.plan.notes):
         lines.append(f"note: {note}")
     return "\n".join(lines)
 
@@ -178,7 +194,8 @@ def _run_serve(args: argparse.Namespace) -> int:
 
     serve(model_dir=args.model, host=args.host, port=args.port,
           max_text_chars=args.max_text_chars, max_batch=args.max_batch,
-          language_model=args.lm, max_audio_seconds=args.max_audio_seconds)
+          max_objects=args.max_objects, language_model=args.lm,
+          max_audio_seconds=args.max_audio_seconds)
     return 0
 
 
@@ -268,6 +285,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--out-of-scope", type=Path, default=None, metavar="FILE",
                           help="out-of-scope rows for the detection figures (default: "
                                "out_of_scope_<data file name> beside --data, when it exists)")
+    evaluate.add_argument("--rooms", type=Path, default=None, metavar="ROOMS.parquet",
+                          help="also place each row in its real room (prepare's rooms.parquet) "
+                               "and report entities, grounding and plans (grounding.json)")
 
     calibrate = add("calibrate", _run_calibrate,
                     "Fit a trained model's temperature, out-of-scope detector and ask / refuse "
@@ -322,6 +342,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="longest command accepted, in characters (default 1000)")
     serve.add_argument("--max-batch", type=int, default=64, metavar="N",
                        help="most items in one /parse/batch request (default 64)")
+    serve.add_argument("--max-objects", type=int, default=500, metavar="N",
+                       help="most objects in a room scene (default 500)")
     serve.add_argument("--lm", default=None, metavar="DIR|general|none",
                        help="language model of POST /parse/audio: a folder from build-lm, "
                             "'general', or 'none' (default: MODEL/speech-lm if present, "

@@ -62,6 +62,7 @@ class ObjectId:
     y: float  # metres (height)
     z: float  # metres
     part: str | None  # the sub-object the id names, e.g. ``SinkBasin``; None for most objects
+    text: str = field(default="", compare=False)  # as ALFRED writes it: ``Sink|..|SinkBasin``
 
     @property
     def point(self) -> Point:
@@ -129,6 +130,14 @@ class PlanStep:
     location: GridLocation | None  # ``planner_action.location`` (GotoLocation steps)
     object_id: ObjectId | None  # ``planner_action.objectId``: the manipulated object
     receptacle_id: ObjectId | None  # ``planner_action.receptacleObjectId`` (PutObject steps)
+    # The type of the receptacle that holds the manipulated object when the step starts
+    # (``planner_action.coordinateReceptacleObjectId[0]``, e.g. ``SideTable`` for the table a
+    # picked-up alarm clock lay on); None where the plan does not say.
+    holder_type: str | None = None
+    # Where that receptacle is, (x, y, z) in metres: the same field's coordinates are in
+    # quarter metres, [x, x, z, z, y, y] (they agree with the receptacle's own object id to
+    # 2 cm in 86 % of ALFRED's pick-up steps; the rest name a receptacle no id gives).
+    holder_point: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -191,7 +200,7 @@ def parse_object_id(text: str) -> ObjectId:
     if not all(math.isfinite(value) for value in (x, y, z)):
         raise ValueError(f"bad object id {text!r}: x, y, z must be finite")
     part = parts[4] if len(parts) == 5 and parts[4] else None
-    return ObjectId(parts[0], x, y, z, part)
+    return ObjectId(parts[0], x, y, z, part, text)
 
 
 def read_trajectory(path: str | Path, split: str = "") -> Trajectory:
@@ -327,7 +336,31 @@ def _plan_step(raw: Any, where: str) -> PlanStep:
         location=parsed("location", parse_location),
         object_id=parsed("objectId", parse_object_id),
         receptacle_id=parsed("receptacleObjectId", parse_object_id),
+        holder_type=_holder_type(planner.get("coordinateReceptacleObjectId")),
+        holder_point=_holder_point(planner.get("coordinateReceptacleObjectId")),
     )
+
+
+def _holder_type(raw: Any) -> str | None:
+    """The type in ``coordinateReceptacleObjectId`` (``[type, [bounds]]``); None if absent or
+    not of that shape (the field is informative, not needed to read a trajectory)."""
+    if isinstance(raw, list) and raw and isinstance(raw[0], str) and raw[0]:
+        return raw[0]
+    return None
+
+
+def _holder_point(raw: Any) -> tuple[float, float, float] | None:
+    """The (x, y, z) in metres of ``coordinateReceptacleObjectId``'s quarter-metre
+    ``[x, x, z, z, y, y]``; None if absent or not of that shape."""
+    if _holder_type(raw) is None or len(raw) < 2 or not isinstance(raw[1], list):
+        return None
+    values = raw[1]
+    if len(values) != 6 or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+            for v in values):
+        return None
+    x, z, y = ((values[i] + values[i + 1]) / 8.0 for i in (0, 2, 4))
+    return (x, y, z)
 
 
 def _annotation(raw: Any, index: int, where: str) -> Annotation:

@@ -37,7 +37,7 @@ from mmintent.models.classifier import IntentClassifier
 from mmintent.serving.microbatching import MicroBatcher
 from mmintent.serving.predict import interpret_batch
 from mmintent.serving.messages import describe_errors, summarize_errors
-from mmintent.serving.scene import Scene, SceneFeatures
+from mmintent.serving.scene import DEFAULT_MAX_OBJECTS, SceneFeatures, scene_model
 from mmintent.serving.speech_api import AUDIO_PATH, load_recognizer
 
 LOG = logging.getLogger("mmintent.server")
@@ -74,17 +74,25 @@ class ParseResponse(BaseModel):
     decision: Literal["act", "ask", "refuse", "stop"] = Field(
         description="act: run the plan; ask: in scope but unsure (intent nlu_fallback, the "
                     "ranking lists the candidates); refuse: out of scope (intent out_of_scope); "
-                    "stop: the command says stop or wait (intent stop)")
-    reason: str = Field(description="why the decision is not act ('' for act)")
+                    "stop: the command says stop or wait (intent stop); in a room also ask "
+                    "when the room does not say which object the command means")
+    reason: str = Field(description="why the decision is not act ('' for act), ready to be "
+                                    "said to the person")
     intent: IntentScore
     intent_ranking: list[IntentScore] = Field(description="best first")
     entities: list[dict[str, Any]] = Field(
-        description="always empty: entity linking is outside the model (Rasa compatibility)")
+        description="the objects the words name, shaped as Rasa's entities (entity: target, "
+                    "receptacle or origin; value, start, end, confidence_entity, extractor) "
+                    "plus object_type; found for a room scene, else empty")
     actions: list[PlanStep] = Field(description="the plan, in order")
     plan: str = Field(description="the plan as text",
                       examples=["RotateAgent(toward=Book, degrees=95), PickUpObject(Book)"])
     grounded: bool = Field(description="true when the plan comes from a scene (object types, "
                                        "signed turns), false from features only")
+    grounding: dict[str, Any] | None = Field(
+        default=None, description="for a room: the target, receptacle and origin objects "
+                                  "({id, type} or null), the rule that chose each, and the "
+                                  "candidates where the room does not say which")
     out_of_scope_score: float | None = Field(
         ge=0.0, le=1.0, description="the out-of-scope detector's score (null when the model "
                                     "folder has no detector)")
@@ -154,8 +162,11 @@ def _not_blank(text: str) -> str:
     return text
 
 
-def request_models(max_text_chars: int, max_batch: int) -> tuple[type[BaseModel], type[BaseModel]]:
+def request_models(max_text_chars: int, max_batch: int,
+                   max_objects: int = DEFAULT_MAX_OBJECTS
+                   ) -> tuple[type[BaseModel], type[BaseModel]]:
     """The request models (parse, batch) for the given limits."""
+    RoomScene = scene_model(max_objects)
     command = Annotated[
         str,
         Field(strict=True, max_length=max_text_chars,
@@ -176,7 +187,9 @@ def request_models(max_text_chars: int, max_batch: int) -> tuple[type[BaseModel]
         ]})
 
         text: command
-        scene: Scene | None = Field(default=None, description="the scene (or give features)")
+        scene: RoomScene | None = Field(  # type: ignore[valid-type]
+            default=None, description="the scene: a room, or the command's two objects (or "
+                                      "give features)")
         features: SceneFeatures | None = Field(
             default=None, description="the 4 scene features (or give scene)")
         thresholds: RequestThresholds | None = Field(
@@ -233,6 +246,7 @@ def create_app(
     max_text_chars: int = DEFAULT_MAX_TEXT_CHARS,
     max_batch: int = DEFAULT_MAX_BATCH,
     classifier: Any = None,
+    max_objects: int = DEFAULT_MAX_OBJECTS,
     recognizer: Any = None,
     speech_note: str = "this service runs without speech recognition",
     max_audio_seconds: float = DEFAULT_MAX_AUDIO_SECONDS,
@@ -249,11 +263,12 @@ def create_app(
     from fastapi.responses import JSONResponse
     from starlette.exceptions import HTTPException
 
-    check_limits(max_text_chars, max_batch)
+    check_limits(max_text_chars, max_batch, max_objects)
     model_dir = bundled_or(model_dir)
-    ParseRequest, BatchRequest = request_models(max_text_chars, max_batch)
+    ParseRequest, BatchRequest = request_models(max_text_chars, max_batch, max_objects)
     # room for every item at its longest text (JSON escapes take up to 6 bytes a character)
-    max_body_bytes = 16_384 + max_batch * (6 * max_text_chars + 4096)
+    # and its largest room (an object takes up to ~250 bytes)
+    max_body_bytes = 16_384 + max_batch * (6 * max_text_chars + 4096 + 256 * max_objects)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -380,9 +395,11 @@ def create_app(
     return app
 
 
-def check_limits(max_text_chars: int, max_batch: int) -> None:
+def check_limits(max_text_chars: int, max_batch: int,
+                 max_objects: int = DEFAULT_MAX_OBJECTS) -> None:
     """Refuse limits that are not positive integers."""
-    for name, value in (("max_text_chars", max_text_chars), ("max_batch", max_batch)):
+    for name, value in (("max_text_chars", max_text_chars), ("max_batch", max_batch),
+                        ("max_objects", max_objects)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise MmintentError(f"{name} must be a positive integer, got {value!r}")
 
@@ -419,6 +436,7 @@ def serve(
     max_text_chars: int = DEFAULT_MAX_TEXT_CHARS,
     max_batch: int = DEFAULT_MAX_BATCH,
     torch_threads: int = DEFAULT_TORCH_THREADS,
+    max_objects: int = DEFAULT_MAX_OBJECTS,
     language_model: str | Path | None = None,
     max_audio_seconds: float = DEFAULT_MAX_AUDIO_SECONDS,
 ) -> None:
@@ -438,7 +456,7 @@ def serve(
     import torch
     import uvicorn
 
-    check_limits(max_text_chars, max_batch)
+    check_limits(max_text_chars, max_batch, max_objects)
     if torch_threads < 1:
         raise MmintentError(f"torch_threads must be a positive integer, got {torch_threads!r}")
     torch.set_num_threads(torch_threads)
@@ -451,8 +469,10 @@ def serve(
     # 16-bit mono at 16 kHz, plus room for the WAV's header and metadata chunks
     max_audio_bytes = int(max_audio_seconds * 32_000) + 64 * 1024
     app = create_app(model_dir, max_text_chars=max_text_chars, max_batch=max_batch,
-                     classifier=classifier, recognizer=recognizer, speech_note=speech_note,
-                     max_audio_seconds=float(max_audio_seconds), max_audio_bytes=max_audio_bytes)
+                     classifier=classifier, max_objects=max_objects,
+                     recognizer=recognizer, speech_note=speech_note,
+                     max_audio_seconds=float(max_audio_seconds),
+                     max_audio_bytes=max_audio_bytes)
     speech = (f"speech with the {recognizer.name} language model" if recognizer is not None
               else "no speech: see /parse/audio")
     print(f"mmintent: serving the {classifier.name} model of {model_dir} on "
