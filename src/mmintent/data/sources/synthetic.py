@@ -51,7 +51,8 @@ def _segment_texts(rng: np.random.Generator, target: str, receptacle: str) -> di
             "H": one(_TASK)}
 
 
-def _real_scene(rng: np.random.Generator) -> RealScene:
+def random_real_scene(rng: np.random.Generator) -> RealScene:
+    """A made-up room of 4-8 m by 4-8 m with the start, target and receptacle anywhere in it."""
     room = Room(0.0, float(rng.uniform(4.0, 8.0)), 0.0, float(rng.uniform(4.0, 8.0)))
 
     def point() -> tuple[float, float]:
@@ -93,7 +94,7 @@ class SyntheticSource(DatasetSource):
             yield SourceItem(
                 path=f"synthetic/{self.seed}/{ann}", scene=f"Synthetic{self.seed}_{ann}",
                 trial_id=f"synthetic_{self.seed}_{ann}", target_type=target,
-                receptacle_type=receptacle, real=_real_scene(rng),
+                receptacle_type=receptacle, real=random_real_scene(rng),
                 annotations=(SourceAnnotation(0, texts),))
 
 
