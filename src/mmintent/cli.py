@@ -59,6 +59,7 @@ def _run_train(args: argparse.Namespace) -> int:
         epochs=args.epochs,
         config_file=args.config,
         progress=not args.quiet,
+        preset=args.preset,
     )
     print(result.summary())
     return 0
@@ -122,6 +123,23 @@ def parse_features_option(text: str) -> SceneFeatureValues:
         except ValueError:
             raise DataError(f"--features: {name} must be a number, got {part!r}") from None
     return check_feature_values(values, source="--features")
+
+
+def _run_robustness(args: argparse.Namespace) -> int:
+    from mmintent.evaluation.robustness import robustness
+
+    report = robustness(model_dirs=args.model, data_file=args.data, out_dir=args.out,
+                        seed=args.seed, everyday=not args.no_everyday, progress=not args.quiet)
+    print(report.summary())
+    return 0
+
+
+def _run_everyday(args: argparse.Namespace) -> int:
+    from mmintent.data.everyday import write_everyday
+
+    path = write_everyday(args.out, seed=args.seed, commands_file=args.commands)
+    print(f"everyday set written to {path}")
+    return 0
 
 
 def render_interpretation(answer: Interpretation, ranking_shown: int = RANKING_SHOWN) -> str:
@@ -275,6 +293,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--epochs", type=int, default=None, help="maximum epochs (model default)")
     train.add_argument("--config", type=Path, default=None,
                        help="JSON file of settings that override the model's defaults")
+    train.add_argument("--preset", choices=["paper"], default=None,
+                       help="named settings instead of the model's defaults: 'paper' is the "
+                            "paper's (what reproduce trains; DIET-M without the robustness "
+                            "augmentation)")
     train.add_argument("--quiet", action="store_true", help="no progress bar")
 
     evaluate = add("evaluate", _run_evaluate, "Evaluate a trained model on a Parquet file.")
@@ -317,6 +339,27 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--report-only", action="store_true",
                            help="train nothing: write the report from the runs finished so far")
     reproduce.add_argument("--quiet", action="store_true", help="no progress bars")
+
+    robust = add("robustness", _run_robustness,
+                 "Accuracy under speech-recogniser text, everyday phrasing and perception noise.")
+    robust.add_argument("--model", type=Path, nargs="+", required=True, metavar="DIR",
+                        help="model folder(s); several are compared side by side")
+    robust.add_argument("--data", type=Path, required=True,
+                        help="Parquet file of dataset rows (with their positions), e.g. "
+                             "the test split")
+    robust.add_argument("--out", type=Path, default=None,
+                        help="folder for robustness.json and robustness.png")
+    robust.add_argument("--seed", type=int, default=0, help="seed of the perturbations (default 0)")
+    robust.add_argument("--no-everyday", action="store_true",
+                        help="leave out the everyday-phrasing set")
+    robust.add_argument("--quiet", action="store_true", help="no progress lines")
+
+    everyday = add("everyday", _run_everyday,
+                   "Write the everyday-phrasing set, placed in scenes, as a Parquet file.")
+    everyday.add_argument("--out", type=Path, required=True, help="the .parquet file to write")
+    everyday.add_argument("--seed", type=int, default=0, help="seed of the scenes (default 0)")
+    everyday.add_argument("--commands", type=Path, default=None,
+                          help="a commands file of the same format (default: the packaged set)")
 
     default_model = "model folder (default: the bundled DIET-M, see 'mmintent info')"
     predict = add("predict", _run_predict, "Predict the intent and plan for one command.")

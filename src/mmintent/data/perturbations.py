@@ -186,7 +186,7 @@ def recogniser_errors(
     rng = content_rng("recogniser_errors", f"{rate:g}", ",".join(kinds), seed, text)
     exact = rate * len(words)
     count = int(exact) + int(rng.random() < exact - int(exact))
-    if "sound_alike" in kinds and sound_alike is None and count:
+    if "sound_alike" in kinds and sound_alike is None:
         sound_alike = default_sound_alike()
     candidates = np.arange(len(words))
     if tuple(kinds) == ("sound_alike",):  # substitutions only: among words that have one

@@ -39,7 +39,9 @@ from mmintent.core.errors import DataError, ModelError
 from mmintent.core.intents import INTENTS
 from mmintent.core.jsonfiles import read_json
 from mmintent.core.scene_features import FEATURE_NAMES, check_feature_matrix
-from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
+from mmintent.models.features import (
+    ADDED_FEATURE_SETTINGS, FeatureConfig, SceneScaler, TextFeaturizer,
+)
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
 from mmintent.models.registry import MODELS, get_model
 from mmintent.models.weights import COMPACT, DENSE, compact_tensors, dense_tensors, masked_weights
@@ -309,7 +311,7 @@ def check_config(config: Any, source: str) -> str:
                          f"{config['scene_features']!r}; this version computes "
                          f"{list(FEATURE_NAMES)!r}")
     _check_keys(config["features"], [f.name for f in fields(FeatureConfig)], source,
-                "features.")
+                "features.", optional=ADDED_FEATURE_SETTINGS)
     _check_keys(config["model_config"], [f.name for f in fields(MODELS[name].config_class)],
                 source, "model_config.")
     for key, value in MODELS[name].fixed.items():
@@ -321,10 +323,13 @@ def check_config(config: Any, source: str) -> str:
     return name
 
 
-def _check_keys(section: Any, expected: Sequence[str], source: str, prefix: str) -> None:
+def _check_keys(section: Any, expected: Sequence[str], source: str, prefix: str,
+                optional: Sequence[str] = ()) -> None:
+    """``section`` must hold exactly ``expected`` (those in ``optional`` may be missing: they
+    were added later and default to the behaviour from before)."""
     if not isinstance(section, dict):
         raise ModelError(f"{source}: '{prefix.rstrip('.')}' must be a JSON object")
-    missing = [k for k in expected if k not in section]
+    missing = [k for k in expected if k not in section and k not in optional]
     unknown = [k for k in section if k not in expected]
     if missing:
         raise ModelError(f"{source}: missing key(s) {', '.join(prefix + k for k in missing)}")

@@ -36,6 +36,9 @@ class ModelSpec:
     fitted_by_counting: bool = False  # learns by counting in one pass (``fit(labels)``),
     # no gradient steps (the majority baseline)
     paper: bool = False  # one of the paper's five models (its Table 3 and the sweep)
+    presets: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)  # named
+    # settings (sections features / model / training) that replace the defaults; a preset a
+    # model does not list is its defaults
 
     @property
     def module_class(self) -> type:
@@ -73,6 +76,8 @@ class ModelSpec:
 
 
 MODELS: dict[str, ModelSpec] = {}
+PAPER_PRESET = "paper"  # the paper's settings: what ``mmintent reproduce`` trains
+PRESET_NAMES: tuple[str, ...] = (PAPER_PRESET,)
 
 
 def register(spec: ModelSpec) -> ModelSpec:
@@ -139,7 +144,17 @@ register(ModelSpec("diet", "DIET", "mmintent.models.diet:DIET", "mmintent.models
                    uses_scene=False, defaults={"scene": False, "embedding_dimension": 20,
                                                "transformer_size": 128},
                    training=_DIET_TRAINING, features={"dense": True}, paper=True))
+# DIET-M's defaults are made for speech (docs/robustness.md): punctuation marks are dropped
+# (a speech recogniser writes none, so typed and recognised text read the same) and half of
+# the unique train texts are replaced by spoken variants with recogniser errors. Its "paper"
+# preset is the paper's settings, which ``mmintent reproduce`` trains (Tables 3-4 unchanged).
+_ROBUST_AUGMENTATION = {"augment_text_share": 0.5, "augment_paraphrase": 0.5,
+                        "augment_word_errors": 0.1}
+_NO_AUGMENTATION = {key: 0.0 for key in _ROBUST_AUGMENTATION}
 register(ModelSpec("diet-m", "DIET-M", "mmintent.models.diet:DIET",
                    "mmintent.models.diet:DIETConfig", uses_scene=True,
                    defaults={"scene": True, "embedding_dimension": 40, "transformer_size": 128},
-                   training=_DIET_TRAINING, features={"dense": True}, paper=True))
+                   training={**_DIET_TRAINING, **_ROBUST_AUGMENTATION},
+                   features={"dense": True, "punctuation": False}, paper=True,
+                   presets={PAPER_PRESET: {"features": {"punctuation": True},
+                                           "training": _NO_AUGMENTATION}}))

@@ -39,6 +39,7 @@ from mmintent.reproduction.runs import (
     AUGMENT_PCTS,
     FULL_AUGMENT,
     MODELS,
+    PAPER_PRESET,
     SPLITS,
     ReproduceSettings,
     RunSpec,
@@ -149,13 +150,25 @@ def _log(message: str, progress: bool) -> None:
 
 
 def code_defaults(model: str) -> dict[str, Any]:
-    """The default feature, model and training settings the code gives ``model`` now, so a
-    finished run is not reused after the defaults have changed."""
+    """The feature, model and training settings the code gives ``model`` under the paper's
+    preset now, so a finished run is not reused after they have changed. Settings added
+    since runs were first recorded are left out while they hold the value that gives the
+    behaviour from before them, so those runs still count as made with the same settings."""
+    from mmintent.models.features import ADDED_FEATURE_SETTINGS
+    from mmintent.training.config import ADDED_TRAIN_SETTINGS
+    from mmintent.training.training import PAPER, resolved_defaults
+
     spec = get_model(model)
-    defaults = {"features": asdict(feature_defaults(model)),
-                "model": {**asdict(spec.config_class()), **spec.defaults},
-                "training": asdict(train_defaults(model))}
+    features, model_updates, training = resolved_defaults(model, PAPER)
+    defaults = {"features": _without(asdict(features), ADDED_FEATURE_SETTINGS),
+                "model": {**asdict(spec.config_class()), **model_updates},
+                "training": _without(asdict(training), ADDED_TRAIN_SETTINGS)}
     return json.loads(json.dumps(defaults, default=str))
+
+
+def _without(settings: dict[str, Any], added: dict[str, Any]) -> dict[str, Any]:
+    return {key: value for key, value in settings.items()
+            if not (key in added and value == added[key])}
 
 
 def _run_settings(spec: RunSpec, data_dir: Path) -> dict[str, Any]:
@@ -209,7 +222,7 @@ def run_one(spec: RunSpec, data_dir: Path, runs_dir: Path, progress: bool = True
         _log(f"{spec.run_id}: training", progress)
         result = train(spec.model, data_dir, folder / "model", seed=spec.seed,
                        epochs=spec.epochs, progress=progress,
-                       overrides=dict(spec.overrides) or None)
+                       overrides=dict(spec.overrides) or None, preset=PAPER_PRESET)
         trained = {
             "model": result.model, "seed": result.seed, "epochs_run": result.epochs_run,
             "best_epoch": result.best_epoch, "best_valid_accuracy": result.best_valid_accuracy,

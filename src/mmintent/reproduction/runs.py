@@ -7,7 +7,8 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from mmintent.core.errors import MmintentError
-from mmintent.models.registry import get_model, paper_models
+from mmintent.models.registry import PAPER_PRESET, get_model, paper_models  # noqa: F401
+# (PAPER_PRESET: every run trains with the paper's settings)
 
 MODELS: tuple[str, ...] = paper_models()  # majority, mlp, mlp-m, diet, diet-m
 AUGMENT_PCTS: tuple[float, ...] = (100.0, 50.0, 10.0, 0.0)  # built in this order

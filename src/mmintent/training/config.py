@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -23,3 +24,18 @@ class TrainConfig:
     eval_batch_size: int = 1024  # rows per batch when computing validation accuracy
     threads: int = 1  # torch threads while training (0: torch's setting); on a shared 2-core
     # machine one thread is several times faster than two that spin against other jobs
+    # Augmentation (mmintent.training.augmentation); all 0: the train rows as they are
+    augment_text_share: float = 0.0  # share of unique train texts replaced by a spoken variant
+    augment_paraphrase: float = 0.0  # chance that a variant is re-worded as people speak
+    augment_word_errors: float = 0.0  # recogniser errors in a variant, share of its words
+    augment_scene_share: float = 0.0  # share of train rows whose scene is perceived with noise
+    augment_position_m: float = 0.0  # sigma of that noise on every position, metres
+    augment_heading_deg: float = 0.0  # sigma of that noise on the agent's heading, degrees
+
+
+# Settings added after runs were first recorded, with the value that gives the behaviour from
+# before they existed (see ``mmintent.reproduction.reproduce.code_defaults``).
+ADDED_TRAIN_SETTINGS: dict[str, Any] = {
+    "augment_text_share": 0.0, "augment_paraphrase": 0.0, "augment_word_errors": 0.0,
+    "augment_scene_share": 0.0, "augment_position_m": 0.0, "augment_heading_deg": 0.0,
+}

@@ -27,9 +27,9 @@ from mmintent.models.base import IntentModel
 from mmintent.models.classifier import IntentClassifier, resolved_config
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
-from mmintent.models.registry import get_model
+from mmintent.models.registry import PAPER_PRESET, PRESET_NAMES, get_model
 from mmintent.training.batching import epoch_learning_rate, linear_batch_size, make_batches
-from mmintent.training.config import TrainConfig
+from mmintent.training.config import ADDED_TRAIN_SETTINGS, TrainConfig
 
 
 def train_defaults(model: str) -> TrainConfig:
@@ -43,9 +43,37 @@ def train_defaults(model: str) -> TrainConfig:
     return replace(TrainConfig(), **spec.training)
 
 
+PAPER = PAPER_PRESET  # the paper's settings: what ``mmintent reproduce`` trains
+
+
 def feature_defaults(model: str) -> FeatureConfig:
     """The feature settings ``model`` trains with unless told otherwise."""
     return replace(FeatureConfig(), **get_model(model).features)
+
+
+def preset_settings(model: str, preset: str | None) -> dict[str, dict[str, Any]]:
+    """The settings preset ``preset`` gives ``model`` (sections features/model/training, from
+    its registry entry); empty for no preset or a model whose defaults are the preset's.
+    ModelError for an unknown preset."""
+    if preset is None:
+        return {}
+    if preset not in PRESET_NAMES:
+        raise ModelError(f"unknown preset {preset!r}: expected one of {', '.join(PRESET_NAMES)}")
+    return get_model(model).presets.get(preset, {})
+
+
+def resolved_defaults(model: str, preset: str | None = None
+                      ) -> tuple[FeatureConfig, dict[str, Any], TrainConfig]:
+    """The feature settings, model-setting updates and training settings of ``model`` under
+    ``preset`` (None: the defaults), before any settings file."""
+    spec = get_model(model)
+    settings = preset_settings(model, preset)
+    features = _updated(feature_defaults(model), settings.get("features", {}),
+                        f"preset {preset}: features")
+    model_updates = {**spec.defaults, **settings.get("model", {})}
+    training = _updated(train_defaults(model), settings.get("training", {}),
+                        f"preset {preset}: training")
+    return features, model_updates, training
 
 
 @dataclass
@@ -149,15 +177,15 @@ def accuracy_of(model: torch.nn.Module, rows: EncodedRows, batch_size: int) -> f
 # -- train: data in, model folder out ---------------------------------------------------------
 def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int | None = None,
           config_file: Path | None = None, progress: bool = True,
-          overrides: dict | None = None) -> TrainResult:
+          overrides: dict | None = None, preset: str | None = None) -> TrainResult:
     """Train model ``model`` on ``data_dir``/{train,valid}.parquet and save it to ``out_dir``.
 
-    Settings: the model's defaults, then ``config_file`` (JSON with optional sections
-    "features", "model", "training"), then ``overrides`` (same shape), then ``epochs``.
+    Settings: the model's defaults, or those of ``preset`` (e.g. "paper"), then
+    ``config_file`` (JSON with optional sections "features", "model", "training"), then
+    ``overrides`` (same shape), then ``epochs``.
     """
     spec = get_model(model)
-    features_config, model_updates, train_config = feature_defaults(model), dict(spec.defaults), \
-        train_defaults(model)
+    features_config, model_updates, train_config = resolved_defaults(model, preset)
     sources = [(str(config_file), _read_settings(config_file))] if config_file else []
     sources.append(("overrides", overrides or {}))
     for source, settings in sources:
@@ -173,6 +201,8 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     train_data, valid_data = _read_split(Path(data_dir), "train"), _read_split(Path(data_dir), "valid")
     featurizer = TextFeaturizer(features_config).fit(train_data.texts)
     scaler = SceneScaler().fit(train_data.features)
+    train_texts, train_features, augmented = _augmented(train_data, Path(data_dir), train_config,
+                                                        seed)
     for key, value in spec.fixed.items():
         if model_updates[key] != value:
             raise ModelError(f"model.{key}: model {model!r} needs {key} = {value}")
@@ -182,7 +212,7 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     model_config = _updated(spec.config_class(), model_updates, "model")
     module = spec.module_class(model_config)
 
-    train_rows = encode_rows(featurizer, scaler, train_data.texts, train_data.features,
+    train_rows = encode_rows(featurizer, scaler, train_texts, train_features,
                              _labels(train_data.intents))
     valid_rows = encode_rows(featurizer, scaler, valid_data.texts, valid_data.features,
                              _labels(valid_data.intents))
@@ -202,11 +232,41 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
         torch.set_num_threads(threads)
     train_seconds = time.perf_counter() - start
     training = {**asdict(train_config), "seed": seed, "best_epoch": best_epoch,
-                "best_valid_accuracy": accuracy}
+                "best_valid_accuracy": accuracy, "preset": preset, **augmented}
     config = resolved_config(model, features_config, model_config, training)
     IntentClassifier(model, config, featurizer, scaler, module).save(out_dir)
     return TrainResult(Path(out_dir), model, seed, len(history), best_epoch, accuracy,
                        train_seconds, seconds_to_best, history)
+
+
+def _augmented(train_data, data_dir: Path, config: TrainConfig, seed: int
+               ) -> tuple[list[str], np.ndarray, dict[str, int]]:
+    """The train texts and features after ``config``'s augmentation, and what it changed
+    (for config.json); the rows as they are when it is off."""
+    if not any(getattr(config, key) for key in ADDED_TRAIN_SETTINGS):
+        return train_data.texts, train_data.features, {}
+    from mmintent.data.perturbations import SceneRows
+    from mmintent.training.augmentation import augment_rows
+
+    scenes = None
+    if config.augment_scene_share > 0:
+        import pandas as pd
+
+        path = data_dir / "train.parquet"
+        scenes = SceneRows.from_frame(pd.read_parquet(path), str(path))
+    result = augment_rows(train_data.texts, train_data.features, scenes, config, seed)
+    return result.texts, result.features, {"augmented_texts": result.texts_changed,
+                                           "augmented_scene_rows": result.rows_jittered}
+
+
+def _check_augmentation(config: TrainConfig) -> None:
+    for key in ("augment_text_share", "augment_paraphrase", "augment_word_errors",
+                "augment_scene_share"):
+        if not 0.0 <= getattr(config, key) <= 1.0:
+            raise ModelError(f"training.{key}: must be in [0, 1], got {getattr(config, key)!r}")
+    for key in ("augment_position_m", "augment_heading_deg"):
+        if getattr(config, key) < 0:
+            raise ModelError(f"training.{key}: must be >= 0, got {getattr(config, key)!r}")
 
 
 def _seed_everything(seed: int) -> None:
@@ -264,6 +324,7 @@ def _check_train_config(config: TrainConfig) -> None:
                          "'balanced', 'shuffled' or 'texts'")
     if min(config.batch_size_start, config.batch_size_end, config.eval_batch_size) < 1:
         raise ModelError("training: batch sizes must be >= 1")
+    _check_augmentation(config)
 
 
 def _read_split(data_dir: Path, split: str) -> LabelledRows:

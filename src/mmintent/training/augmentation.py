@@ -1,0 +1,118 @@
+"""Training-time augmentation: train rows as a speech recogniser and a robot's perception
+would deliver them, so that the model learns to read them (docs/robustness.md).
+
+- Text: a seeded share of the unique train texts is replaced, for all its rows, by a variant:
+  re-worded as people speak (``spoken_variant``: instructions joined by "and" / "then"
+  instead of full stops, common verb alternatives, navigation preambles left out, a polite
+  opening), then in recogniser form with recogniser errors at a word rate
+  (``perturbations.recogniser_errors``). Replacing rather than adding keeps the number of
+  unique texts, and with it the training time, the same.
+- Scene: a seeded share of the train rows gets the features of its scene perceived with
+  Gaussian position and heading noise (``perturbations.perceived_features``); its label stays
+  that of the true scene.
+
+The settings are ``TrainConfig``'s ``augment_*`` fields; all zero (the paper's preset) leaves
+the rows untouched and draws no random numbers. Every choice is seeded by the training seed
+and the item's content (text, row id), so it does not depend on the order of the rows.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mmintent.data.perturbations import SceneRows, content_rng, recogniser_errors, recogniser_form
+
+# Alternatives people use for the verbs of ALFRED's instructions (whole words, lower case).
+# They are the verbs' common synonyms, not the phrasings of the everyday test set.
+_VERB_ALTERNATIVES: tuple[tuple[str, tuple[str, ...]], ...] = (
+    (r"pick up|pick", ("pick up", "grab", "take", "get")),
+    (r"walk over to|walk to|go to|head to|move to", ("go to", "walk to", "head to",
+                                                      "go over to", "walk over to")),
+    (r"put|place|set", ("put", "place", "set", "leave")),
+    (r"carry|bring", ("carry", "bring", "take")),
+)
+_PREAMBLE = re.compile(r"^(?:turn (?:to the )?(?:left|right|around)|go (?:straight|forward)|"
+                       r"walk (?:straight|forward))(?: \w+)?? and ")
+_CONNECTORS = ("", "and", "then", "and then", "")
+_OPENINGS = ("please", "could you", "can you", "would you")
+_SENTENCE_END = re.compile(r"(?<=[.!?;])\s+")
+
+
+@dataclass(frozen=True)
+class AugmentedRows:
+    """Train rows after augmentation: N texts and (N, 4) features, labels unchanged."""
+
+    texts: list[str]
+    features: np.ndarray
+    texts_changed: int  # unique texts replaced by a variant
+    rows_jittered: int  # rows whose scene features were perceived with noise
+
+
+def spoken_variant(text: str, rng: np.random.Generator) -> str:
+    """``text`` re-worded as spoken: its instructions (sentences) joined by a connector,
+    verbs swapped for common alternatives, a leading "turn left and" left out, sometimes a
+    polite opening; in recogniser form."""
+    pieces = [recogniser_form(p) for p in _SENTENCE_END.split(text.strip())]
+    pieces = [p for p in pieces if p] or [recogniser_form(text)]
+    out: list[str] = []
+    for position, piece in enumerate(pieces):
+        if rng.random() < 0.5:
+            piece = _PREAMBLE.sub("", piece)
+        for pattern, alternatives in _VERB_ALTERNATIVES:
+            if rng.random() < 0.5:
+                choice = alternatives[int(rng.integers(len(alternatives)))]
+                piece = re.sub(rf"\b(?:{pattern})\b", choice, piece, count=1)
+        if position > 0:
+            connector = _CONNECTORS[int(rng.integers(len(_CONNECTORS)))]
+            if connector:
+                out.append(connector)
+        out.append(piece)
+    if rng.random() < 0.2:
+        out.insert(0, _OPENINGS[int(rng.integers(len(_OPENINGS)))])
+    return " ".join(" ".join(out).split())
+
+
+def text_variant(text: str, seed: int, paraphrase: float, word_errors: float) -> str:
+    """The augmented form of ``text``: spoken re-wording with probability ``paraphrase``,
+    recogniser form, then recogniser errors at ``word_errors`` of the words."""
+    rng = content_rng("augment-text", seed, text)
+    variant = spoken_variant(text, rng) if rng.random() < paraphrase else recogniser_form(text)
+    if word_errors > 0 and variant:
+        variant = recogniser_errors(variant, word_errors, seed=seed).text
+    return variant or text
+
+
+def augment_rows(texts: Sequence[str], features: np.ndarray, scenes: SceneRows | None,
+                 config, seed: int) -> AugmentedRows:
+    """Apply ``config``'s (a ``TrainConfig``) augmentation to train rows ``texts`` (N) and
+    ``features`` (N, 4); ``scenes`` gives the true positions (needed for scene jitter)."""
+    texts = list(texts)
+    features = np.array(features, dtype=np.float64)
+    changed = 0
+    if config.augment_text_share > 0:
+        replacement: dict[str, str] = {}
+        for text in dict.fromkeys(texts):
+            if content_rng("augment-choice", seed, text).random() < config.augment_text_share:
+                replacement[text] = text_variant(text, seed, config.augment_paraphrase,
+                                                 config.augment_word_errors)
+        changed = len(replacement)
+        texts = [replacement.get(t, t) for t in texts]
+    jittered = 0
+    if config.augment_scene_share > 0:
+        if scenes is None:
+            raise ValueError("scene augmentation needs the rows' positions")
+        chosen = np.array([content_rng("augment-scene", seed, row_id).random()
+                           < config.augment_scene_share for row_id in scenes.ids])
+        if chosen.any():
+            subset = SceneRows([scenes.ids[i] for i in np.flatnonzero(chosen)],
+                               scenes.agent[chosen], scenes.heading_deg[chosen],
+                               scenes.target[chosen], scenes.receptacle[chosen],
+                               scenes.holding[chosen])
+            features[chosen] = subset.jittered(config.augment_position_m,
+                                               config.augment_heading_deg, seed).features()
+        jittered = int(chosen.sum())
+    return AugmentedRows(texts, features, changed, jittered)
