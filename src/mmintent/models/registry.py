@@ -148,8 +148,8 @@ register(ModelSpec("diet", "DIET", "mmintent.models.diet:DIET", "mmintent.models
 # (a speech recogniser writes none, so typed and recognised text read the same) and half of
 # the unique train texts are replaced by spoken variants with recogniser errors. Its "paper"
 # preset is the paper's settings, which ``mmintent reproduce`` trains (Tables 3-4 unchanged).
-_ROBUST_AUGMENTATION = {"augment_text_share": 0.5, "augment_paraphrase": 0.5,
-                        "augment_word_errors": 0.1}
+_ROBUST_AUGMENTATION = {"augment_text_share": 0.5, "augment_short": 0.5,
+                        "augment_paraphrase": 0.5, "augment_word_errors": 0.1}
 _NO_AUGMENTATION = {key: 0.0 for key in _ROBUST_AUGMENTATION}
 register(ModelSpec("diet-m", "DIET-M", "mmintent.models.diet:DIET",
                    "mmintent.models.diet:DIETConfig", uses_scene=True,

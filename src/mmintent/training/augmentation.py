@@ -42,6 +42,63 @@ _OPENINGS = ("please", "could you", "can you", "would you")
 _SENTENCE_END = re.compile(r"(?<=[.!?;])\s+")
 
 
+# Short spoken forms of each instruction of a command, in the words of its object types:
+# "grab the kettle and take it to the shelf" for P then G2. {t}: target, {r}: receptacle,
+# {p}: the place the agent goes to first (the last noun phrase of ALFRED's G1 instruction).
+_SHORT_FORMS: dict[str, tuple[str, ...]] = {
+    "G1": ("go to the {p}", "walk to the {p}", "head to the {p}", "go over to the {p}",
+           "walk over to the {p}", "move to the {p}"),
+    "P": ("pick up the {t}", "grab the {t}", "take the {t}", "get the {t}", "pick the {t} up",
+          "pick it up", "grab it"),
+    "G2": ("go to the {r}", "carry it to the {r}", "take it to the {r}", "walk to the {r}",
+           "bring it to the {r}", "head over to the {r}"),
+    "U": ("put it on the {r}", "put it in the {r}", "place it on the {r}", "set it on the {r}",
+          "leave it in the {r}", "put the {t} on the {r}", "put it down"),
+    "H": ("put the {t} on the {r}", "put the {t} in the {r}", "move the {t} to the {r}",
+          "bring the {t} to the {r}", "take the {t} to the {r}", "place the {t} on the {r}"),
+}
+_LAST_PLACE = re.compile(r"\bthe ((?:[a-z]+ ){0,2}[a-z]+)$")
+
+
+@dataclass(frozen=True)
+class RowContext:
+    """What a short spoken form of a text needs: its command type and object words."""
+
+    command: str  # G1, P, ..., H
+    target: str  # e.g. "tea kettle"
+    receptacle: str  # e.g. "shelf"
+
+
+def object_words(object_type: str) -> str:
+    """``CoffeeTable`` -> ``coffee table``."""
+    return re.sub(r"(?<=[a-z])(?=[A-Z])", " ", object_type).lower()
+
+
+def short_variant(text: str, context: RowContext, rng: np.random.Generator) -> str:
+    """A short spoken form of a command: each instruction as a few words ("grab the mug"),
+    joined by "and" / "then"; in recogniser form."""
+    from mmintent.geometry import command_segments
+
+    segments = command_segments(context.command)
+    pieces = [recogniser_form(p) for p in _SENTENCE_END.split(text.strip())]
+    place = None
+    if segments[0] == "G1" and pieces:
+        match = _LAST_PLACE.search(pieces[0])
+        place = match.group(1) if match else None
+    words = {"t": context.target, "r": context.receptacle, "p": place or context.target}
+    out: list[str] = []
+    for position, segment in enumerate(segments):
+        forms = _SHORT_FORMS[segment]
+        if position > 0:
+            connector = _CONNECTORS[int(rng.integers(len(_CONNECTORS)))]
+            if connector:
+                out.append(connector)
+        out.append(forms[int(rng.integers(len(forms)))].format(**words))
+    if rng.random() < 0.2:
+        out.insert(0, _OPENINGS[int(rng.integers(len(_OPENINGS)))])
+    return " ".join(out)
+
+
 @dataclass(frozen=True)
 class AugmentedRows:
     """Train rows after augmentation: N texts and (N, 4) features, labels unchanged."""
@@ -76,29 +133,44 @@ def spoken_variant(text: str, rng: np.random.Generator) -> str:
     return " ".join(" ".join(out).split())
 
 
-def text_variant(text: str, seed: int, paraphrase: float, word_errors: float) -> str:
-    """The augmented form of ``text``: spoken re-wording with probability ``paraphrase``,
-    recogniser form, then recogniser errors at ``word_errors`` of the words."""
+def text_variant(text: str, seed: int, paraphrase: float, word_errors: float,
+                 short: float = 0.0, context: RowContext | None = None) -> str:
+    """The augmented form of ``text``: a short spoken form with probability ``short`` (given
+    the row's ``context``), else a spoken re-wording with probability ``paraphrase``, else
+    the recogniser form; then recogniser errors at ``word_errors`` of the words."""
     rng = content_rng("augment-text", seed, text)
-    variant = spoken_variant(text, rng) if rng.random() < paraphrase else recogniser_form(text)
+    draw = rng.random()
+    if context is not None and draw < short:
+        variant = short_variant(text, context, rng)
+    elif draw < short + (1.0 - short) * paraphrase:
+        variant = spoken_variant(text, rng)
+    else:
+        variant = recogniser_form(text)
     if word_errors > 0 and variant:
         variant = recogniser_errors(variant, word_errors, seed=seed).text
     return variant or text
 
 
 def augment_rows(texts: Sequence[str], features: np.ndarray, scenes: SceneRows | None,
-                 config, seed: int) -> AugmentedRows:
+                 config, seed: int, contexts: Sequence[RowContext] | None = None
+                 ) -> AugmentedRows:
     """Apply ``config``'s (a ``TrainConfig``) augmentation to train rows ``texts`` (N) and
-    ``features`` (N, 4); ``scenes`` gives the true positions (needed for scene jitter)."""
+    ``features`` (N, 4); ``scenes`` gives the true positions (needed for scene jitter),
+    ``contexts`` each row's command type and objects (needed for short forms)."""
     texts = list(texts)
     features = np.array(features, dtype=np.float64)
     changed = 0
     if config.augment_text_share > 0:
+        context_of: dict[str, RowContext] = {}
+        if contexts is not None:
+            for text, context in zip(texts, contexts):
+                context_of.setdefault(text, context)
         replacement: dict[str, str] = {}
         for text in dict.fromkeys(texts):
             if content_rng("augment-choice", seed, text).random() < config.augment_text_share:
-                replacement[text] = text_variant(text, seed, config.augment_paraphrase,
-                                                 config.augment_word_errors)
+                replacement[text] = text_variant(
+                    text, seed, config.augment_paraphrase, config.augment_word_errors,
+                    config.augment_short, context_of.get(text))
         changed = len(replacement)
         texts = [replacement.get(t, t) for t in texts]
     jittered = 0

@@ -27,6 +27,7 @@ class TrainConfig:
     # Augmentation (mmintent.training.augmentation); all 0: the train rows as they are
     augment_text_share: float = 0.0  # share of unique train texts replaced by a spoken variant
     augment_paraphrase: float = 0.0  # chance that a variant is re-worded as people speak
+    augment_short: float = 0.0  # chance that a variant is a short spoken form of the command
     augment_word_errors: float = 0.0  # recogniser errors in a variant, share of its words
     augment_scene_share: float = 0.0  # share of train rows whose scene is perceived with noise
     augment_position_m: float = 0.0  # sigma of that noise on every position, metres
@@ -36,6 +37,7 @@ class TrainConfig:
 # Settings added after runs were first recorded, with the value that gives the behaviour from
 # before they existed (see ``mmintent.reproduction.reproduce.code_defaults``).
 ADDED_TRAIN_SETTINGS: dict[str, Any] = {
-    "augment_text_share": 0.0, "augment_paraphrase": 0.0, "augment_word_errors": 0.0,
-    "augment_scene_share": 0.0, "augment_position_m": 0.0, "augment_heading_deg": 0.0,
+    "augment_text_share": 0.0, "augment_paraphrase": 0.0, "augment_short": 0.0,
+    "augment_word_errors": 0.0, "augment_scene_share": 0.0, "augment_position_m": 0.0,
+    "augment_heading_deg": 0.0,
 }

@@ -248,20 +248,31 @@ def _augmented(train_data, data_dir: Path, config: TrainConfig, seed: int
     from mmintent.data.perturbations import SceneRows
     from mmintent.training.augmentation import augment_rows
 
-    scenes = None
-    if config.augment_scene_share > 0:
-        import pandas as pd
+    import pandas as pd
 
-        path = data_dir / "train.parquet"
-        scenes = SceneRows.from_frame(pd.read_parquet(path), str(path))
-    result = augment_rows(train_data.texts, train_data.features, scenes, config, seed)
+    from mmintent.training.augmentation import RowContext, object_words
+
+    path = data_dir / "train.parquet"
+    frame = pd.read_parquet(path).reset_index(drop=True)
+    scenes = SceneRows.from_frame(frame, str(path)) if config.augment_scene_share > 0 else None
+    contexts = None
+    if config.augment_short > 0:
+        missing = [c for c in ("command", "target_type", "receptacle_type")
+                   if c not in frame.columns]
+        if missing:
+            raise DataError(f"{path}: short spoken forms (training.augment_short) need the "
+                            f"column(s) {', '.join(missing)}")
+        contexts = [RowContext(c, object_words(t), object_words(r)) for c, t, r in
+                    zip(frame["command"], frame["target_type"], frame["receptacle_type"])]
+    result = augment_rows(train_data.texts, train_data.features, scenes, config, seed,
+                          contexts)
     return result.texts, result.features, {"augmented_texts": result.texts_changed,
                                            "augmented_scene_rows": result.rows_jittered}
 
 
 def _check_augmentation(config: TrainConfig) -> None:
-    for key in ("augment_text_share", "augment_paraphrase", "augment_word_errors",
-                "augment_scene_share"):
+    for key in ("augment_text_share", "augment_paraphrase", "augment_short",
+                "augment_word_errors", "augment_scene_share"):
         if not 0.0 <= getattr(config, key) <= 1.0:
             raise ModelError(f"training.{key}: must be in [0, 1], got {getattr(config, key)!r}")
     for key in ("augment_position_m", "augment_heading_deg"):
