@@ -77,7 +77,7 @@ def object_words(object_type: str) -> str:
 def short_variant(text: str, context: RowContext, rng: np.random.Generator) -> str:
     """A short spoken form of a command: each instruction as a few words ("grab the mug"),
     joined by "and" / "then"; in recogniser form."""
-    from mmintent.geometry import command_segments
+    from mmintent.core.geometry import command_segments
 
     segments = command_segments(context.command)
     pieces = [recogniser_form(p) for p in _SENTENCE_END.split(text.strip())]
