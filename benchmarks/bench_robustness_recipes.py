@@ -1,0 +1,76 @@
+"""What each piece of DIET-M's robust default buys, cheaply: DIET-M trained on a subset with
+each recipe for a few epochs, each scored by ``mmintent robustness`` on the subset's test rows.
+
+    python benchmarks/bench_robustness_recipes.py --data data/full --out /tmp/recipes
+        [--train-fraction 0.25] [--eval-fraction 0.25] [--epochs 8] [--recipes paper,...]
+
+Recipes: ``paper`` (the paper's preset: punctuation tokens, no augmentation),
+``no-punctuation`` (punctuation dropped only), ``spoken`` (+ spoken variants and recogniser
+errors, no short forms), ``default`` (DIET-M's default), ``default+scene`` (+ perceived-scene
+jitter). Prints one line per recipe: typed, recogniser form, 10 % word errors, everyday set,
+0.05 m position noise (with the label rule's own accuracy there).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import pandas as pd
+
+from mmintent.evaluation.robustness import Perturbation, robustness
+from mmintent.reproduction.reproduce import subsample_annotations
+from mmintent.training.training import train
+
+NO_AUGMENTATION = {"augment_text_share": 0.0, "augment_paraphrase": 0.0, "augment_short": 0.0,
+                   "augment_word_errors": 0.0}
+RECIPES: dict[str, tuple[str | None, dict]] = {
+    "paper": ("paper", {}),
+    "no-punctuation": (None, {"training": NO_AUGMENTATION}),
+    "spoken": (None, {"training": {"augment_short": 0.0}}),
+    "default": (None, {}),
+    "default+scene": (None, {"training": {"augment_scene_share": 0.3, "augment_position_m": 0.03,
+                                          "augment_heading_deg": 3.0}}),
+}
+CHOSEN = (Perturbation("typed", 0.0), Perturbation("recogniser form", 0.0),
+          Perturbation("recogniser errors", 0.1), Perturbation("position noise", 0.05))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, required=True, help="prepared dataset folder")
+    parser.add_argument("--out", type=Path, required=True, help="scratch folder")
+    parser.add_argument("--train-fraction", type=float, default=0.25)
+    parser.add_argument("--eval-fraction", type=float, default=0.25)
+    parser.add_argument("--epochs", type=int, default=8)
+    parser.add_argument("--recipes", default=",".join(RECIPES))
+    args = parser.parse_args()
+
+    subset = args.out / "data"
+    subset.mkdir(parents=True, exist_ok=True)
+    for split, fraction in (("train", args.train_fraction), ("valid", args.eval_fraction),
+                            ("test", args.eval_fraction)):
+        frame = pd.read_parquet(args.data / f"{split}.parquet")
+        subsample_annotations(frame, fraction, 0).to_parquet(subset / f"{split}.parquet",
+                                                             index=False)
+    lines = [f"{'recipe':16}{'typed':>8}{'recog.':>8}{'10% err':>8}{'everyday':>9}"
+             f"{'0.05 m':>8}{'rule':>7}{'train s':>9}"]
+    for name in args.recipes.split(","):
+        preset, overrides = RECIPES[name]
+        result = train("diet-m", subset, args.out / name, seed=0, epochs=args.epochs,
+                       progress=False, overrides=overrides, preset=preset)
+        report = robustness([args.out / name], subset / "test.parquet", perturbations=CHOSEN)
+        by = {(s.data, s.perturbation): s for s in report.scores}
+        test, noisy = "test.parquet", by[("test.parquet", "position noise 0.05 m")]
+        lines.append(
+            f"{name:16}{by[(test, 'typed')].accuracy:>8.4f}"
+            f"{by[(test, 'recogniser form')].accuracy:>8.4f}"
+            f"{by[(test, 'recogniser errors 10 %')].accuracy:>8.4f}"
+            f"{by[('everyday', 'typed')].accuracy:>9.4f}{noisy.accuracy:>8.4f}"
+            f"{noisy.rule_accuracy:>7.4f}{result.train_seconds:>9.0f}")
+        print(lines[-1], flush=True)
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
