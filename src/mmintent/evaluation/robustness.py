@@ -288,10 +288,41 @@ class RobustnessReport:
             lines.append("")
         lines.append("(+/-: points against typed text; rule: the label rule itself on the noisy "
                      "features with the true command type)")
+        lines += ["", *self.boundary_table()]
         if self.out_dir is not None:
             lines.append(f"files written to {self.out_dir}: "
                          + ", ".join(p.name for p in self.files))
         return "\n".join(lines)
+
+
+    def boundary_table(self) -> list[str]:
+        """Accuracy (and the label rule's) by the true scene's distance to the nearest
+        boundary, under each position noise, for each model on the first data set."""
+        data = self.scores[0].data
+        rows = [s for s in self.scores if s.data == data
+                and s.family in ("typed", "position noise") and s.by_boundary]
+        if not rows:
+            return []
+        lines = [f"accuracy by distance to the nearest reach/angle boundary ({data}); "
+                 "in brackets the label rule on the noisy features"]
+        for model in dict.fromkeys(s.model for s in rows):
+            mine = [s for s in rows if s.model == model]
+            lines.append(f"{model:24}" + "".join(f"{s.perturbation[:22]:>24}" for s in mine))
+            for index, first in enumerate(mine[0].by_boundary):
+                if first.get("scene_independent"):
+                    name = "scene-independent"
+                else:
+                    high = "inf" if first["high_m"] is None else f"{first['high_m']:g}"
+                    name = f"{first['low_m']:g}-{high} m"
+                line = f"{name + ' (' + str(first['n_rows']) + ')':24}"
+                for s in mine:
+                    b = s.by_boundary[index]
+                    cell = "-" if b["accuracy"] is None else f"{b['accuracy']:.4f}"
+                    if b["rule_accuracy"] is not None:
+                        cell += f" ({b['rule_accuracy']:.4f})"
+                    line += f"{cell:>24}"
+                lines.append(line)
+        return lines
 
 
 def plot_robustness(report: RobustnessReport, path: Path) -> Path:
