@@ -2,7 +2,8 @@
 each recipe for a few epochs, each scored by ``mmintent robustness`` on the subset's test rows.
 
     python benchmarks/bench_robustness_recipes.py --data data/full --out /tmp/recipes
-        [--train-fraction 0.25] [--eval-fraction 0.25] [--epochs 8] [--recipes paper,...]
+        [--train-fraction 0.25] [--valid-fraction 0.2] [--test-fraction 0.25] [--epochs 8]
+        [--recipes paper,...]
 
 Recipes: ``paper`` (the paper's preset: punctuation tokens, no augmentation),
 ``no-punctuation`` (punctuation dropped only), ``spoken`` (+ spoken variants and recogniser
@@ -41,15 +42,16 @@ def main() -> None:
     parser.add_argument("--data", type=Path, required=True, help="prepared dataset folder")
     parser.add_argument("--out", type=Path, required=True, help="scratch folder")
     parser.add_argument("--train-fraction", type=float, default=0.25)
-    parser.add_argument("--eval-fraction", type=float, default=0.25)
+    parser.add_argument("--valid-fraction", type=float, default=0.2)
+    parser.add_argument("--test-fraction", type=float, default=0.25)
     parser.add_argument("--epochs", type=int, default=8)
     parser.add_argument("--recipes", default=",".join(RECIPES))
     args = parser.parse_args()
 
     subset = args.out / "data"
     subset.mkdir(parents=True, exist_ok=True)
-    for split, fraction in (("train", args.train_fraction), ("valid", args.eval_fraction),
-                            ("test", args.eval_fraction)):
+    for split, fraction in (("train", args.train_fraction), ("valid", args.valid_fraction),
+                            ("test", args.test_fraction)):
         frame = pd.read_parquet(args.data / f"{split}.parquet")
         subsample_annotations(frame, fraction, 0).to_parquet(subset / f"{split}.parquet",
                                                              index=False)
