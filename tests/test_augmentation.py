@@ -18,7 +18,8 @@ from mmintent.training.augmentation import (
     RowContext, augment_rows, object_words, short_variant, spoken_variant, text_variant,
 )
 from mmintent.training.config import ADDED_TRAIN_SETTINGS, TrainConfig
-from mmintent.training.training import PRESETS, resolved_defaults, train
+from mmintent.models.registry import PRESET_NAMES
+from mmintent.training.training import resolved_defaults, train
 
 SMALL_DIET = {"model": {"transformer_size": 32, "num_heads": 2, "dense_dimension": 32},
               "features": {"dense": False}}
@@ -102,7 +103,7 @@ def test_the_paper_preset_is_the_settings_of_before():
     assert replace(default_training, **ADDED_TRAIN_SETTINGS) == training
     for model in ("majority", "mlp", "mlp-m", "diet"):
         assert resolved_defaults(model, "paper") == resolved_defaults(model)
-    assert set(PRESETS) == {"paper"}
+    assert PRESET_NAMES == ("paper",)
     with pytest.raises(ModelError, match="unknown preset 'fast'"):
         resolved_defaults("diet-m", "fast")
 

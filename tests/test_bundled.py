@@ -13,7 +13,7 @@ import httpx
 import pytest
 
 from mmintent.bundled import BUNDLE_FILE, BUNDLED_DIR
-from mmintent.bundled.info import model_info, stale_settings
+from mmintent.bundled.info import folder_preset, model_info, stale_settings
 from mmintent.cli import main
 from mmintent.models.classifier import FORMAT_VERSION, IntentClassifier
 from mmintent.models.registry import MODELS
@@ -30,7 +30,16 @@ def _config() -> dict:
 
 
 def test_the_bundled_model_has_the_code_default_settings():
+    """Trained before presets existed, so with what is now the paper's preset."""
     assert stale_settings(_config()) == [], REBUILD
+
+
+def test_a_folder_with_the_robust_defaults_is_current_and_one_from_before_is_paper():
+    config = _config()
+    assert folder_preset(config) == "paper"
+    robust = json.loads(json.dumps(config))
+    robust["training"]["preset"] = None
+    assert "features.punctuation: '(missing)' -> False" in stale_settings(robust)
 
 
 def test_a_changed_default_makes_the_bundled_model_stale(monkeypatch):
@@ -86,7 +95,7 @@ def test_predict_info_and_version_without_model(capsys):
     bundle = json.loads((BUNDLED_DIR / BUNDLE_FILE).read_text())
     assert "diet-m (bundled with the package" in out and "seed:           0" in out
     assert f"test accuracy:  {bundle['test']['accuracy']:.4f}" in out
-    assert "the code's default settings for diet-m" in out and bundle["code"] in out
+    assert "the code's settings of preset 'paper' for diet-m" in out and bundle["code"] in out
     assert "ALFRED json_2.1.0" in out
     assert main(["info", "--json"]) == 0
     assert json.loads(capsys.readouterr().out) == json.loads(json.dumps(model_info()))
@@ -101,7 +110,7 @@ def test_info_of_another_folder_and_of_a_bad_one(tmp_path, capsys):
     assert main(["info", "--model", str(REPOSITORY / "tests/fixtures/models/v1-diet-m")]) == 0
     out = capsys.readouterr().out
     assert "model folder" in out and "format 1 (dense weights)" in out
-    assert "differ from the code's defaults" in out and "not recorded" in out
+    assert "differ from the code's settings of preset 'paper'" in out and "not recorded" in out
     assert main(["info", "--model", str(tmp_path)]) == 2
     assert "config.json: missing" in capsys.readouterr().err
 

@@ -15,7 +15,16 @@ from mmintent.core.jsonfiles import read_json
 # entries of config.json that are not settings: sizes learned from the data, and records of
 # what training did
 NOT_SETTINGS = {"model_config": ("num_features", "dense_dim"),
-                "training": ("best_epoch", "best_valid_accuracy")}
+                "training": ("best_epoch", "best_valid_accuracy", "preset", "augmented_texts",
+                             "augmented_scene_rows")}
+
+
+def folder_preset(config: dict[str, Any]) -> str | None:
+    """The settings preset a folder was trained with: its record, or for a folder from
+    before presets existed, the paper's (what the defaults were then)."""
+    from mmintent.models.registry import PAPER_PRESET
+
+    return config.get("training", {}).get("preset", PAPER_PRESET)
 
 
 def bundle_info(model_dir: str | Path = BUNDLED_DIR) -> dict[str, Any]:
@@ -30,27 +39,39 @@ def bundle_info(model_dir: str | Path = BUNDLED_DIR) -> dict[str, Any]:
     return info
 
 
-def default_settings(model: str) -> dict[str, dict[str, Any]]:
-    """The feature, model and training settings ``mmintent train --model MODEL`` uses."""
+def default_settings(model: str, preset: str | None = None) -> dict[str, dict[str, Any]]:
+    """The feature, model and training settings ``mmintent train --model MODEL [--preset
+    PRESET]`` uses."""
     from mmintent.models.registry import get_model
-    from mmintent.training.training import feature_defaults, train_defaults
+    from mmintent.training.training import resolved_defaults
 
     spec = get_model(model)
-    return {"features": asdict(feature_defaults(model)),
-            "model_config": {**asdict(spec.config_class()), **spec.defaults},
-            "training": asdict(train_defaults(model))}
+    features, model_updates, training = resolved_defaults(model, preset)
+    return {"features": asdict(features),
+            "model_config": {**asdict(spec.config_class()), **model_updates},
+            "training": asdict(training)}
+
+
+def _added_later() -> dict[str, dict[str, Any]]:
+    from mmintent.models.features import ADDED_FEATURE_SETTINGS
+    from mmintent.training.config import ADDED_TRAIN_SETTINGS
+
+    return {"features": ADDED_FEATURE_SETTINGS, "training": ADDED_TRAIN_SETTINGS}
 
 
 def stale_settings(config: dict[str, Any], seed: int = SEED) -> list[str]:
     """Where a model folder's ``config.json`` content differs from what training its model
-    with the code's defaults and ``seed`` gives, e.g. ``["training.epochs: 16 -> 20"]``;
-    empty when it is current. The sizes learned from the data are not compared."""
+    with the code's settings of its preset (``folder_preset``) and ``seed`` gives, e.g.
+    ``["training.epochs: 16 -> 20"]``; empty when it is current. The sizes learned from the
+    data are not compared, nor settings added since the folder was written that hold the
+    value of the behaviour from before them."""
     import json
 
     def plain(value: Any) -> Any:  # tuples and lists alike, as JSON has them
         return json.loads(json.dumps(value))
 
-    wanted = plain(default_settings(config["model"]))
+    added = _added_later()
+    wanted = plain(default_settings(config["model"], folder_preset(config)))
     wanted["training"]["seed"] = seed
     wanted["model_config"]["mask_seed"] = seed
     differences = []
@@ -58,6 +79,9 @@ def stale_settings(config: dict[str, Any], seed: int = SEED) -> list[str]:
         have = config.get(section, {})
         for key in sorted(set(settings) | set(have)):
             if key in NOT_SETTINGS.get(section, ()):
+                continue
+            if key not in have and key in added.get(section, {}) \
+                    and settings.get(key) == added[section][key]:
                 continue
             if key not in have or key not in settings or have[key] != settings[key]:
                 differences.append(f"{section}.{key}: {have.get(key, '(missing)')!r} -> "
@@ -98,6 +122,7 @@ def model_info(model_dir: str | Path | None = None, compare_defaults: bool = Tru
         "settings": {key: config[key] for key in ("features", "model_config", "training")},
         "stale_settings": (stale_settings(config, training.get("seed", SEED))
                            if compare_defaults else None),
+        "preset": folder_preset(config),
         "trained_by": config.get("mmintent_version"),
     }
     calibration = folder / "calibration.json"
@@ -147,9 +172,10 @@ def render_info(info: dict[str, Any]) -> str:
                  f"learning rate {training['learning_rate']:g}")
     stale = info["stale_settings"]
     if stale is not None:
-        lines.append("                the code's default settings for " + info["model"]
-                     if not stale else
-                     f"                differ from the code's defaults: {'; '.join(stale)}")
+        settings = ("the code's default settings" if info["preset"] is None
+                    else f"the code's settings of preset {info['preset']!r}")
+        lines.append(f"                {settings} for {info['model']}" if not stale else
+                     f"                differ from {settings}: {'; '.join(stale)}")
     lines.append(f"seed:           {info['seed']}")
     lines.append(f"valid accuracy: {share(info['best_valid_accuracy'])} "
                  f"(best epoch {info['best_epoch']})")
