@@ -141,6 +141,18 @@ def test_report_from_finished_runs(tmp_path):
     assert "torch threads while training (the models' setting; 0 = torch's default): 1" in text
     for image in ("diet-m_confusion.png", "augmentation.png"):
         assert (tmp_path / image).read_bytes()[:4] == b"\x89PNG"
+    assert "## Robustness" not in text
+    # the figures of `mmintent robustness --out OUT/robustness`, when there, are in the report
+    (tmp_path / "robustness").mkdir()
+    (tmp_path / "robustness" / "robustness.json").write_text(json.dumps({
+        "data_file": "test.parquet", "seed": 0, "scores": [
+            {"data": "test.parquet", "model": "diet-m (m)", "perturbation": "typed",
+             "accuracy": 0.98, "rule_accuracy": None},
+            {"data": "test.parquet", "model": "diet-m (m)", "perturbation": "position noise 0.05 m",
+             "accuracy": 0.93, "rule_accuracy": 0.92}]}))
+    text = write_report(tmp_path, results, specs, folders, settings, "mmintent reproduce ...",
+                        60.0).read_text()
+    assert "## Robustness" in text and "| position noise 0.05 m | 0.9300 | 0.9200 |" in text
 
 
 # Runs that contradict every finding: text-only at 0.2, DIET-M below MLP-M, accuracy falling

@@ -102,3 +102,16 @@ def test_bad_data_is_one_line_naming_the_file(test_file, model_dir, tmp_path, ca
     assert "no_positions.parquet" in error and "agent_x" in error and len(error.splitlines()) == 1
     with pytest.raises(DataError, match="no such file"):
         RobustnessData.from_file(tmp_path / "missing.parquet")
+
+
+def test_the_figures_as_markdown_for_the_reproduction_report(test_file, model_dir, tmp_path):
+    from mmintent.evaluation.robustness import robustness_markdown
+
+    chosen = (Perturbation("typed", 0.0), Perturbation("position noise", 0.1))
+    robustness([model_dir], test_file, tmp_path, perturbations=chosen, everyday=False)
+    saved = json.loads((tmp_path / "robustness.json").read_text())
+    lines = robustness_markdown(saved, "robustness/robustness.png")
+    table = [line for line in lines if line.startswith("| position noise 0.1 m")]
+    assert len(table) == 1 and table[0].count("|") == 4
+    assert f"{saved['scores'][1]['rule_accuracy']:.4f}" in table[0]
+    assert lines[-2] == "![accuracy under the perturbations](robustness/robustness.png)"

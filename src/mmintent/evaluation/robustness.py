@@ -325,6 +325,34 @@ class RobustnessReport:
         return lines
 
 
+def robustness_markdown(saved: dict[str, Any], image: str | None = None) -> list[str]:
+    """The figures of a saved ``robustness.json`` as Markdown tables (one per data set:
+    perturbations down, models across, with the label rule's accuracy for scene noise), for
+    the reproduction report."""
+    scores = saved.get("scores", [])
+    lines = [f"`mmintent robustness` on {saved.get('data_file')} (seed {saved.get('seed')}); "
+             "labels of the true scene; *rule*: the label rule itself on the noisy features "
+             "with the true command type (the labels' own sensitivity).", ""]
+    for data in dict.fromkeys(s["data"] for s in scores):
+        rows = [s for s in scores if s["data"] == data]
+        models = list(dict.fromkeys(s["model"] for s in rows))
+        lines += [f"| {data} | " + " | ".join(models) + " | rule |",
+                  "|---|" + "---:|" * (len(models) + 1)]
+        for label in dict.fromkeys(s["perturbation"] for s in rows):
+            cells, rule = [], None
+            for model in models:
+                found = [s for s in rows if s["model"] == model and s["perturbation"] == label]
+                cells.append(f"{found[0]['accuracy']:.4f}" if found else "-")
+                if found and found[0].get("rule_accuracy") is not None:
+                    rule = found[0]["rule_accuracy"]
+            lines.append(f"| {label} | " + " | ".join(cells)
+                         + f" | {'' if rule is None else f'{rule:.4f}'} |")
+        lines.append("")
+    if image:
+        lines += [f"![accuracy under the perturbations]({image})", ""]
+    return lines
+
+
 def plot_robustness(report: RobustnessReport, path: Path) -> Path:
     """Three panels: accuracy against the word error rate, against the position noise (with
     the label rule's), and against the distance to the nearest boundary at each noise."""

@@ -295,6 +295,13 @@ def write_report(
                   "", *_confusion_markdown(matrix), "",
                   "Per intent (mean over seeds):", "", *_per_intent(dietm_folders), "",
                   "## Remaining DIET-M errors", "", *_error_pairs(dietm_folders), ""]
+    robustness_file = out_dir / "robustness" / "robustness.json"
+    if robustness_file.is_file():  # written by mmintent robustness --out OUT/robustness
+        from mmintent.evaluation.robustness import robustness_markdown
+
+        lines += ["## Robustness: speech-recogniser text, everyday phrasing, perception noise",
+                  "", *robustness_markdown(json.loads(robustness_file.read_text()),
+                                           "robustness/robustness.png")]
     lines += ["## Runs", "", *_runs_table(results), "", "## Machine", ""]
     lines += [f"- {'mmintent writing this report' if key == 'mmintent' else key}: {value}"
               for key, value in machine_info().items()]
