@@ -229,15 +229,16 @@ def score(classifier, model: str, data: RobustnessData, perturbation: Perturbati
         predictions += classifier.predict_batch(texts[start:start + 2048],
                                                 features[start:start + 2048])
     truth = np.asarray(data.intents, dtype=object)
-    correct = np.asarray([p.intent for p in predictions], dtype=object) == truth
+    # the best of the 16 intents, whatever the decision (act / ask / refuse) made of it
+    intents = np.asarray([getattr(p, "top_intent", p.intent) for p in predictions], dtype=object)
+    correct = intents == truth
     rule_correct = None
     rule_acc = matches = None
     if perturbation.kind == "scene":
         rule = np.asarray(rule_intents(data.commands, features), dtype=object)
         rule_correct = rule == truth
         rule_acc = float(rule_correct.mean())
-        matches = float((np.asarray([p.intent for p in predictions], dtype=object)
-                         == rule).mean())
+        matches = float((intents == rule).mean())
     multi = float(correct[data.multi_intent].mean()) if data.multi_intent.any() else None
     return Scores(model, data.name, perturbation.label, perturbation.family,
                   perturbation.strength, len(texts), float(correct.mean()), multi, rule_acc,
