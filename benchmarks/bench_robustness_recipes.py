@@ -27,11 +27,12 @@ NO_AUGMENTATION = {"augment_text_share": 0.0, "augment_paraphrase": 0.0, "augmen
                    "augment_word_errors": 0.0}
 RECIPES: dict[str, tuple[str | None, dict]] = {
     "paper": ("paper", {}),
-    "no-punctuation": (None, {"training": NO_AUGMENTATION}),
-    "spoken": (None, {"training": {"augment_short": 0.0}}),
-    "default": (None, {}),
-    "default+scene": (None, {"training": {"augment_scene_share": 0.3, "augment_position_m": 0.03,
-                                          "augment_heading_deg": 3.0}}),
+    "no-punctuation": ("robust", {"training": NO_AUGMENTATION}),
+    "spoken": ("robust", {"training": {"augment_short": 0.0}}),
+    "robust": ("robust", {}),
+    "robust+scene": ("robust", {"training": {"augment_scene_share": 0.3,
+                                             "augment_position_m": 0.03,
+                                             "augment_heading_deg": 3.0}}),
 }
 CHOSEN = (Perturbation("typed", 0.0), Perturbation("recogniser form", 0.0),
           Perturbation("recogniser errors", 0.1), Perturbation("position noise", 0.05))

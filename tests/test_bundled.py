@@ -30,16 +30,18 @@ def _config() -> dict:
 
 
 def test_the_bundled_model_has_the_code_default_settings():
-    """Trained before presets existed, so with what is now the paper's preset."""
     assert stale_settings(_config()) == [], REBUILD
 
 
-def test_a_folder_with_the_robust_defaults_is_current_and_one_from_before_is_paper():
+def test_a_folder_of_the_robust_preset_is_stale_against_the_defaults():
     config = _config()
-    assert folder_preset(config) == "paper"
+    assert folder_preset(config) == "paper"  # trained before presets were recorded
     robust = json.loads(json.dumps(config))
-    robust["training"]["preset"] = None
-    assert "features.punctuation: '(missing)' -> False" in stale_settings(robust)
+    robust["training"]["preset"] = "robust"
+    robust["features"]["punctuation"] = False
+    robust["training"]["augment_text_share"] = 0.5
+    assert stale_settings(robust) == ["features.punctuation: False -> True",
+                                      "training.augment_text_share: 0.5 -> 0.0"]
 
 
 def test_a_changed_default_makes_the_bundled_model_stale(monkeypatch):
@@ -95,7 +97,7 @@ def test_predict_info_and_version_without_model(capsys):
     bundle = json.loads((BUNDLED_DIR / BUNDLE_FILE).read_text())
     assert "diet-m (bundled with the package" in out and "seed:           0" in out
     assert f"test accuracy:  {bundle['test']['accuracy']:.4f}" in out
-    assert "the code's settings of preset 'paper' for diet-m" in out and bundle["code"] in out
+    assert "the code's default settings for diet-m" in out and bundle["code"] in out
     assert "ALFRED json_2.1.0" in out
     assert main(["info", "--json"]) == 0
     assert json.loads(capsys.readouterr().out) == json.loads(json.dumps(model_info()))
@@ -110,7 +112,7 @@ def test_info_of_another_folder_and_of_a_bad_one(tmp_path, capsys):
     assert main(["info", "--model", str(REPOSITORY / "tests/fixtures/models/v1-diet-m")]) == 0
     out = capsys.readouterr().out
     assert "model folder" in out and "format 1 (dense weights)" in out
-    assert "differ from the code's settings of preset 'paper'" in out and "not recorded" in out
+    assert "differ from the code's default settings" in out and "not recorded" in out
     assert main(["info", "--model", str(tmp_path)]) == 2
     assert "config.json: missing" in capsys.readouterr().err
 

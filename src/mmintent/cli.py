@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from mmintent.core.errors import DataError, MmintentError
-from mmintent.models.registry import model_names
+from mmintent.models.registry import PRESET_NAMES, model_names
 from mmintent.core.scene_features import (
     FEATURE_NAMES,
     SCENE_DIM,
@@ -293,10 +293,11 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--epochs", type=int, default=None, help="maximum epochs (model default)")
     train.add_argument("--config", type=Path, default=None,
                        help="JSON file of settings that override the model's defaults")
-    train.add_argument("--preset", choices=["paper"], default=None,
+    train.add_argument("--preset", choices=list(PRESET_NAMES), default=None,
                        help="named settings instead of the model's defaults: 'paper' is the "
-                            "paper's (what reproduce trains; DIET-M without the robustness "
-                            "augmentation)")
+                            "paper's (what reproduce trains; today also the defaults), "
+                            "'robust' DIET-M's settings for speech-recogniser text "
+                            "(docs/robustness.md)")
     train.add_argument("--quiet", action="store_true", help="no progress bar")
 
     evaluate = add("evaluate", _run_evaluate, "Evaluate a trained model on a Parquet file.")

@@ -61,7 +61,7 @@ def _added_later() -> dict[str, dict[str, Any]]:
 
 def stale_settings(config: dict[str, Any], seed: int = SEED) -> list[str]:
     """Where a model folder's ``config.json`` content differs from what training its model
-    with the code's settings of its preset (``folder_preset``) and ``seed`` gives, e.g.
+    with the code's default settings (no preset) and ``seed`` gives, e.g.
     ``["training.epochs: 16 -> 20"]``; empty when it is current. The sizes learned from the
     data are not compared, nor settings added since the folder was written that hold the
     value of the behaviour from before them."""
@@ -71,7 +71,7 @@ def stale_settings(config: dict[str, Any], seed: int = SEED) -> list[str]:
         return json.loads(json.dumps(value))
 
     added = _added_later()
-    wanted = plain(default_settings(config["model"], folder_preset(config)))
+    wanted = plain(default_settings(config["model"]))
     wanted["training"]["seed"] = seed
     wanted["model_config"]["mask_seed"] = seed
     differences = []
@@ -172,8 +172,7 @@ def render_info(info: dict[str, Any]) -> str:
                  f"learning rate {training['learning_rate']:g}")
     stale = info["stale_settings"]
     if stale is not None:
-        settings = ("the code's default settings" if info["preset"] is None
-                    else f"the code's settings of preset {info['preset']!r}")
+        settings = "the code's default settings"
         lines.append(f"                {settings} for {info['model']}" if not stale else
                      f"                differ from {settings}: {'; '.join(stale)}")
     lines.append(f"seed:           {info['seed']}")

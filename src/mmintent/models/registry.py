@@ -77,7 +77,8 @@ class ModelSpec:
 
 MODELS: dict[str, ModelSpec] = {}
 PAPER_PRESET = "paper"  # the paper's settings: what ``mmintent reproduce`` trains
-PRESET_NAMES: tuple[str, ...] = (PAPER_PRESET,)
+ROBUST_PRESET = "robust"  # made for speech-recogniser text (docs/robustness.md)
+PRESET_NAMES: tuple[str, ...] = (PAPER_PRESET, ROBUST_PRESET)
 
 
 def register(spec: ModelSpec) -> ModelSpec:
@@ -144,17 +145,17 @@ register(ModelSpec("diet", "DIET", "mmintent.models.diet:DIET", "mmintent.models
                    uses_scene=False, defaults={"scene": False, "embedding_dimension": 20,
                                                "transformer_size": 128},
                    training=_DIET_TRAINING, features={"dense": True}, paper=True))
-# DIET-M's defaults are made for speech (docs/robustness.md): punctuation marks are dropped
-# (a speech recogniser writes none, so typed and recognised text read the same) and half of
-# the unique train texts are replaced by spoken variants with recogniser errors. Its "paper"
-# preset is the paper's settings, which ``mmintent reproduce`` trains (Tables 3-4 unchanged).
+# DIET-M's "robust" preset is made for speech (docs/robustness.md): punctuation marks are
+# dropped (a speech recogniser writes none, so typed and recognised text read the same) and
+# half of the unique train texts are replaced by spoken variants with recogniser errors. It
+# is not the default yet: on a quarter of the data it costs about 3 points of typed accuracy,
+# and the full-data runs over 3 seeds are still to be made. The defaults are the paper's
+# settings, which ``mmintent reproduce`` trains (its "paper" preset).
 _ROBUST_AUGMENTATION = {"augment_text_share": 0.5, "augment_short": 0.5,
                         "augment_paraphrase": 0.5, "augment_word_errors": 0.1}
-_NO_AUGMENTATION = {key: 0.0 for key in _ROBUST_AUGMENTATION}
 register(ModelSpec("diet-m", "DIET-M", "mmintent.models.diet:DIET",
                    "mmintent.models.diet:DIETConfig", uses_scene=True,
                    defaults={"scene": True, "embedding_dimension": 40, "transformer_size": 128},
-                   training={**_DIET_TRAINING, **_ROBUST_AUGMENTATION},
-                   features={"dense": True, "punctuation": False}, paper=True,
-                   presets={PAPER_PRESET: {"features": {"punctuation": True},
-                                           "training": _NO_AUGMENTATION}}))
+                   training=_DIET_TRAINING, features={"dense": True}, paper=True,
+                   presets={ROBUST_PRESET: {"features": {"punctuation": False},
+                                            "training": _ROBUST_AUGMENTATION}}))
