@@ -46,7 +46,7 @@ def main() -> None:
     print(f"predict(): {len(ms)} calls, one thread: p50 {np.percentile(ms, 50):.2f} ms, "
           f"p90 {np.percentile(ms, 90):.2f} ms, p99 {np.percentile(ms, 99):.2f} ms, "
           f"max {ms.max():.2f} ms")
-    classifier.featurizer._text_cache.clear()
+    classifier.featurizer.clear_caches()
     start = time.perf_counter()
     classifier.predict_batch(texts, features)
     seconds = time.perf_counter() - start

@@ -53,3 +53,23 @@ THREE_SCENES = (
     (ANGLED, "RotateAgent+PickUpObject", "RotateAgent(toward=Book, degrees=108), PickUpObject(Book)"),
     (FAR, "GoToLocation+PickUpObject", "GoToLocation(Book), PickUpObject(Book)"),
 )
+
+
+
+def same_answer(answer: dict, alone: dict, tolerance: float = 1e-6) -> bool:
+    """Whether ``answer`` is ``alone``, the answer to the same request sent by itself: the same
+    text, intent, plan and features, confidences equal to float32 rounding (a batched matrix
+    product may differ from a single one in the last bit, so intents whose confidences tie
+    to that precision may trade places in the ranking)."""
+    def rest(result: dict) -> dict:
+        return {k: v for k, v in result.items() if k not in ("intent", "intent_ranking")}
+
+    ranked, ranked_alone = answer["intent_ranking"], alone["intent_ranking"]
+    return (rest(answer) == rest(alone)
+            and answer["intent"]["name"] == alone["intent"]["name"]
+            and abs(answer["intent"]["confidence"] - alone["intent"]["confidence"]) < tolerance
+            and len(ranked) == len(ranked_alone)
+            and all(abs(a["confidence"] - b["confidence"]) < tolerance
+                    for a, b in zip(ranked, ranked_alone))
+            and all(a["name"] == b["name"] or abs(a["confidence"] - b["confidence"]) < tolerance
+                    for a, b in zip(ranked, ranked_alone)))

@@ -79,3 +79,23 @@ def test_batched_dense_vectors_equal_one_by_one():
         np.testing.assert_array_equal(features.dense, single.dense)
         np.testing.assert_array_equal(features.ids, single.ids)
         np.testing.assert_array_equal(features.offsets, single.offsets)
+
+
+def test_the_text_and_word_caches_stay_within_their_bounds(monkeypatch):
+    """A stream of new texts never grows the caches past their bounds, and what is dropped
+    from them is featurised again to the same values."""
+    from mmintent.models import features as module
+
+    monkeypatch.setattr(module, "TEXT_CACHE_BYTES", 20_000)
+    monkeypatch.setattr(module, "WORD_CACHE_WORDS", 50)
+    featurizer = TextFeaturizer().fit(["pick up the book", "put the mug on the shelf"])
+    first = featurizer.transform("pick up the book")
+    for i in range(500):
+        featurizer.transform(f"pick up book number {i} and word{i} then w{i}x")
+        assert featurizer._text_cache_bytes <= 20_000
+        assert len(featurizer._word_cache) <= 50
+    assert "pick up the book" not in featurizer._text_cache  # the oldest went first
+    again = featurizer.transform("pick up the book")
+    assert np.array_equal(first.ids, again.ids) and np.array_equal(first.counts, again.counts)
+    assert featurizer._text_cache_bytes == sum(
+        f.nbytes + len(t) for t, f in featurizer._text_cache.items())

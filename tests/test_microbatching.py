@@ -104,3 +104,32 @@ def test_submit_before_start_is_refused():
             await MicroBatcher(lambda items: items, max_items=2).submit([1])
 
     run(scenario())
+
+
+def test_a_bad_submission_never_fails_its_neighbours():
+    """A shared call that raises because of one submission's item is run again per
+    submission: only that submission gets the error, every other one its answers."""
+    calls = []
+
+    def checked(items):
+        calls.append(list(items))
+        if any(item < 0 for item in items):
+            raise ValueError("negative item")
+        return [10 * item for item in items]
+
+    async def scenario():
+        batcher = MicroBatcher(checked, max_items=64)
+        await batcher.start()
+        outcomes = await asyncio.gather(
+            *(batcher.submit([i, -1] if i == 3 else [i, i + 1]) for i in range(8)),
+            return_exceptions=True)
+        await batcher.stop()
+        return batcher, outcomes
+
+    batcher, outcomes = run(scenario())
+    assert isinstance(outcomes[3], ValueError)
+    for i, outcome in enumerate(outcomes):
+        if i != 3:
+            assert outcome == [10 * i, 10 * (i + 1)]
+    assert any(len(call) > 2 for call in calls)  # they did share a call first
+    assert batcher.items == 14

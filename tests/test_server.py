@@ -14,7 +14,8 @@ from pathlib import Path
 
 import httpx
 import pytest
-from service_model import ANGLED, FACING, FAR, THREE_SCENES, scene, service_model_dir
+from service_model import (ANGLED, FACING, FAR, THREE_SCENES, same_answer, scene,
+                           service_model_dir)
 
 from mmintent import __version__
 from mmintent.core.intents import INTENTS, intent_actions
@@ -287,6 +288,93 @@ def test_unknown_path_and_method(client):
     assert client.get("/parse").status_code == 405
 
 
+def test_head_health_for_load_balancers(client):
+    response = client.head("/health")
+    assert response.status_code == 200 and response.content == b""
+
+
+def test_the_schema_says_scene_or_features_not_both(client):
+    import jsonschema
+
+    schema = client.get("/openapi.json").json()["components"]["schemas"]["ParseRequest"]
+    rule = {"oneOf": schema["oneOf"]}
+    both = {"text": "x", "scene": FACING, "features": [1, 2, 3, 4]}
+    for body, valid in ((both, False), ({"text": "x"}, False),
+                        ({"text": "x", "scene": FACING}, True),
+                        ({"text": "x", "features": [1, 2, 3, 4]}, True)):
+        assert jsonschema.Draft202012Validator(rule).is_valid(body) is valid
+        assert (client.post("/parse", json=body).status_code == 200) is valid
+
+
+def test_docs_page_needs_no_network(client):
+    """/docs loads Swagger UI from the service itself: every script and style it names is
+    served here, none from another host."""
+    import re
+
+    page = client.get("/docs").text
+    assets = re.findall(r'(?:src|href)="([^"]+)"', page)
+    assert assets and all(a.startswith("/") for a in assets), assets
+    for asset in assets:
+        assert client.get(asset).status_code == 200, asset
+    assert "SwaggerUIBundle" in client.get("/docs/static/swagger-ui-bundle.js").text
+
+
+@pytest.mark.parametrize(("body", "field"), [
+    ({"text": "pick up the book", "features": [1e39, 0.5, 0.5, 90]}, "features"),
+    ({"text": "pick up the book", "features": [1.0, 1.7e308, 0.5, 90]}, "features"),
+    ({"text": "pick up the book", "scene": scene(target=(1e200, 0.0))}, "scene.target.x"),
+    ({"text": "pick up the book", "scene": {**scene(), "agent": {
+        "x": -1e308, "z": 0.0, "heading_deg": 0.0}}}, "scene.agent.x"),
+    ({"text": "pick up the book", "scene": {**scene(), "agent": {
+        "x": 0.0, "z": 0.0, "heading_deg": 1e300}}}, "scene.agent.heading_deg"),
+])
+def test_numbers_past_float32_are_422_never_500_or_nan(client, body, field):
+    response = client.post("/parse", json=body)
+    assert response.status_code == 422, response.text
+    assert response.json()["details"][0]["field"] == field
+    batch = client.post("/parse/batch", json={"items": [
+        {"text": "pick up the book", "scene": FAR}, body]})
+    assert batch.status_code == 422
+    assert batch.json()["details"][0]["field"] == "items[1]." + field
+
+
+def test_a_request_failing_in_the_model_never_fails_its_neighbours(model_dir):
+    """One request whose model call raises, among concurrent good ones: only it gets the
+    error; every other request gets the answer it gets alone."""
+    from service_model import FAR as far_scene
+
+    class OneBadText:
+        def __init__(self, model):
+            self.model, self.name, self.config = model, model.name, model.config
+            self.uses_scene = model.uses_scene
+
+        def predict_batch(self, texts, features):
+            if "poison" in texts:
+                raise RuntimeError("cannot answer this one")
+            return self.model.predict_batch(texts, features)
+
+    from mmintent.models.classifier import IntentClassifier
+
+    model = IntentClassifier.load(model_dir)
+    app = create_app(model_dir, classifier=OneBadText(model))
+    good = [{"text": t, "scene": s} for t in ("pick up the book", "walk to the shelf")
+            for s in (FACING, ANGLED, far_scene)]
+    with ThreadServer(app) as base, httpx.Client(base_url=base, timeout=30) as http:
+        alone = [http.post("/parse", json=r).json() for r in good]
+        jobs = [good[i % len(good)] for i in range(120)]
+        jobs[::10] = [{"text": "poison", "scene": FACING}] * len(jobs[::10])
+        with ThreadPoolExecutor(max_workers=24) as pool:
+            answers = list(pool.map(lambda r: (r, http.post("/parse", json=r)), jobs))
+        calls = http.get("/health").json()["model_calls"]
+    for request, response in answers:
+        if request["text"] == "poison":
+            assert response.status_code == 500
+        else:
+            assert response.status_code == 200
+            assert same_answer(response.json(), alone[good.index(request)])
+    assert calls < len(good) + len(jobs)  # the requests did share calls
+
+
 # ---- load ---------------------------------------------------------------------------------
 
 def test_many_parallel_requests_all_answered_correctly(client, server):
@@ -343,6 +431,11 @@ def test_limits_are_settings(model_dir):
         huge = httpx.post(f"{base}/parse", content=b"[" + b"1," * 200_000 + b"1]",
                           headers={"content-type": "application/json"})
         assert huge.status_code == 413
+        assert huge.headers["content-type"] == "application/json"
+        assert huge.json()["error"] == "body_too_large"
+        # a streamed body without a Content-Length is cut at the limit too
+        streamed = httpx.post(f"{base}/parse", content=iter([b"[" + b"1," * 100_000] * 3))
+        assert streamed.status_code == 413 and streamed.json()["error"] == "body_too_large"
 
 
 class FailingClassifier:

@@ -69,7 +69,10 @@ class IntentClassifier:
     def encode(self, texts: Sequence[str], features: np.ndarray,
                labels: np.ndarray | None = None) -> EncodedRows:
         """Rows -> model input (the same path for training, evaluation and prediction)."""
-        return encode_rows(self.featurizer, self.scaler, texts, features, labels)
+        try:
+            return encode_rows(self.featurizer, self.scaler, texts, features, labels)
+        except ValueError as error:
+            raise DataError(str(error)) from None
 
     def probabilities(self, rows: EncodedRows, batch_size: int = 512) -> np.ndarray:
         """(N, K) confidences of every intent for every row, in batches of similar length."""
@@ -88,7 +91,7 @@ class IntentClassifier:
     def predict_batch(self, texts: Sequence[str], features: np.ndarray) -> list[Prediction]:
         """Predictions for ``texts`` (N,) in scenes ``features`` (N, 4)."""
         rows = self.encode(_check_texts(texts), _check_features(features, len(texts)))
-        return [self._prediction(p) for p in self.probabilities(rows)]
+        return [self._prediction(p, i) for i, p in enumerate(self.probabilities(rows))]
 
     def predict(self, text: str, features: Sequence[float]) -> Prediction:
         """The prediction for one command ``text`` in the scene ``features`` (4 values)."""
@@ -96,9 +99,12 @@ class IntentClassifier:
         with torch.inference_mode():
             scores, _ = self.model(collate(rows))
             probabilities = torch.softmax(scores[0], dim=-1).numpy()
-        return self._prediction(probabilities)
+        return self._prediction(probabilities, 0)
 
-    def _prediction(self, probabilities: np.ndarray) -> Prediction:
+    def _prediction(self, probabilities: np.ndarray, row: int) -> Prediction:
+        if not np.isfinite(probabilities).all():  # never a NaN confidence, whatever the input
+            raise DataError(f"row {row}: the model's confidences are not finite numbers for "
+                            "this input (scene features far outside the range it was trained on)")
         top = np.argsort(-probabilities, kind="stable")[:RANKING_LENGTH]
         ranking = [(self.intents[i], float(probabilities[i])) for i in top]
         return Prediction(ranking[0][0], ranking[0][1], ranking)

@@ -10,13 +10,15 @@
 - ``SceneScaler``: standardises the 4 scene features with train mean and std.
 
 Featurisation is cached per word and per text: the dataset repeats each text under several scenes.
+Both caches are bounded (least recently used first out), so that a service fed an endless
+stream of new texts keeps a fixed amount of memory for them.
 """
 
 from __future__ import annotations
 
 import math
 import re
-from collections import Counter
+from collections import Counter, OrderedDict
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -27,7 +29,8 @@ from mmintent.core.errors import ModelError
 
 _TOKEN = re.compile(r"[^\W_]+|[^\w\s]|_")
 SCENE_DIM = 4  # [d(agent, target), d(agent, receptacle), d(target, receptacle), bearing]
-_CACHE_LIMIT = 200_000  # texts kept in the featurisation cache before it is cleared
+TEXT_CACHE_BYTES = 64 * 2**20  # featurised texts kept, by the bytes of their arrays
+WORD_CACHE_WORDS = 100_000  # featurised words kept (a word's entry is a few hundred bytes)
 _DENSE_BATCH = 256  # texts per spaCy tok2vec call
 
 
@@ -79,6 +82,12 @@ class TextFeatures:
     def num_tokens(self) -> int:
         return len(self.offsets) - 1
 
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the arrays."""
+        dense = self.dense.nbytes if self.dense is not None else 0
+        return self.ids.nbytes + self.counts.nbytes + self.offsets.nbytes + dense
+
 
 class TextFeaturizer:
     """Word and char n-gram vocabularies from train texts; sparse (and dense) token features.
@@ -93,8 +102,9 @@ class TextFeaturizer:
         self.char_ngrams_: list[str] | None = None
         self._word_index: dict[str, int] = {}
         self._gram_index: dict[str, int] = {}
-        self._word_cache: dict[str, tuple[list[int], list[float]]] = {}
-        self._text_cache: dict[str, TextFeatures] = {}
+        self._word_cache: OrderedDict[str, tuple[list[int], list[float]]] = OrderedDict()
+        self._text_cache: OrderedDict[str, TextFeatures] = OrderedDict()
+        self._text_cache_bytes = 0
         self._nlp: Any = None
 
     # -- fitting and state -------------------------------------------------------------------
@@ -117,8 +127,13 @@ class TextFeaturizer:
         self.words_, self.char_ngrams_ = words, grams
         self._word_index = {w: i for i, w in enumerate(words)}
         self._gram_index = {g: len(words) + i for i, g in enumerate(grams)}
+        self.clear_caches()
+
+    def clear_caches(self) -> None:
+        """Forget every featurised word and text."""
         self._word_cache.clear()
         self._text_cache.clear()
+        self._text_cache_bytes = 0
 
     @property
     def num_features(self) -> int:
@@ -162,6 +177,7 @@ class TextFeaturizer:
     def _word_features(self, word: str) -> tuple[list[int], list[float]]:
         cached = self._word_cache.get(word)
         if cached is not None:
+            self._word_cache.move_to_end(word)
             return cached
         ids: list[int] = []
         counts: list[float] = []
@@ -176,6 +192,8 @@ class TextFeaturizer:
                 ids.append(gram_id)
                 counts.append(float(count))
         self._word_cache[word] = (ids, counts)
+        if len(self._word_cache) > WORD_CACHE_WORDS:
+            self._word_cache.popitem(last=False)
         return ids, counts
 
     def transform(self, text: str) -> TextFeatures:
@@ -187,16 +205,28 @@ class TextFeaturizer:
         not yet cached are computed in batches, with the same values as one by one."""
         self._check_fitted()
         found = [self._text_cache.get(text) for text in texts]
+        for text, features in zip(texts, found):
+            if features is not None:
+                self._text_cache.move_to_end(text)
         missing = list(dict.fromkeys(t for t, f in zip(texts, found) if f is None))
         tokens = [tokenize(text) for text in missing]
         dense = self._dense_vectors(tokens) if self.config.dense else [None] * len(missing)
         made = {text: self._sparse_features(words, vectors)
                 for text, words, vectors in zip(missing, tokens, dense)}
         for text, features in made.items():
-            if len(self._text_cache) >= _CACHE_LIMIT:
-                self._text_cache.clear()
-            self._text_cache[text] = features
+            self._remember(text, features)
         return [f if f is not None else made[text] for text, f in zip(texts, found)]
+
+    def _remember(self, text: str, features: TextFeatures) -> None:
+        """Cache ``features``, dropping the least recently used texts beyond TEXT_CACHE_BYTES."""
+        size = features.nbytes + len(text)
+        if size > TEXT_CACHE_BYTES // 16:  # one text never takes a large share of the cache
+            return
+        self._text_cache[text] = features
+        self._text_cache_bytes += size
+        while self._text_cache_bytes > TEXT_CACHE_BYTES:
+            old_text, old = self._text_cache.popitem(last=False)
+            self._text_cache_bytes -= old.nbytes + len(old_text)
 
     def _sparse_features(self, tokens: list[str], dense: np.ndarray | None) -> TextFeatures:
         ids: list[int] = []
@@ -264,7 +294,12 @@ class SceneScaler:
         features = check_scene(features)
         mean = np.asarray(self.mean_)
         std = np.asarray(self.std_)
-        return ((features - mean) / std).astype(np.float32)
+        scaled = ((features - mean) / std).astype(np.float32)
+        if not np.isfinite(scaled).all():  # past float32's range once standardised
+            row = int(np.flatnonzero(~np.isfinite(scaled).all(axis=1))[0])
+            raise ValueError(f"scene features of row {row} are too large once standardised "
+                             f"(beyond float32's range): {features[row].tolist()}")
+        return scaled
 
     def state(self) -> dict[str, Any]:
         return {"mean": self.mean_, "std": self.std_}

@@ -6,6 +6,10 @@ call. Nothing waits on purpose: while one call runs, new requests queue up, and 
 takes all of them (up to ``max_items``). A lone request goes straight through, so at low load
 latency is that of a single call. The model runs in one worker thread, leaving the event loop
 free to read and validate the next requests meanwhile (torch releases the GIL in its kernels).
+
+One bad submission never fails its neighbours: when a shared call raises, each submission of
+it runs again alone, so only the one at fault gets the error (and the others the same answers
+they would have had alone: a model's answer for an item does not depend on the other items).
 """
 
 from __future__ import annotations
@@ -80,25 +84,35 @@ class MicroBatcher(Generic[Item, Result]):
                 jobs = self._take()
                 if not jobs:
                     continue
-                flat = [item for items, _ in jobs for item in items]
                 try:
-                    results = await loop.run_in_executor(self._executor, self._run, flat)
-                    if len(results) != len(flat):
-                        raise RuntimeError(f"{len(results)} results for {len(flat)} items")
+                    await self._answer(loop, jobs)
                 except asyncio.CancelledError:
                     for _, future in jobs:
                         if not future.done():
                             future.set_exception(RuntimeError("the service is shutting down"))
                     raise
-                except Exception as error:  # every waiting request gets the error, none hangs
-                    for _, future in jobs:
-                        if not future.done():
-                            future.set_exception(error)
-                    continue
-                self.calls += 1
-                self.items += len(flat)
-                offset = 0
-                for items, future in jobs:
-                    if not future.done():
-                        future.set_result(list(results[offset:offset + len(items)]))
-                    offset += len(items)
+
+    async def _answer(self, loop: asyncio.AbstractEventLoop,
+                      jobs: list[tuple[list[Item], asyncio.Future]]) -> None:
+        """One call for all ``jobs``; if it fails, one call per job, so that the error reaches
+        only the job at fault and every waiting request gets an answer or an error."""
+        flat = [item for items, _ in jobs for item in items]
+        try:
+            results = await loop.run_in_executor(self._executor, self._run, flat)
+            if len(results) != len(flat):
+                raise RuntimeError(f"{len(results)} results for {len(flat)} items")
+        except Exception as error:
+            if len(jobs) > 1:
+                for job in jobs:
+                    await self._answer(loop, [job])
+                return
+            if not jobs[0][1].done():
+                jobs[0][1].set_exception(error)
+            return
+        self.calls += 1
+        self.items += len(flat)
+        offset = 0
+        for items, future in jobs:
+            if not future.done():
+                future.set_result(list(results[offset:offset + len(items)]))
+            offset += len(items)

@@ -38,6 +38,18 @@ FEATURE_NAMES: tuple[str, ...] = (
 # A finite JSON number: an int or a float, never NaN, an infinity, a string or a boolean.
 FiniteNumber = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 
+# The service's numeric input rules. No indoor scene is 10 km across; the bounds keep every
+# derived distance and every standardised feature far inside float32, where the models compute
+# (a coordinate of 1e200 or a feature of 1e39 would otherwise become infinite there and make
+# NaN confidences).
+MAX_COORDINATE_M = 10_000.0  # |x|, |z| of a scene position
+MAX_DISTANCE_M = 30_000.0  # a given distance feature; more than any two in-range positions
+MAX_HEADING_DEG = 1_000_000.0  # |heading_deg|: any heading, modulo 360, without losing degrees
+
+# A position coordinate in metres within +-MAX_COORDINATE_M.
+Coordinate = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-MAX_COORDINATE_M,
+                                    le=MAX_COORDINATE_M)]
+
 # An ALFRED object type such as ``Book``, ``CounterTop`` or ``ButterKnife``.
 ObjectType = Annotated[
     str,
@@ -53,11 +65,13 @@ ObjectType = Annotated[
 
 
 def check_features(values: list[float]) -> list[float]:
-    """Refuse feature vectors that no scene can produce: negative distances, a bearing
-    outside [0, 180] degrees."""
+    """Refuse feature vectors that no scene can produce: negative distances or distances over
+    MAX_DISTANCE_M, a bearing outside [0, 180] degrees (the values are already finite)."""
     for name, value in zip(FEATURE_NAMES[:3], values[:3]):
         if value < 0.0:
             raise ValueError(f"{name} is a distance and cannot be negative, got {value}")
+        if value > MAX_DISTANCE_M:
+            raise ValueError(f"{name} is {value:g} m, over the {MAX_DISTANCE_M:g} m accepted")
     if not 0.0 <= values[3] <= 180.0:
         raise ValueError(f"bearing_deg must be in [0, 180], got {values[3]}")
     return values
@@ -86,11 +100,12 @@ class _Strict(BaseModel):
 class Agent(_Strict):
     """The agent's pose."""
 
-    x: FiniteNumber = Field(description="x position, metres (ALFRED coordinates)")
-    z: FiniteNumber = Field(description="z position, metres (ALFRED coordinates)")
+    x: Coordinate = Field(description="x position, metres (ALFRED coordinates)")
+    z: Coordinate = Field(description="z position, metres (ALFRED coordinates)")
     heading_deg: FiniteNumber = Field(
+        ge=-MAX_HEADING_DEG, le=MAX_HEADING_DEG,
         description="heading in degrees: 0 faces +z, 90 faces +x (ALFRED rotation); "
-                    "any finite value, taken modulo 360",
+                    "taken modulo 360",
     )
 
     @property
@@ -102,8 +117,8 @@ class SceneObject(_Strict):
     """An object of the scene: its ALFRED type and position."""
 
     type: ObjectType
-    x: FiniteNumber = Field(description="x position, metres (ALFRED coordinates)")
-    z: FiniteNumber = Field(description="z position, metres (ALFRED coordinates)")
+    x: Coordinate = Field(description="x position, metres (ALFRED coordinates)")
+    z: Coordinate = Field(description="z position, metres (ALFRED coordinates)")
 
     @property
     def position(self) -> tuple[float, float]:
@@ -288,7 +303,8 @@ def scene_json_schema() -> dict[str, Any]:
         "description": (
             "The scene a robot perceives when a command is given, in ALFRED's horizontal "
             "plane: positions (x, z) in metres, heading in degrees (0 faces +z, 90 faces +x). "
-            "Numbers must be finite. See docs/scene-format.md."
+            f"Numbers must be finite, positions within +-{MAX_COORDINATE_M:g} m. See "
+            "docs/scene-format.md."
         ),
     }
 

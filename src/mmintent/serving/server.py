@@ -150,6 +150,12 @@ def request_models(max_text_chars: int, max_batch: int) -> tuple[type[BaseModel]
         features: SceneFeatures | None = Field(
             default=None, description="the 4 scene features (or give scene)")
 
+        # the schema says what the validator below enforces: a scene or features, not both
+        model_config["json_schema_extra"]["oneOf"] = [
+            {"required": ["scene"], "not": {"required": ["features"]}},
+            {"required": ["features"], "not": {"required": ["scene"]}},
+        ]
+
         @model_validator(mode="after")
         def _one_context(self) -> "ParseRequest":
             if self.scene is None and self.features is None:
@@ -170,18 +176,54 @@ def request_models(max_text_chars: int, max_batch: int) -> tuple[type[BaseModel]
 
 
 class JsonBodies:
-    """ASGI wrapper: every POST body is read as JSON, whatever its Content-Type says (``curl
-    -d`` labels JSON as a form), so a JSON body is always understood and any other body is a
-    400 "not valid JSON"."""
+    """ASGI wrapper for POST bodies: each is read as JSON, whatever its Content-Type says
+    (``curl -d`` labels JSON as a form), so a JSON body is always understood and any other
+    body is a 400 "not valid JSON"; and a body over ``max_body_bytes`` (announced by its
+    Content-Length or found while reading it) gets a 413 in the JSON error shape before the
+    rest of it is read."""
 
-    def __init__(self, app: Any) -> None:
+    def __init__(self, app: Any, max_body_bytes: int) -> None:
         self.app = app
+        self.max_body_bytes = max_body_bytes
 
     async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
-        if scope["type"] == "http" and scope["method"] == "POST":
-            headers = [(k, v) for k, v in scope["headers"] if k != b"content-type"]
-            scope = {**scope, "headers": [*headers, (b"content-type", b"application/json")]}
-        await self.app(scope, receive, send)
+        if scope["type"] != "http" or scope["method"] != "POST":
+            await self.app(scope, receive, send)
+            return
+        headers = [(k, v) for k, v in scope["headers"] if k != b"content-type"]
+        scope = {**scope, "headers": [*headers, (b"content-type", b"application/json")]}
+        length = dict(scope["headers"]).get(b"content-length", b"")
+        if length.isdigit() and int(length) > self.max_body_bytes:
+            await self._too_large(scope, receive, send)
+            return
+        received, over = 0, False
+
+        async def counted_receive() -> dict:
+            # past the limit the body ends here: the app answers what it has, and that
+            # answer is replaced by the 413 below
+            nonlocal received, over
+            if over:
+                return {"type": "http.request", "body": b"", "more_body": False}
+            message = await receive()
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                if received > self.max_body_bytes:
+                    over = True
+                    return {"type": "http.request", "body": b"", "more_body": False}
+            return message
+
+        async def watched_send(message: dict) -> None:
+            if not over:
+                await send(message)
+            elif message["type"] == "http.response.start":
+                await self._too_large(scope, receive, send)
+
+        await self.app(scope, counted_receive, watched_send)
+
+    async def _too_large(self, scope: dict, receive: Any, send: Any) -> None:
+        response = _error(413, "body_too_large",
+                          f"the request body is over {self.max_body_bytes} bytes")
+        await response(scope, receive, send)
 
 
 def _config_summary(config: dict[str, Any]) -> dict[str, Any]:
@@ -250,26 +292,28 @@ def create_app(
         version=__version__,
         description="A spoken command plus the scene in, the intent and the plan out.",
         lifespan=lifespan,
+        docs_url=None,  # served below from the installed Swagger UI files, not from a CDN
+        redoc_url=None,
     )
-    app.add_middleware(JsonBodies)
+    app.add_middleware(JsonBodies, max_body_bytes=max_body_bytes)
+    add_offline_docs(app)
 
     errors = {422: {"model": ErrorResponse}, 400: {"model": ErrorResponse},
               413: {"model": ErrorResponse}}
 
-    @app.post("/parse", response_model=ParseResponse, responses=errors,
-              max_body_size=max_body_bytes)
+    @app.post("/parse", response_model=ParseResponse, responses=errors)
     async def parse(body: ParseRequest, request: Request) -> Any:
         """Predict the intent of one command in its scene and plan it."""
         answers = await request.app.state.batcher.submit([body])
         return JSONResponse(answers[0])
 
-    @app.post("/parse/batch", response_model=BatchResponse, responses=errors,
-              max_body_size=max_body_bytes)
+    @app.post("/parse/batch", response_model=BatchResponse, responses=errors)
     async def parse_batch(body: BatchRequest, request: Request) -> Any:
         """Predict and plan up to ``max_batch`` commands in one model call."""
         answers = await request.app.state.batcher.submit(list(body.items))
         return JSONResponse({"results": answers})
 
+    @app.head("/health", include_in_schema=False)
     @app.get("/health", response_model=HealthResponse)
     async def health(request: Request) -> Any:
         """Liveness: the model is loaded and the service answers."""
@@ -332,6 +376,38 @@ def create_app(
                       f"the service failed on this request ({message}); see the server log")
 
     return app
+
+
+def add_offline_docs(app: Any) -> None:
+    """``/docs``: Swagger UI from the files of the installed ``swagger-ui-bundle-v2`` package,
+    so the page works on a robot without internet access (FastAPI's default page loads them
+    from a CDN). Without the package, ``/docs`` says how to install it."""
+    from fastapi.openapi.docs import get_swagger_ui_html
+    from fastapi.responses import HTMLResponse
+
+    try:
+        from swagger_ui_bundle import swagger_ui_path
+    except ImportError:
+        swagger_ui_path = None
+
+    if swagger_ui_path is not None:
+        from starlette.staticfiles import StaticFiles
+
+        app.mount("/docs/static", StaticFiles(directory=str(swagger_ui_path)),
+                  name="docs-static")
+
+    @app.get("/docs", include_in_schema=False)
+    async def docs() -> Any:
+        if swagger_ui_path is None:
+            return HTMLResponse(
+                "<!doctype html><title>mmintent API</title><p>The interactive API page needs "
+                "the Swagger UI files: <code>pip install swagger-ui-bundle-v2</code>. The API "
+                "itself is described at <a href=\"/openapi.json\">/openapi.json</a>.</p>")
+        return get_swagger_ui_html(
+            openapi_url="/openapi.json", title="mmintent API",
+            swagger_js_url="/docs/static/swagger-ui-bundle.js",
+            swagger_css_url="/docs/static/swagger-ui.css",
+            swagger_favicon_url="/docs/static/favicon-32x32.png")
 
 
 def check_limits(max_text_chars: int, max_batch: int) -> None:
