@@ -73,3 +73,41 @@ def same_answer(answer: dict, alone: dict, tolerance: float = 1e-6) -> bool:
                     for a, b in zip(ranked, ranked_alone))
             and all(a["name"] == b["name"] or abs(a["confidence"] - b["confidence"]) < tolerance
                     for a, b in zip(ranked, ranked_alone)))
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A free TCP port on ``host``."""
+    import socket
+
+    with socket.socket() as probe:
+        probe.bind((host, 0))
+        return probe.getsockname()[1]
+
+
+def start_server(model_dir: Path, log: Path, host: str = "127.0.0.1", extra: tuple = ()):
+    """``mmintent serve`` of ``model_dir`` in a subprocess, healthy; returns (process, base
+    URL). The caller terminates the process."""
+    import subprocess
+    import sys
+    import time
+
+    import httpx
+
+    port = free_port(host)
+    sink = log.open("w")
+    process = subprocess.Popen(
+        [sys.executable, "-m", "mmintent", "serve", "--model", str(model_dir), "--host", host,
+         "--port", str(port), *extra], stdout=sink, stderr=subprocess.STDOUT)
+    base = f"http://{host}:{port}"
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise RuntimeError(f"server exited with {process.returncode}: {log.read_text()}")
+        try:
+            if httpx.get(f"{base}/health", timeout=1.0).status_code == 200:
+                return process, base
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.1)
+    process.terminate()
+    raise RuntimeError("server did not become healthy")
