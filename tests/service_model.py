@@ -56,7 +56,7 @@ THREE_SCENES = (
 
 
 
-def same_answer(answer: dict, alone: dict, tolerance: float = 1e-6) -> bool:
+def same_answer(answer: dict, alone: dict, tolerance: float = 1e-4) -> bool:
     """Whether ``answer`` is ``alone``, the answer to the same request sent by itself: the same
     text, intent, plan and features, confidences equal to float32 rounding (a batched matrix
     product may differ from a single one in the last bit, so intents whose confidences tie

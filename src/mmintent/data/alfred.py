@@ -16,9 +16,11 @@ from pathlib import Path
 from typing import Any
 
 from mmintent.core.errors import DataError
+from mmintent.core.inputs import coordinate_problem
 from mmintent.core.jsonfiles import read_json
 
 TRAJECTORY_FILE = "traj_data.json"
+MAX_TRAJECTORY_BYTES = 16 * 2**20  # ALFRED's traj_data.json files are at most a few hundred kB
 GRID_STEP_M = 0.25  # one step of the grid of ``loc|gx|gz|rot|horizon`` strings
 ROTATION_STEP_DEG = 90.0  # one step of the ``rot`` field of a location string
 PLAN_SPLITS = ("train", "valid_seen", "valid_unseen")  # splits that carry a ``plan``
@@ -175,6 +177,10 @@ def parse_location(text: str) -> GridLocation:
         ) from None
     if not math.isfinite(horizon):
         raise ValueError(f"bad location {text!r}: horizon is not a finite number")
+    for steps in (grid_x, grid_z):
+        problem = coordinate_problem(steps * GRID_STEP_M)
+        if problem is not None:
+            raise ValueError(f"bad location {text[:60]!r}: {problem}")
     return GridLocation(grid_x, grid_z, rotation, horizon)
 
 
@@ -188,8 +194,10 @@ def parse_object_id(text: str) -> ObjectId:
         x, y, z = (float(part) for part in parts[1:4])
     except ValueError:
         raise ValueError(f"bad object id {text!r}: x, y, z must be numbers") from None
-    if not all(math.isfinite(value) for value in (x, y, z)):
-        raise ValueError(f"bad object id {text!r}: x, y, z must be finite")
+    for value in (x, y, z):
+        problem = coordinate_problem(value)
+        if problem is not None:
+            raise ValueError(f"bad object id {text[:60]!r}: {problem}")
     part = parts[4] if len(parts) == 5 and parts[4] else None
     return ObjectId(parts[0], x, y, z, part)
 
@@ -198,7 +206,7 @@ def read_trajectory(path: str | Path, split: str = "") -> Trajectory:
     """Read one ``traj_data.json``; DataError naming the file and the fault if it is missing,
     unreadable or malformed."""
     path = Path(path)
-    raw = read_json(path)
+    raw = read_json(path, max_bytes=MAX_TRAJECTORY_BYTES)
     try:
         return _trajectory(raw, path, split)
     except _Malformed as error:
@@ -232,9 +240,18 @@ def _get(node: Any, key: str, where: str) -> Any:
 
 def _number(node: Any, key: str, where: str) -> float:
     value = _get(node, key, where)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise _Malformed(f"'{where}.{key}' is {value!r}, expected a finite number")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(float(value)):
+        raise _Malformed(f"'{where}.{key}' is {_shown(value)}, expected a finite number")
+    problem = coordinate_problem(float(value))
+    if problem is not None:
+        raise _Malformed(f"'{where}.{key}': {problem}")
     return float(value)
+
+
+def _shown(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def _string(node: Any, key: str, where: str) -> str:

@@ -31,6 +31,7 @@ from mmintent.data.conditions import (
     PlacementError, PlacementSettings, RealScene, Room, annotation_rng, sample_annotation,
 )
 from mmintent.core.errors import DataError, MmintentError
+from mmintent.core.inputs import command_problem
 from mmintent.core.intents import INTENTS, intent_name
 from mmintent.data.datacard import DataCard, SplitStats, build_notes
 from mmintent.data.splits import SPLIT_NAMES, assign_scenes, choose_augmented
@@ -126,15 +127,23 @@ def prepare(
     else:
         files_iter = files
     for split_folder, path in files_iter:
+        before = len(rows)
         try:
             source = _source(path, split_folder, seen_trials, settings, card)
+            _build_rows(source, seed, settings, rows, card)
+        except (ArithmeticError, ValueError, RecursionError, MemoryError) as error:
+            # values the reader's rules let through but no scene can be built from: the file
+            # is skipped like a malformed one, never the whole build
+            del rows[before:]
+            skipped["unreadable or malformed file"] += 1
+            card.skipped_files.append({"path": str(path), "reason": (
+                f"unusable values ({type(error).__name__}: {str(error)[:200]})")})
+            continue
         except _Skip as skip:
             skipped[skip.category] += 1
             if skip.detail:
                 card.skipped_files.append({"path": str(path), "reason": skip.detail})
             continue
-        before = len(rows)
-        _build_rows(source, seed, settings, rows, card)
         if len(rows) == before:
             skipped["no usable annotation"] += 1
         else:
@@ -312,6 +321,8 @@ def _build_rows(
 
 
 def _annotation_problem(task_desc: str, high_descs: tuple[str, ...]) -> str | None:
+    """Why the annotation cannot give commands, or None. Every command it gives must pass
+    the service's rules (``mmintent.core.inputs.command_problem``)."""
     if len(high_descs) != len(SEGMENT_INDEX):
         return f"high_descs has {len(high_descs)} entries: expected 4"
     for i, text in enumerate(high_descs):
@@ -319,6 +330,16 @@ def _annotation_problem(task_desc: str, high_descs: tuple[str, ...]) -> str | No
             return f"empty instruction: high_descs[{i}] is empty"
     if not task_desc.strip():
         return "empty task_desc: the high-level task has no text"
+    for where, text in [*((f"high_descs[{i}]", t) for i, t in enumerate(high_descs)),
+                        ("task_desc", task_desc)]:
+        if not segment_text(text).strip():
+            return f"empty instruction: {where} is empty after normalisation"
+        if not any(character.isalnum() for character in text):
+            return f"instruction without words: {where} is {text[:40]!r} (no letter or digit)"
+    for command in geometry.COMMANDS:
+        problem = command_problem(command_text(command, task_desc, high_descs))
+        if problem is not None:
+            return f"instruction too long: command {command}: {problem}"
     return None
 
 

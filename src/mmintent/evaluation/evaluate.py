@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from mmintent.core.errors import DataError
+from mmintent.core.inputs import command_problem, features_problem
 from mmintent.core.intents import INTENTS
 from mmintent.evaluation import metrics
 
@@ -116,10 +117,11 @@ def _features_matrix(frame: pd.DataFrame, data_file: Path) -> np.ndarray:
                 f"{data_file}: column 'features', {_row_name(frame, position)}: expected a "
                 f"list of 4 numbers, got {value!r}"
             )
-        if not np.all(np.isfinite(vector)):
+        problem = features_problem(vector)
+        if problem is not None:  # the service's rules (mmintent.core.inputs)
             raise DataError(
-                f"{data_file}: column 'features', {_row_name(frame, position)}: expected 4 "
-                f"finite numbers, got {vector.tolist()!r}"
+                f"{data_file}: column 'features', {_row_name(frame, position)}: {problem}, "
+                f"got {vector.tolist()!r}"
             )
         out[position] = vector
     return out
@@ -146,9 +148,11 @@ def load_evaluation_data(data_file: Path) -> EvaluationData:
     frame = frame.reset_index(drop=True)
     texts = frame["text"].to_numpy()
     for position, text in enumerate(texts):
-        if not isinstance(text, str):
+        problem = command_problem(text)  # the service's rules (mmintent.core.inputs)
+        if problem is not None:
+            shown = repr(text) if len(repr(text)) <= 60 else repr(text)[:57] + "..."
             raise DataError(f"{data_file}: column 'text', {_row_name(frame, position)}: "
-                            f"expected a string, got {text!r}")
+                            f"{problem}, got {shown}")
     known = set(INTENTS)
     intents = frame["intent"].to_numpy()
     for position, intent in enumerate(intents):

@@ -28,6 +28,7 @@ from mmintent.core.jsonfiles import read_json
 from mmintent.models import MODELS
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer, check_scene
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
+from mmintent.models.settings import check_section
 
 FORMAT = "mmintent-model"
 FORMAT_VERSION = 1
@@ -137,6 +138,8 @@ class IntentClassifier:
                              f"those in {CONFIG_FILE}")
         scaler = SceneScaler.from_state(_read_json(folder / SCENE_STATS_FILE),
                                         str(folder / SCENE_STATS_FILE))
+        _check_vocabulary(config["model_config"], featurizer, folder)
+        featurizer.load_pipeline()  # a missing spaCy package fails here, not per request
         model = build_model(name, config["model_config"])
         _load_weights(model, folder / WEIGHTS_FILE, featurizer)
         return cls(name, config, featurizer, scaler, model)
@@ -179,6 +182,12 @@ def check_config(config: Any, source: str) -> str:
                 "features.")
     _check_keys(config["model_config"], [f.name for f in fields(MODELS[name].config_class)],
                 source, "model_config.")
+    check_section(config["features"], FeatureConfig, source, "features.")
+    check_section(config["model_config"], MODELS[name].config_class, source, "model_config.")
+    if config["model_config"]["num_intents"] != len(INTENTS):
+        raise ModelError(f"{source}: model_config.num_intents is "
+                         f"{config['model_config']['num_intents']}, expected {len(INTENTS)}")
+
     for key, value in MODELS[name].fixed.items():
         if config["model_config"][key] != value:
             raise ModelError(f"{source}: model {name!r} needs model_config.{key} = "
@@ -222,11 +231,26 @@ def _load_weights(model: torch.nn.Module, path: Path, featurizer: TextFeaturizer
                              f"{expected[key].dtype}")
         if not torch.isfinite(tensor).all():
             raise ModelError(f"{path}: tensor {key!r} contains NaN or infinite values")
-    num_features = getattr(getattr(model, "config", None), "num_features", None)
-    if num_features is not None and num_features != featurizer.num_features:
-        raise ModelError(f"{path.parent / VOCABULARY_FILE}: {featurizer.num_features} features "
-                         f"but config.json says num_features {num_features}")
+    for key, tensor in tensors.items():
+        if key.endswith("mask") and not ((tensor == 0) | (tensor == 1)).all():
+            raise ModelError(f"{path}: tensor {key!r} is a connection mask but holds values "
+                             "other than 0 and 1")
+        table = key.removesuffix("mask") + "weight"
+        if key.endswith("mask") and table in tensors and tensors[table].shape == tensor.shape \
+                and bool((tensors[table][tensor == 0] != 0).any()):
+            raise ModelError(f"{path}: tensor {table!r} has weights where its mask "
+                             f"{key!r} has no connection")
     model.load_state_dict(tensors, strict=True)
+
+
+def _check_vocabulary(model_config: dict[str, Any], featurizer: TextFeaturizer,
+                      folder: Path) -> None:
+    """The vocabulary's sizes must be those the weights were built for (config.json)."""
+    for key, size in (("num_features", featurizer.num_features),
+                      ("dense_dim", featurizer.dense_dim)):
+        if key in model_config and model_config[key] != size:
+            raise ModelError(f"{folder / VOCABULARY_FILE}: gives {key} {size} but "
+                             f"{CONFIG_FILE} says model_config.{key} {model_config[key]}")
 
 
 def _read_json(path: Path) -> Any:

@@ -32,6 +32,7 @@ SCENE_DIM = 4  # [d(agent, target), d(agent, receptacle), d(target, receptacle),
 TEXT_CACHE_BYTES = 64 * 2**20  # featurised texts kept, by the bytes of their arrays
 WORD_CACHE_WORDS = 100_000  # featurised words kept (a word's entry is a few hundred bytes)
 _DENSE_BATCH = 256  # texts per spaCy tok2vec call
+SCALE_BOUND = 1e6  # scene statistics: |mean| at most this, std within [1/this, this]
 
 
 def tokenize(text: str) -> list[str]:
@@ -168,6 +169,12 @@ class TextFeaturizer:
         featurizer = cls(config)
         featurizer._set_vocab(words, grams)
         return featurizer
+
+    def load_pipeline(self) -> None:
+        """Load the spaCy pipeline of the dense features now (ModelError if it cannot be),
+        rather than at the first text; nothing to do without dense features."""
+        if self.config.dense and self._nlp is None:
+            self._nlp = load_spacy(self.config.spacy_model)
 
     def _check_fitted(self) -> None:
         if self.words_ is None:
@@ -307,14 +314,22 @@ class SceneScaler:
     @classmethod
     def from_state(cls, state: dict[str, Any], source: str) -> SceneScaler:
         try:
-            mean, std = [float(v) for v in state["mean"]], [float(v) for v in state["std"]]
-        except (KeyError, TypeError, ValueError) as error:
+            mean, std = state["mean"], state["std"]
+            numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                          for v in [*mean, *std])
+        except (KeyError, TypeError) as error:
             raise ModelError(f"{source}: not a scene statistics file ({error})") from None
-        if len(mean) != SCENE_DIM or len(std) != SCENE_DIM:
-            raise ModelError(f"{source}: 'mean' and 'std' must have {SCENE_DIM} values")
-        if not all(math.isfinite(v) for v in mean) or not all(math.isfinite(v) and v > 0
-                                                               for v in std):
-            raise ModelError(f"{source}: statistics must be finite and std positive")
+        if not numbers or len(mean) != SCENE_DIM or len(std) != SCENE_DIM:
+            raise ModelError(f"{source}: 'mean' and 'std' must be lists of {SCENE_DIM} numbers")
+        mean, std = [float(v) for v in mean], [float(v) for v in std]
+        # a std of 1e-300 or a mean of 1e300 would push every standardised feature past
+        # float32 and make NaN confidences
+        if not all(math.isfinite(v) and abs(v) <= SCALE_BOUND for v in mean):
+            raise ModelError(f"{source}: 'mean' must be finite numbers within "
+                             f"+-{SCALE_BOUND:g}, got {mean}")
+        if not all(math.isfinite(v) and 1.0 / SCALE_BOUND <= v <= SCALE_BOUND for v in std):
+            raise ModelError(f"{source}: 'std' must be numbers in [{1.0 / SCALE_BOUND:g}, "
+                             f"{SCALE_BOUND:g}], got {std}")
         return cls(mean, std)
 
 

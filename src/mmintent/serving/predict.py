@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from mmintent.core.errors import DataError
+from mmintent.core.inputs import MAX_TEXT_CHARS, command_problem
 from mmintent.serving.plans import Plan, build_plan
 from mmintent.serving.scene import FEATURE_NAMES, Scene, load_scene, parse_features, parse_features_text
 
@@ -29,15 +30,9 @@ RANKING_SHOWN = 5  # ranking entries printed by ``mmintent predict`` (JSON carri
 
 def check_text(text: Any, max_chars: int | None = None, field: str = "text") -> str:
     """Refuse a command that is not a string, empty, whitespace only or too long."""
-    if not isinstance(text, str):
-        raise DataError(f"{field}: expected a string, got {type(text).__name__}")
-    if not text.strip():
-        raise DataError(f"{field}: the command is empty or whitespace only")
-    if not any(character.isalnum() for character in text):
-        raise DataError(f"{field}: the command has no words (no letter or digit)")
-    if max_chars is not None and len(text) > max_chars:
-        raise DataError(f"{field}: the command has {len(text)} characters, at most "
-                        f"{max_chars} are accepted")
+    problem = command_problem(text, max_chars)
+    if problem is not None:
+        raise DataError(f"{field}: {problem}")
     return text
 
 
@@ -146,7 +141,7 @@ def predict_command(
     MmintentError naming what is wrong (the CLI prints it and exits 2); returns 0."""
     from mmintent.models.classifier import IntentClassifier
 
-    text = check_text(text, field="the command")
+    text = check_text(text, MAX_TEXT_CHARS, field="the command")
     if (scene_file is None) == (features is None):
         raise DataError("give exactly one of --scene FILE or --features a,b,c,d")
     scene = load_scene(scene_file) if scene_file is not None else None

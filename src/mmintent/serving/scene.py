@@ -26,25 +26,15 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, TypeAdapter, 
 
 from mmintent.core.errors import DataError
 from mmintent.core.geometry import scene_features
+from mmintent.core.inputs import (FEATURE_NAMES, MAX_COORDINATE_M, MAX_HEADING_DEG,
+                                  features_problem)
 from mmintent.core.jsonfiles import read_json
 
 SCHEMA_FILE = Path(__file__).parent / "schemas" / "scene.schema.json"
 SCHEMA_ID = "https://mmintent.invalid/schemas/scene.schema.json"
 
-FEATURE_NAMES: tuple[str, ...] = (
-    "agent_target_m", "agent_receptacle_m", "target_receptacle_m", "bearing_deg",
-)
-
 # A finite JSON number: an int or a float, never NaN, an infinity, a string or a boolean.
 FiniteNumber = Annotated[float, Field(strict=True, allow_inf_nan=False)]
-
-# The service's numeric input rules. No indoor scene is 10 km across; the bounds keep every
-# derived distance and every standardised feature far inside float32, where the models compute
-# (a coordinate of 1e200 or a feature of 1e39 would otherwise become infinite there and make
-# NaN confidences).
-MAX_COORDINATE_M = 10_000.0  # |x|, |z| of a scene position
-MAX_DISTANCE_M = 30_000.0  # a given distance feature; more than any two in-range positions
-MAX_HEADING_DEG = 1_000_000.0  # |heading_deg|: any heading, modulo 360, without losing degrees
 
 # A position coordinate in metres within +-MAX_COORDINATE_M.
 Coordinate = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-MAX_COORDINATE_M,
@@ -65,15 +55,11 @@ ObjectType = Annotated[
 
 
 def check_features(values: list[float]) -> list[float]:
-    """Refuse feature vectors that no scene can produce: negative distances or distances over
-    MAX_DISTANCE_M, a bearing outside [0, 180] degrees (the values are already finite)."""
-    for name, value in zip(FEATURE_NAMES[:3], values[:3]):
-        if value < 0.0:
-            raise ValueError(f"{name} is a distance and cannot be negative, got {value}")
-        if value > MAX_DISTANCE_M:
-            raise ValueError(f"{name} is {value:g} m, over the {MAX_DISTANCE_M:g} m accepted")
-    if not 0.0 <= values[3] <= 180.0:
-        raise ValueError(f"bearing_deg must be in [0, 180], got {values[3]}")
+    """Refuse feature vectors that no scene can produce (``core.inputs.features_problem``):
+    negative distances or distances over MAX_DISTANCE_M, a bearing outside [0, 180]."""
+    problem = features_problem(values)
+    if problem is not None:
+        raise ValueError(problem)
     return values
 
 

@@ -31,12 +31,13 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validat
 
 from mmintent import __version__
 from mmintent.core.errors import DataError, MmintentError
+from mmintent.core.inputs import MAX_TEXT_CHARS, command_problem
 from mmintent.serving.microbatching import MicroBatcher
 from mmintent.serving.scene import Scene, SceneFeatures, describe_errors, summarize_errors
 
 LOG = logging.getLogger("mmintent.server")
 
-DEFAULT_MAX_TEXT_CHARS = 1000
+DEFAULT_MAX_TEXT_CHARS = MAX_TEXT_CHARS
 DEFAULT_MAX_BATCH = 64
 DEFAULT_TORCH_THREADS = 1
 
@@ -117,10 +118,9 @@ class VersionResponse(BaseModel):
 # ---- request contract --------------------------------------------------------------------
 
 def _not_blank(text: str) -> str:
-    if not text.strip():
-        raise ValueError("the command is empty or whitespace only")
-    if not any(character.isalnum() for character in text):
-        raise ValueError("the command has no words (no letter or digit)")
+    problem = command_problem(text, max_chars=None)  # the length is the model's Field rule
+    if problem is not None:
+        raise ValueError(problem)
     return text
 
 

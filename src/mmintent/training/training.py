@@ -26,6 +26,7 @@ from mmintent.models import MODELS
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
 from mmintent.models.optim import MaskedAdam
+from mmintent.models.settings import check_section
 from mmintent.training.batching import epoch_learning_rate, linear_batch_size, make_batches
 from mmintent.training.config import TrainConfig
 
@@ -193,6 +194,10 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     if epochs is not None:
         train_config = replace(train_config, epochs=epochs)
     _check_train_config(train_config)
+    if train_config.epochs == 0 and TRAIN_DEFAULTS[model].epochs > 0:
+        raise ModelError(f"epochs 0: model {model!r} learns in epochs and needs at least 1 "
+                         "(only majority trains without epochs)")
+    check_section(model_updates, spec.config_class, "model settings", "model.")
 
     _seed_everything(seed)
     train_data, valid_data = _read_split(Path(data_dir), "train"), _read_split(Path(data_dir), "valid")
@@ -267,7 +272,9 @@ def _updated(settings: Any, updates: dict[str, Any], source: str) -> Any:
         if not ok:
             raise ModelError(f"{source}: setting {key!r} must be {type(default).__name__}, "
                              f"got {value!r}")
-    return replace(settings, **updates)
+    updated = replace(settings, **updates)
+    check_section(asdict(updated), type(settings), source, "")  # types, ranges, sizes
+    return updated
 
 
 def _same_kind(default: Any, value: Any) -> bool:
