@@ -369,8 +369,7 @@ def test_task_folders_of_other_types_are_counted_unread(tmp_path):
 
 def test_unwritable_output_is_a_clear_error(tmp_path):
     (tmp_path / "taken").write_text("a file, not a folder")
-    with pytest.raises(DataError, match="cannot create output folder"):
+    with pytest.raises(MmintentError, match="taken: is a file, expected a folder"):
         _build(tmp_path / "taken")
-    (tmp_path / "out" / "train.parquet").mkdir(parents=True)  # a folder where a file goes
-    with pytest.raises(DataError, match="cannot write"):
-        _build(tmp_path / "out")
+    with pytest.raises(DataError, match="cannot create output folder"):
+        _build(tmp_path / "taken" / "inside")

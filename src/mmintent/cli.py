@@ -26,6 +26,7 @@ def _run_prepare(args: argparse.Namespace) -> int:
         augment_pct=args.augment,
         single_split=args.single_split,
         progress=not args.quiet,
+        force=args.force,
     )
     print(card.summary())
     return 0
@@ -42,6 +43,7 @@ def _run_train(args: argparse.Namespace) -> int:
         epochs=args.epochs,
         config_file=args.config,
         progress=not args.quiet,
+        force=args.force,
     )
     print(result.summary())
     return 0
@@ -50,7 +52,8 @@ def _run_train(args: argparse.Namespace) -> int:
 def _run_evaluate(args: argparse.Namespace) -> int:
     from mmintent.evaluation.evaluate import evaluate
 
-    report = evaluate(model_dir=args.model, data_file=args.data, out_dir=args.out)
+    report = evaluate(model_dir=args.model, data_file=args.data, out_dir=args.out,
+                      force=args.force)
     print(report.summary())
     return 0
 
@@ -66,6 +69,7 @@ def _run_reproduce(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         jobs=args.jobs,
         report_only=args.report_only,
+        force=args.force,
     )
     print(f"report written to {report_path}")
     return 0
@@ -116,6 +120,8 @@ def build_parser() -> argparse.ArgumentParser:
     prepare.add_argument("--single-split", metavar="NAME", default=None,
                          help="write every instance into NAME.parquet instead of train/valid/test")
     prepare.add_argument("--quiet", action="store_true", help="no progress bar")
+    prepare.add_argument("--force", action="store_true",
+                         help="write into --out even if it holds files this command did not write")
 
     train = add("train", _run_train, "Train a classifier on a prepared dataset.")
     train.add_argument("--model", required=True,
@@ -128,12 +134,16 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--config", type=Path, default=None,
                        help="JSON file of settings that override the model's defaults")
     train.add_argument("--quiet", action="store_true", help="no progress bar")
+    train.add_argument("--force", action="store_true",
+                       help="replace --out even if it is not empty (e.g. an earlier model)")
 
     evaluate = add("evaluate", _run_evaluate, "Evaluate a trained model on a Parquet file.")
     evaluate.add_argument("--model", type=Path, required=True, help="model folder")
     evaluate.add_argument("--data", type=Path, required=True, help="Parquet file to evaluate on")
     evaluate.add_argument("--out", type=Path, default=None,
                           help="folder for metrics.json, the per-intent table and confusion matrix")
+    evaluate.add_argument("--force", action="store_true",
+                         help="write into --out even if it holds files this command did not write")
 
     reproduce = add("reproduce", _run_reproduce,
                     "Reproduce the paper's Tables 3 and 4 and write report.md.")
@@ -145,10 +155,12 @@ def build_parser() -> argparse.ArgumentParser:
                            help="a smaller version of the same report, in minutes")
     reproduce.add_argument("--jobs", type=int, default=1,
                            help="runs at a time, each in its own process with one torch "
-                                "thread (default 1; 2 on a 2-core machine)")
+                                "thread (default 1)")
     reproduce.add_argument("--report-only", action="store_true",
                            help="train nothing: write the report from the runs finished so far")
     reproduce.add_argument("--quiet", action="store_true", help="no progress bars")
+    reproduce.add_argument("--force", action="store_true",
+                         help="write into --out even if it holds files this command did not write")
 
     predict = add("predict", _run_predict, "Predict the intent and plan for one command.")
     predict.add_argument("--model", type=Path, required=True, help="model folder")

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
 import re
+import shutil
 import sys
 import time
 import unicodedata
@@ -32,6 +32,7 @@ from mmintent.data.conditions import (
 )
 from mmintent.core.errors import DataError, MmintentError
 from mmintent.core.inputs import command_problem
+from mmintent.core.outputs import check_out_dir, partial_folder, replace_folder
 from mmintent.core.intents import INTENTS, intent_name
 from mmintent.data.datacard import DataCard, SplitStats, build_notes
 from mmintent.data.splits import SPLIT_NAMES, assign_scenes, choose_augmented
@@ -103,7 +104,7 @@ def command_text(command: str, task_desc: str, high_descs: tuple[str, ...]) -> s
 def prepare(
     alfred_dir: Path, out_dir: Path, seed: int = 0, augment_pct: float = 100.0,
     single_split: str | None = None, progress: bool = True,
-    settings: PlacementSettings = PlacementSettings(),
+    settings: PlacementSettings = PlacementSettings(), force: bool = False,
 ) -> DataCard:
     """Build the dataset from ``alfred_dir`` (the json_2.1.0 folder, or with ``single_split``
     any folder of trajectories) into ``out_dir``: train/valid/test.parquet (or
@@ -111,6 +112,7 @@ def prepare(
     started = time.perf_counter()
     alfred_dir, out_dir = Path(alfred_dir), Path(out_dir)
     _check_settings(seed, augment_pct, single_split)
+    check_out_dir(out_dir, output_files(single_split), "prepare", force)
     files, card = _discover(alfred_dir, single_split)
     card.seed, card.augment_pct, card.out_dir = seed, float(augment_pct), str(out_dir)
     card.settings = asdict(settings)
@@ -162,15 +164,31 @@ def prepare(
 
     split_names = _assign_splits(rows, seed, single_split, card)
     rows = _drop_unaugmented(rows, seed, augment_pct)
-    _write(rows, split_names, out_dir, card)
-    card.written_instances = len(rows)
-    card.start_pose_instances = sum(row[_START_POSE] for row in rows)
-    card.build_seconds = round(time.perf_counter() - started, 3)
+    # the whole dataset is written into a temporary sibling folder and renamed into place:
+    # a folder at its name always holds splits and data card of one build
     try:
-        card.write(out_dir)
+        partial = partial_folder(out_dir)
     except OSError as error:
-        raise DataError(f"cannot write the data card into {out_dir}: {error}") from None
+        raise DataError(f"cannot create output folder {out_dir}: {error}") from None
+    try:
+        _write(rows, split_names, partial, card)
+        card.written_instances = len(rows)
+        card.start_pose_instances = sum(row[_START_POSE] for row in rows)
+        card.build_seconds = round(time.perf_counter() - started, 3)
+        try:
+            card.write(partial)
+            replace_folder(partial, out_dir, owned=output_files(single_split))
+        except OSError as error:
+            raise DataError(f"cannot write the dataset into {out_dir}: {error}") from None
+    finally:
+        shutil.rmtree(partial, ignore_errors=True)
     return card
+
+
+def output_files(single_split: str | None = None) -> tuple[str, ...]:
+    """The files ``prepare`` writes into its output folder."""
+    splits = (single_split,) if single_split is not None else SPLIT_NAMES
+    return (*(f"{name}.parquet" for name in splits), "datacard.json", "datacard.md")
 
 
 def _check_settings(seed: int, augment_pct: float, single_split: str | None) -> None:
@@ -383,8 +401,8 @@ def _drop_unaugmented(rows: list[list], seed: int, augment_pct: float) -> list[l
 
 
 def _write(rows: list[list], split_names: list[str], out_dir: Path, card: DataCard) -> None:
-    """One Parquet file per split, rows sorted, each written to a temporary name and then
-    renamed, so that a reader never sees half a file."""
+    """One Parquet file per split, rows sorted (``out_dir`` is the temporary folder that
+    ``prepare`` renames into place when everything is written)."""
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as error:
@@ -400,10 +418,8 @@ def _write(rows: list[list], split_names: list[str], out_dir: Path, card: DataCa
             [pa.array(list(values), type=SCHEMA.field(i).type)
              for i, values in enumerate(columns[:len(COLUMNS)])], schema=SCHEMA)
         path = out_dir / f"{name}.parquet"
-        temporary = out_dir / f".{name}.parquet.tmp"
         try:
-            pq.write_table(table, temporary, compression="zstd")
-            os.replace(temporary, path)
+            pq.write_table(table, path, compression="zstd")
         except OSError as error:
             raise DataError(f"cannot write {path}: {error}") from None
         card.files[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()

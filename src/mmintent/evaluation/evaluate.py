@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,9 +21,12 @@ import pandas as pd
 
 from mmintent.core.errors import DataError
 from mmintent.core.inputs import command_problem, features_problem
+from mmintent.core.outputs import check_out_dir, partial_folder, replace_folder
 from mmintent.core.intents import INTENTS
 from mmintent.evaluation import metrics
 
+OUTPUT_FILES = ("metrics.json", "per_intent.csv", "confusion_matrix.csv", "confusion_matrix.png",
+                "errors.csv")  # what --out receives
 CHUNK_ROWS = 2048  # rows per predict_batch call: bounds memory on large files
 REQUIRED_COLUMNS = ("text", "features", "intent")
 OPTIONAL_CONTEXT = ("id", "command", "condition")  # copied into errors.csv when present
@@ -261,9 +265,7 @@ def write_outputs(report: EvaluationReport, out_dir: Path) -> list[Path]:
     from mmintent.evaluation.plots import plot_confusion
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = {name: out_dir / name for name in ("metrics.json", "per_intent.csv",
-                                               "confusion_matrix.csv", "confusion_matrix.png",
-                                               "errors.csv")}
+    paths = {name: out_dir / name for name in OUTPUT_FILES}
     paths["metrics.json"].write_text(json.dumps(report.metrics, indent=2, allow_nan=False) + "\n")
     per_intent = pd.DataFrame.from_dict(report.metrics["per_intent"], orient="index")
     per_intent.index.name = "intent"
@@ -311,13 +313,19 @@ def evaluate_classifier(
     )
     if out_dir is not None:
         report.out_dir = Path(out_dir)
-        report.files = write_outputs(report, report.out_dir)
+        partial = partial_folder(report.out_dir)  # renamed into place once all is written
+        try:
+            written = write_outputs(report, partial)
+            replace_folder(partial, report.out_dir, owned=OUTPUT_FILES)
+        finally:
+            shutil.rmtree(partial, ignore_errors=True)
+        report.files = [report.out_dir / path.name for path in written]
     return report
 
 
 def evaluate(
     model_dir: Path, data_file: Path, out_dir: Path | None = None,
-    chunk_rows: int = CHUNK_ROWS, progress: bool = False,
+    chunk_rows: int = CHUNK_ROWS, progress: bool = False, force: bool = False,
 ) -> EvaluationReport:
     """Load the model in ``model_dir``, predict every row of ``data_file`` and compute the
     metrics; with ``out_dir``, write metrics.json, per_intent.csv, confusion_matrix.csv,
@@ -325,6 +333,8 @@ def evaluate(
     a bad data file DataError."""
     from mmintent.models.classifier import IntentClassifier
 
+    if out_dir is not None:  # before anything is read
+        check_out_dir(Path(out_dir), OUTPUT_FILES, "evaluate", force)
     data = load_evaluation_data(Path(data_file))  # fail on bad data before loading a model
     classifier = IntentClassifier.load(model_dir)
     return evaluate_classifier(classifier, data, out_dir, Path(model_dir), chunk_rows, progress)

@@ -13,6 +13,7 @@ foreign raises ``ModelError`` naming the file and what is wrong.
 from __future__ import annotations
 
 import json
+import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -25,6 +26,7 @@ from mmintent import __version__
 from mmintent.core.errors import DataError, ModelError
 from mmintent.core.intents import INTENTS
 from mmintent.core.jsonfiles import read_json
+from mmintent.core.outputs import partial_folder, replace_folder
 from mmintent.models import MODELS
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer, check_scene
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
@@ -36,6 +38,7 @@ CONFIG_FILE = "config.json"
 VOCABULARY_FILE = "vocabulary.json"
 SCENE_STATS_FILE = "scene_stats.json"
 WEIGHTS_FILE = "model.safetensors"
+MODEL_FILES = (CONFIG_FILE, VOCABULARY_FILE, SCENE_STATS_FILE, WEIGHTS_FILE)
 RANKING_LENGTH = 10  # intents listed in a prediction's ranking [Rasa ranking_length 10]
 CONFIG_KEYS = ("format", "format_version", "mmintent_version", "model", "intents", "features",
                "model_config", "training")
@@ -112,16 +115,24 @@ class IntentClassifier:
 
     # -- the model folder ----------------------------------------------------------------------
     def save(self, model_dir: str | Path) -> None:
-        """Write the model folder (created if needed; files are overwritten)."""
+        """Write the model folder: built under a temporary sibling name, then renamed into
+        place, so a folder at its name is always complete (a kill while saving leaves the
+        old folder, or none, never new settings beside old weights). An existing folder is
+        replaced; files in it that are not the model's are kept."""
         from safetensors.torch import save_file
 
-        folder = Path(model_dir)
-        folder.mkdir(parents=True, exist_ok=True)
-        _write_json(folder / CONFIG_FILE, self.config)
-        _write_json(folder / VOCABULARY_FILE, self.featurizer.state())
-        _write_json(folder / SCENE_STATS_FILE, self.scaler.state())
-        tensors = {k: v.detach().contiguous() for k, v in self.model.state_dict().items()}
-        save_file(tensors, str(folder / WEIGHTS_FILE), metadata={"format": FORMAT})
+        final = Path(model_dir)
+        folder = partial_folder(final)
+        try:
+            _write_json(folder / CONFIG_FILE, self.config)
+            _write_json(folder / VOCABULARY_FILE, self.featurizer.state())
+            _write_json(folder / SCENE_STATS_FILE, self.scaler.state())
+            tensors = {k: v.detach().contiguous() for k, v in self.model.state_dict().items()}
+            save_file(tensors, str(folder / WEIGHTS_FILE), metadata={"format": FORMAT})
+            replace_folder(folder, final, owned=MODEL_FILES)
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
 
     @classmethod
     def load(cls, model_dir: str | Path) -> IntentClassifier:

@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from mmintent.core.intents import INTENTS
+from mmintent.core.outputs import write_text_atomic
 from mmintent.evaluation.plots import plot_augmentation, plot_confusion, short_intent
 from mmintent.reproduction.machine import machine_info
 
@@ -410,18 +411,27 @@ def write_report(
                      + (f" (each run's train time was measured with up to {jobs - 1} other "
                         f"run(s) sharing the machine)" if jobs > 1 else ""))
     path = out_dir / "report.md"
-    path.write_text("\n".join(lines) + "\n")
+    write_text_atomic(path, "\n".join(lines) + "\n")
     return path
+
+
+def _record(path: Path):
+    """A run's JSON record, or None if it is missing or damaged."""
+    from mmintent.reproduction.reproduce import read_record
+
+    return read_record(path)
 
 
 def _training_threads(folder: Path) -> str | None:
     """The torch threads a run trained with: its model's config.json, or, for a record kept
     without the model, its settings.json (the code's default and the run's overrides)."""
     config_file, settings_file = folder / "model" / "config.json", folder / "settings.json"
-    if config_file.is_file():
-        return str(json.loads(config_file.read_text()).get("training", {}).get("threads", "?"))
-    if settings_file.is_file():
-        settings = json.loads(settings_file.read_text())
+    config = _record(config_file)
+    if isinstance(config, dict):
+        training = config.get("training", {})
+        return str(training.get("threads", "?") if isinstance(training, dict) else "?")
+    settings = _record(settings_file)
+    if isinstance(settings, dict):
         threads = settings.get("code_defaults", {}).get("training", {}).get("threads")
         threads = settings.get("spec", {}).get("overrides", {}).get("training", {}) \
             .get("threads", threads)

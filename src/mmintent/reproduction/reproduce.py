@@ -15,6 +15,7 @@ The sweep is three steps that could run on different machines:
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import sys
 import time
@@ -27,6 +28,7 @@ import numpy as np
 import pandas as pd
 
 from mmintent.core.errors import DataError, MmintentError
+from mmintent.core.outputs import check_out_dir, remove_owned, write_text_atomic
 from mmintent.reproduction.machine import code_version
 from mmintent.reproduction.runs import (
     ABLATED_MODEL,
@@ -66,11 +68,40 @@ def subsample_annotations(frame: pd.DataFrame, fraction: float, seed: int) -> pd
     return frame[keys.isin(set(chosen))].reset_index(drop=True)
 
 
+DATA_FILES = (*(f"{split}.parquet" for split in SPLITS), "reproduce_data.json", "prepared")
+RUN_FILES = ("settings.json", "model", "train.json", "eval")  # what a run folder holds of ours
+OUT_FILES = ("data", "runs", "report.md", "results.csv", "results.json", "augmentation.png",
+             "diet-m_confusion.png")  # what --out receives
+
+
+def read_record(path: Path) -> Any:
+    """The content of one of the sweep's own JSON records, or None when it is missing or
+    damaged (a kill mid-write in an older version, a truncated copy): such a record counts as
+    not written, so its step is done again."""
+    from mmintent.core.jsonfiles import read_json
+
+    if not path.is_file():
+        return None
+    try:
+        return read_json(path)
+    except DataError:
+        return None
+
+
+def _same_place(saved: Any, wanted: Any) -> bool:
+    """Two spellings of a path name the same folder (relative or absolute, through links)."""
+    if not isinstance(saved, str) or not isinstance(wanted, str):
+        return saved == wanted
+    return saved == wanted or Path(saved).resolve() == Path(wanted).resolve()
+
+
 def _data_ready(path: Path, wanted: dict[str, Any]) -> bool:
-    marker = path / "reproduce_data.json"
-    if not marker.is_file() or not all((path / f"{s}.parquet").is_file() for s in SPLITS):
+    saved = read_record(path / "reproduce_data.json")
+    if not isinstance(saved, dict) or not all((path / f"{s}.parquet").is_file() for s in SPLITS):
         return False
-    return json.loads(marker.read_text()) == wanted
+    return set(saved) == set(wanted) and all(
+        _same_place(saved[k], wanted[k]) if k == "alfred_dir" else saved[k] == wanted[k]
+        for k in wanted)
 
 
 def build_datasets(
@@ -88,8 +119,8 @@ def build_datasets(
                   "augment_pct": pct, "train_fraction": settings.train_fraction,
                   "eval_fraction": settings.eval_fraction}
         if not _data_ready(folder, wanted):
-            if folder.exists():
-                shutil.rmtree(folder)
+            remove_owned(folder, DATA_FILES)  # ours only: a user's file there stays
+            folder.mkdir(parents=True, exist_ok=True)
             _log(f"building the dataset at {pct:g} % augmentation into {folder}", progress)
             prepared = folder / "prepared"
             prepare(alfred_dir=Path(alfred_dir), out_dir=prepared, seed=settings.data_seed,
@@ -97,13 +128,16 @@ def build_datasets(
             for split in SPLITS:
                 fraction = settings.train_fraction if split == "train" else settings.eval_fraction
                 source, target = prepared / f"{split}.parquet", folder / f"{split}.parquet"
+                temporary = folder / f".{split}.parquet.tmp"
                 if fraction >= 1.0:
-                    shutil.copyfile(source, target)
-                    continue
-                sample = subsample_annotations(pd.read_parquet(source), fraction,
-                                               settings.data_seed)
-                sample.to_parquet(target, index=False)
-            (folder / "reproduce_data.json").write_text(json.dumps(wanted, indent=2) + "\n")
+                    shutil.copyfile(source, temporary)
+                else:
+                    sample = subsample_annotations(pd.read_parquet(source), fraction,
+                                                   settings.data_seed)
+                    sample.to_parquet(temporary, index=False)
+                os.replace(temporary, target)
+            # written last: the mark that the folder's data is complete
+            write_text_atomic(folder / "reproduce_data.json", json.dumps(wanted, indent=2) + "\n")
         folders[pct] = folder
     check_same_evaluation_splits(folders)
     return folders
@@ -151,16 +185,30 @@ def _run_settings(spec: RunSpec, data_dir: Path) -> dict[str, Any]:
             "code_defaults": code_defaults(spec.model)}
 
 
-def _check_settings(spec: RunSpec, data_dir: Path, folder: Path) -> None:
-    saved = json.loads((folder / "settings.json").read_text())
+def _same_run(key: str, saved: Any, wanted: Any) -> bool:
+    if key == "data_dir" and isinstance(saved, str) and isinstance(wanted, str):
+        # the dataset of a ratio is always <out>/data/aug<pct>: another spelling of --out, or
+        # a moved --out folder, holds the same runs
+        return Path(saved).parts[-2:] == Path(wanted).parts[-2:]
+    return saved == wanted
+
+
+def _check_settings(spec: RunSpec, data_dir: Path, folder: Path) -> bool:
+    """Whether the run folder's settings.json is readable (False: a damaged record, the run
+    is done again); MmintentError if it holds the run with other settings."""
+    saved = read_record(folder / "settings.json")
+    if not isinstance(saved, dict):
+        return False
     wanted = _run_settings(spec, data_dir)
-    if saved != wanted:
-        differ = sorted(key for key in set(saved) | set(wanted) if saved.get(key) != wanted.get(key))
+    differ = sorted(key for key in set(saved) | set(wanted)
+                    if not _same_run(key, saved.get(key), wanted.get(key)))
+    if differ:
         raise MmintentError(
             f"{folder}: holds run {spec.run_id} made with other settings (differing: "
             f"{', '.join(differ)}; see its settings.json); use another --out folder or delete "
             f"that run"
         )
+    return True
 
 
 def run_state(spec: RunSpec, data_dir: Path, runs_dir: Path) -> str:
@@ -169,14 +217,13 @@ def run_state(spec: RunSpec, data_dir: Path, runs_dir: Path) -> str:
     space, or the run's record copied without them) for ``spec`` in ``runs_dir``;
     MmintentError if the folder holds the run with other settings."""
     folder = runs_dir / spec.run_id
-    if not (folder / "settings.json").is_file():
+    if not _check_settings(spec, data_dir, folder):
         return "new"
-    _check_settings(spec, data_dir, folder)
-    if not (folder / "train.json").is_file():
+    if not isinstance(read_record(folder / "train.json"), dict):
         return "new"
-    if (folder / "eval" / "metrics.json").is_file():
+    if isinstance(read_record(folder / "eval" / "metrics.json"), dict):
         return "finished"
-    return "trained" if (folder / "model").is_dir() else "new"
+    return "trained" if (folder / "model").is_dir() else "new"  # saved whole, or not at all
 
 
 def run_one(spec: RunSpec, data_dir: Path, runs_dir: Path, progress: bool = True) -> Path:
@@ -192,26 +239,26 @@ def run_one(spec: RunSpec, data_dir: Path, runs_dir: Path, progress: bool = True
         _log(f"{spec.run_id}: finished earlier, reused", progress)
         return folder
     if state == "new":
-        if folder.exists():  # a run killed while training: start it again
-            shutil.rmtree(folder)
-        folder.mkdir(parents=True)
-        (folder / "settings.json").write_text(
-            json.dumps(_run_settings(spec, data_dir), indent=2) + "\n")
+        remove_owned(folder, RUN_FILES)  # a run killed while training: start it again
+        folder.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(folder / "settings.json",
+                          json.dumps(_run_settings(spec, data_dir), indent=2) + "\n")
         _log(f"{spec.run_id}: training", progress)
         result = train(spec.model, data_dir, folder / "model", seed=spec.seed,
                        epochs=spec.epochs, progress=progress,
-                       overrides=dict(spec.overrides) or None)
+                       overrides=dict(spec.overrides) or None, force=True)
         trained = {
             "model": result.model, "seed": result.seed, "epochs_run": result.epochs_run,
             "best_epoch": result.best_epoch, "best_valid_accuracy": result.best_valid_accuracy,
             "train_seconds": result.train_seconds, "seconds_to_best": result.seconds_to_best,
             "history": result.history, "code": code_version(),
         }
-        (folder / "train.json").write_text(json.dumps(trained, indent=2, default=float) + "\n")
+        write_text_atomic(folder / "train.json",
+                          json.dumps(trained, indent=2, default=float) + "\n")
     else:
         _log(f"{spec.run_id}: trained earlier, evaluating", progress)
     _log(f"{spec.run_id}: evaluating on {data_dir / 'test.parquet'}", progress)
-    report = evaluate(folder / "model", data_dir / "test.parquet", folder / "eval")
+    report = evaluate(folder / "model", data_dir / "test.parquet", folder / "eval", force=True)
     _log(f"{spec.run_id}: test accuracy {report.metrics['accuracy']:.4f}", progress)
     return folder
 
@@ -232,11 +279,10 @@ def collect_results(specs: Sequence[RunSpec], runs_dir: Path) -> pd.DataFrame:
     rows = []
     for spec in specs:
         folder = runs_dir / spec.run_id
-        metrics_file, train_file = folder / "eval" / "metrics.json", folder / "train.json"
-        if not (metrics_file.is_file() and train_file.is_file()):
+        m = read_record(folder / "eval" / "metrics.json")
+        t = read_record(folder / "train.json")
+        if not (isinstance(m, dict) and isinstance(t, dict)):
             continue
-        m = json.loads(metrics_file.read_text())
-        t = json.loads(train_file.read_text())
         predicted = {intent: s["predicted"] for intent, s in m["per_intent"].items()}
         own_intent = max(predicted, key=lambda intent: predicted[intent])  # first of ties
         own = m["per_intent"][own_intent]
@@ -283,7 +329,7 @@ def execution_order(specs: Sequence[RunSpec]) -> list[RunSpec]:
 
 def run_sweep(
     alfred_dir: Path, out_dir: Path, settings: ReproduceSettings, progress: bool = True,
-    jobs: int = 1, report_only: bool = False,
+    jobs: int = 1, report_only: bool = False, force: bool = False,
 ) -> Path:
     """Build the data, execute every planned run (reusing finished ones) in ``jobs`` processes,
     write results.csv, results.json and report.md into ``out_dir``; returns the report's path.
@@ -298,6 +344,7 @@ def run_sweep(
         raise DataError(f"{alfred_dir}: no such folder (expected ALFRED's json_2.1.0)")
     if jobs < 1:
         raise MmintentError(f"--jobs must be at least 1, got {jobs}")
+    check_out_dir(out_dir, OUT_FILES, "reproduce", force)
     out_dir.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     specs = plan_runs(settings)
@@ -316,9 +363,9 @@ def run_sweep(
             _log(f"[{number}/{len(specs)}] {spec.run_id}", progress)
             run_one(spec, folders[spec.augment_pct], runs_dir, progress)
     results = collect_results(specs, runs_dir)
-    results.to_csv(out_dir / "results.csv", index=False, float_format="%.6f")
-    (out_dir / "results.json").write_text(
-        json.dumps(results.to_dict(orient="records"), indent=2, default=float) + "\n")
+    write_text_atomic(out_dir / "results.csv", results.to_csv(index=False, float_format="%.6f"))
+    write_text_atomic(out_dir / "results.json", json.dumps(
+        results.to_dict(orient="records"), indent=2, default=float) + "\n")
     sweep_seconds = time.perf_counter() - started
     return write_report(out_dir, results, specs, folders, settings,
                         command_line(alfred_dir, out_dir, settings, jobs), sweep_seconds,
@@ -327,7 +374,7 @@ def run_sweep(
 
 def reproduce(
     alfred_dir: Path, out_dir: Path, seeds: int | None = None, quick: bool = False,
-    progress: bool = True, jobs: int = 1, report_only: bool = False,
+    progress: bool = True, jobs: int = 1, report_only: bool = False, force: bool = False,
 ) -> Path:
     """Reproduce Tables 3 and 4 over ``seeds`` seeds (default 3; 1 with ``quick``, the small
     version that runs in minutes) with ``jobs`` runs at a time (or, with ``report_only``,
@@ -336,5 +383,5 @@ def reproduce(
         settings = quick_settings(1 if seeds is None else seeds)
     else:
         settings = ReproduceSettings(seeds=3 if seeds is None else seeds)
-    return run_sweep(alfred_dir, out_dir, settings, progress, jobs, report_only)
+    return run_sweep(alfred_dir, out_dir, settings, progress, jobs, report_only, force)
 

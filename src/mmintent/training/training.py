@@ -22,6 +22,7 @@ import torch
 from mmintent.core.errors import DataError, ModelError
 from mmintent.core.intents import INTENTS
 from mmintent.core.jsonfiles import read_json
+from mmintent.core.outputs import check_out_dir
 from mmintent.models import MODELS
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
@@ -171,14 +172,17 @@ def _optimizer(model: torch.nn.Module, config: TrainConfig) -> torch.optim.Optim
 # -- train: data in, model folder out ---------------------------------------------------------
 def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int | None = None,
           config_file: Path | None = None, progress: bool = True,
-          overrides: dict | None = None) -> TrainResult:
+          overrides: dict | None = None, force: bool = False) -> TrainResult:
     """Train model ``model`` on ``data_dir``/{train,valid}.parquet and save it to ``out_dir``.
 
     Settings: the model's defaults, then ``config_file`` (JSON with optional sections
     "features", "model", "training"), then ``overrides`` (same shape), then ``epochs``.
+    ``out_dir`` must be new or empty unless ``force`` (a trained model is never replaced by
+    accident); that is checked before anything is read.
     """
     from mmintent.models.classifier import IntentClassifier, resolved_config
 
+    check_out_dir(Path(out_dir), (), "train", force)
     if model not in MODELS:
         raise ModelError(f"unknown model {model!r}: expected one of {', '.join(MODELS)}")
     spec = MODELS[model]
