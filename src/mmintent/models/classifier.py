@@ -265,7 +265,7 @@ def _check_vocabulary(model_config: dict[str, Any], featurizer: TextFeaturizer,
 
 
 def _read_json(path: Path) -> Any:
-    if not path.is_file():
+    if not path.exists() and not path.is_symlink():  # a FIFO or device is read_json's to refuse
         raise ModelError(f"{path}: missing (expected a model folder written by mmintent train)")
     return read_json(path, error=ModelError)
 
