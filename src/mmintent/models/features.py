@@ -29,8 +29,8 @@ from mmintent.core.errors import ModelError
 
 _TOKEN = re.compile(r"[^\W_]+|[^\w\s]|_")
 SCENE_DIM = 4  # [d(agent, target), d(agent, receptacle), d(target, receptacle), bearing]
-TEXT_CACHE_BYTES = 64 * 2**20  # featurised texts kept, by the bytes of their arrays
-WORD_CACHE_WORDS = 100_000  # featurised words kept (a word's entry is a few hundred bytes)
+TEXT_CACHE_BYTES = 32 * 2**20  # featurised texts kept, by the bytes of their arrays
+WORD_CACHE_WORDS = 20_000  # featurised words kept (an entry, two lists, takes 1-2 kB)
 _DENSE_BATCH = 256  # texts per spaCy tok2vec call
 SCALE_BOUND = 1e6  # scene statistics: |mean| at most this, std within [1/this, this]
 
@@ -254,12 +254,19 @@ class TextFeaturizer:
             return []
         if self._nlp is None:
             self._nlp = load_spacy(self.config.spacy_model)
+        from contextlib import nullcontext
+
         from spacy.tokens import Doc
 
-        docs = (Doc(self._nlp.vocab, words=words) for words in tokens if words)
-        vectors = iter(self._nlp.get_pipe("tok2vec").pipe(docs, batch_size=_DENSE_BATCH))
-        return [np.ascontiguousarray(next(vectors).tensor, dtype=np.float32) if words
-                else np.zeros((0, self.dense_dim), dtype=np.float32) for words in tokens]
+        # spaCy keeps every new word's string and lexeme for good; in a memory zone (spaCy
+        # 3.8) they are freed at its end, so a stream of new words never grows the vocabulary
+        # (the vectors are the same: a word's features come from its own string)
+        zone = getattr(self._nlp, "memory_zone", None)
+        with zone() if zone is not None else nullcontext():
+            docs = (Doc(self._nlp.vocab, words=words) for words in tokens if words)
+            vectors = iter(self._nlp.get_pipe("tok2vec").pipe(docs, batch_size=_DENSE_BATCH))
+            return [np.array(next(vectors).tensor, dtype=np.float32, order="C") if words
+                    else np.zeros((0, self.dense_dim), dtype=np.float32) for words in tokens]
 
 
 def load_spacy(package: str) -> Any:

@@ -40,6 +40,7 @@ LOG = logging.getLogger("mmintent.server")
 DEFAULT_MAX_TEXT_CHARS = MAX_TEXT_CHARS
 DEFAULT_MAX_BATCH = 64
 DEFAULT_TORCH_THREADS = 1
+CALL_TEXT_CHARS = 8_000  # characters of text per model call at most (one item may be longer)
 
 
 # ---- response contract -------------------------------------------------------------------
@@ -226,6 +227,21 @@ class JsonBodies:
         await response(scope, receive, send)
 
 
+def _chunks_of_text(items: list[Any], max_chars: int) -> list[list[Any]]:
+    """``items`` in order, in runs of at most ``max_chars`` characters of text (at least one
+    item each): a call's activations grow with its tokens, so 64 long commands run as a few
+    smaller calls (short commands still share one)."""
+    chunks: list[list[Any]] = [[]]
+    size = 0
+    for item in items:
+        if chunks[-1] and size + len(item.text) > max_chars:
+            chunks.append([])
+            size = 0
+        chunks[-1].append(item)
+        size += len(item.text)
+    return chunks
+
+
 def _config_summary(config: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in config.items() if isinstance(v, (str, int, float, bool)) or v is None}
 
@@ -266,9 +282,11 @@ def create_app(
         model = classifier if classifier is not None else IntentClassifier.load(model_dir)
 
         def answer(items: list[Any]) -> list[dict[str, Any]]:
-            answers = interpret_batch(model, [item.text for item in items],
-                                      [item.scene for item in items],
-                                      [item.features for item in items])
+            answers = []
+            for chunk in _chunks_of_text(items, CALL_TEXT_CHARS):  # bounded working memory
+                answers += interpret_batch(model, [item.text for item in chunk],
+                                           [item.scene for item in chunk],
+                                           [item.features for item in chunk])
             return [a.to_dict() for a in answers]
 
         app.state.classifier = model
@@ -410,6 +428,24 @@ def add_offline_docs(app: Any) -> None:
             swagger_favicon_url="/docs/static/favicon-32x32.png")
 
 
+def return_freed_memory() -> None:
+    """Have glibc's allocator give large freed blocks back to the system at once. Its default
+    threshold for that grows with every large block freed, so the tensors of long commands
+    end up in a heap that never shrinks: a flood of 1,000-character commands left a DIET-M
+    server ~250 MiB larger without this (benchmarks/bench_memory.py). Nothing on other C
+    libraries."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name) if name else None
+        if libc is not None and hasattr(libc, "mallopt"):
+            libc.mallopt(-3, 256 * 1024)  # M_MMAP_THRESHOLD: blocks over 256 kB are mmap'ed
+    except OSError:
+        pass
+
+
 def check_limits(max_text_chars: int, max_batch: int) -> None:
     """Refuse limits that are not positive integers."""
     for name, value in (("max_text_chars", max_text_chars), ("max_batch", max_batch)):
@@ -459,6 +495,7 @@ def serve(
     if torch_threads < 1:
         raise MmintentError(f"torch_threads must be a positive integer, got {torch_threads!r}")
     torch.set_num_threads(torch_threads)
+    return_freed_memory()
     classifier = IntentClassifier.load(model_dir)
     check_listen(host, port)
     app = create_app(model_dir, max_text_chars=max_text_chars, max_batch=max_batch,
