@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from mmintent.core.intents import INTENTS
-from mmintent.models import MODELS, DIETConfig
+from mmintent.models.diet import DIETConfig
+from mmintent.models.registry import MODELS
 from mmintent.models.classifier import IntentClassifier, build_model, resolved_config
 from mmintent.models.diet import DIET, EncoderLayer, connection_mask
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
@@ -21,7 +22,7 @@ def _setup(frame, name: str, rows: int = 8, distinct: bool = False):
     frame = (frame.drop_duplicates("text") if distinct else frame).head(rows)
     featurizer = TextFeaturizer().fit(frame["text"])
     features = np.stack(frame["features"].to_numpy())
-    scaler = SceneScaler.fit(features)
+    scaler = SceneScaler().fit(features)
     labels = frame["intent"].map(INTENTS.index).to_numpy()
     encoded = encode_rows(featurizer, scaler, list(frame["text"]), features, labels)
     spec = MODELS[name]

@@ -41,29 +41,3 @@ def coordinate_problem(value: float) -> str | None:
         return f"{value:g} m is beyond the +-{MAX_COORDINATE_M:g} m accepted"
     return None
 
-
-FEATURE_NAMES: tuple[str, ...] = (
-    "agent_target_m", "agent_receptacle_m", "target_receptacle_m", "bearing_deg",
-)
-
-
-def features_problem(values: Any) -> str | None:
-    """What is wrong with ``values`` as the 4 scene features (4 finite numbers, the distances
-    in [0, MAX_DISTANCE_M], the bearing in [0, 180] degrees), or None."""
-    try:
-        numbers = [float(v) for v in values]
-    except (TypeError, ValueError):
-        return f"expected 4 numbers [{', '.join(FEATURE_NAMES)}]"
-    if len(numbers) != len(FEATURE_NAMES):
-        return f"expected exactly 4 numbers [{', '.join(FEATURE_NAMES)}], got {len(numbers)}"
-    for name, value in zip(FEATURE_NAMES, numbers):
-        if not math.isfinite(value):
-            return f"expected 4 finite numbers, {name} is {value}"
-    for name, value in zip(FEATURE_NAMES[:3], numbers[:3]):
-        if value < 0.0:
-            return f"{name} is a distance and cannot be negative, got {value}"
-        if value > MAX_DISTANCE_M:
-            return f"{name} is {value:g} m, over the {MAX_DISTANCE_M:g} m accepted"
-    if not 0.0 <= numbers[3] <= 180.0:
-        return f"bearing_deg must be in [0, 180], got {numbers[3]}"
-    return None

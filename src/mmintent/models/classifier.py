@@ -1,20 +1,30 @@
 """A trained intent classifier: prediction, and the model folder it lives in.
 
 A model folder holds
-- ``config.json``: format and version, the model's name, the intents, and the resolved
-  settings (features, model, training);
+- ``config.json``: format and version, the model's name, the intents, the scene features it
+  reads, and the resolved settings (features, model, training);
 - ``vocabulary.json``: the word and character n-gram vocabularies;
 - ``scene_stats.json``: mean and std of the train scene features;
-- ``model.safetensors``: the weights (and the fixed connection masks).
+- ``model.safetensors``: the weights and the fixed connection masks; since format 3 the masked
+  weights as their kept entries and the masks as bits (``mmintent.models.weights``); folders
+  of formats 1 and 2 (every table stored dense) load as before and predict the same.
 Nothing is pickled and loading never runs code from the folder; anything missing, damaged or
 foreign raises ``ModelError`` naming the file and what is wrong.
+
+Format versions: every change to what ``config.json`` holds raises ``FORMAT_VERSION`` and adds
+a step to ``MIGRATIONS`` that brings a folder of the version before up to it, filling what that
+version lacked with the value that reproduces its behaviour (never today's default unless that
+is the same). A folder of an older version is migrated on load and predicts as before; one of
+a newer version is refused. A setting missing from a folder of its own version is damage, and
+refused. The versions are listed in docs/models.md ("The model folder").
 """
 
 from __future__ import annotations
 
 import json
 import shutil
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -27,21 +37,45 @@ from mmintent.core.errors import DataError, ModelError
 from mmintent.core.intents import INTENTS
 from mmintent.core.jsonfiles import read_json
 from mmintent.core.outputs import partial_folder, replace_folder
-from mmintent.models import MODELS
-from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer, check_scene
+from mmintent.core.scene_features import FEATURE_NAMES, check_feature_matrix
+from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
+from mmintent.models.registry import MODELS, get_model
+from mmintent.models.weights import COMPACT, DENSE, compact_tensors, dense_tensors, masked_weights
 from mmintent.models.settings import check_section
 
 FORMAT = "mmintent-model"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 3  # 1: the first; 2: adds "scene_features"; 3: compact weights file
+COMPACT_SINCE = 3  # the first format version whose weights file is compact
 CONFIG_FILE = "config.json"
 VOCABULARY_FILE = "vocabulary.json"
 SCENE_STATS_FILE = "scene_stats.json"
 WEIGHTS_FILE = "model.safetensors"
 MODEL_FILES = (CONFIG_FILE, VOCABULARY_FILE, SCENE_STATS_FILE, WEIGHTS_FILE)
 RANKING_LENGTH = 10  # intents listed in a prediction's ranking [Rasa ranking_length 10]
-CONFIG_KEYS = ("format", "format_version", "mmintent_version", "model", "intents", "features",
-               "model_config", "training")
+# torch threads of ``load`` and ``predict``: one command is far too small to gain from more,
+# and on a busy machine their spinning costs many times the work (DIET-M on 2 cores at load
+# average 10: 0.8 s an answer with torch's default of 2 threads, 0.02-0.05 s with 1)
+SINGLE_THREADS = 1
+CONFIG_KEYS = ("format", "format_version", "mmintent_version", "model", "intents",
+               "scene_features", "features", "model_config", "training")
+# The scene features of format version 1, in order (version 1 did not write them down).
+V1_SCENE_FEATURES = ("agent_target_m", "agent_receptacle_m", "target_receptacle_m", "bearing_deg")
+
+
+def _v1_to_v2(config: dict[str, Any]) -> dict[str, Any]:
+    """Version 2 names the scene features the model reads; version 1 read these four."""
+    return {**config, "format_version": 2, "scene_features": list(V1_SCENE_FEATURES)}
+
+
+def _v2_to_v3(config: dict[str, Any]) -> dict[str, Any]:
+    """Version 3 changes the weights file only (compact); config.json holds the same."""
+    return {**config, "format_version": 3}
+
+
+# MIGRATIONS[v] turns the config.json content of version v - 1 into that of version v.
+MIGRATIONS: dict[int, Callable[[dict[str, Any]], dict[str, Any]]] = {2: _v1_to_v2,
+                                                                     3: _v2_to_v3}
 
 
 @dataclass(frozen=True)
@@ -66,7 +100,7 @@ class IntentClassifier:
         self.featurizer = featurizer
         self.scaler = scaler
         self.model = model.eval()
-        self.uses_scene = MODELS[name].uses_scene
+        self.uses_scene = get_model(name).uses_scene
         self.intents: tuple[str, ...] = tuple(config["intents"])
 
     # -- prediction ----------------------------------------------------------------------------
@@ -93,14 +127,15 @@ class IntentClassifier:
         return result
 
     def predict_batch(self, texts: Sequence[str], features: np.ndarray) -> list[Prediction]:
-        """Predictions for ``texts`` (N,) in scenes ``features`` (N, 4)."""
+        """Predictions for ``texts`` (N,) in scenes ``features`` (N, SCENE_DIM)."""
         rows = self.encode(_check_texts(texts), _check_features(features, len(texts)))
         return [self._prediction(p, i) for i, p in enumerate(self.probabilities(rows))]
 
     def predict(self, text: str, features: Sequence[float]) -> Prediction:
-        """The prediction for one command ``text`` in the scene ``features`` (4 values)."""
+        """The prediction for one command ``text`` in the scene ``features`` (SCENE_DIM
+        values), with SINGLE_THREADS torch threads (the process's setting is restored after)."""
         rows = self.encode(_check_texts([text]), _check_features([features], 1))
-        with torch.inference_mode():
+        with torch.inference_mode(), torch_threads(SINGLE_THREADS):
             scores, _ = self.model(collate(rows))
             probabilities = torch.softmax(scores[0], dim=-1).numpy()
         return self._prediction(probabilities, 0)
@@ -115,10 +150,11 @@ class IntentClassifier:
 
     # -- the model folder ----------------------------------------------------------------------
     def save(self, model_dir: str | Path) -> None:
-        """Write the model folder: built under a temporary sibling name, then renamed into
-        place, so a folder at its name is always complete (a kill while saving leaves the
-        old folder, or none, never new settings beside old weights). An existing folder is
-        replaced; files in it that are not the model's are kept."""
+        """Write the model folder, the weights in the compact layout: built under a
+        temporary sibling name, then renamed into place, so a folder at its name is always
+        complete (a kill while saving leaves the old folder, or none, never new settings
+        beside old weights). An existing folder is replaced; files in it that are not the
+        model's are kept."""
         from safetensors.torch import save_file
 
         final = Path(model_dir)
@@ -127,20 +163,26 @@ class IntentClassifier:
             _write_json(folder / CONFIG_FILE, self.config)
             _write_json(folder / VOCABULARY_FILE, self.featurizer.state())
             _write_json(folder / SCENE_STATS_FILE, self.scaler.state())
-            tensors = {k: v.detach().contiguous() for k, v in self.model.state_dict().items()}
-            save_file(tensors, str(folder / WEIGHTS_FILE), metadata={"format": FORMAT})
+            tensors, metadata = compact_tensors(self.model.state_dict(),
+                                                masked_weights(self.model))
+            save_file(tensors, str(folder / WEIGHTS_FILE), metadata=metadata)
             replace_folder(folder, final, owned=MODEL_FILES)
         except BaseException:
             shutil.rmtree(folder, ignore_errors=True)
             raise
 
     @classmethod
-    def load(cls, model_dir: str | Path) -> IntentClassifier:
-        """Load a model folder written by ``save``; ModelError if it is missing or damaged."""
-        folder = Path(model_dir)
+    def load(cls, model_dir: str | Path | None = None) -> IntentClassifier:
+        """Load a model folder written by ``save`` (None: the model bundled with the package,
+        ``mmintent.bundled``); ModelError if it is missing or damaged. The spaCy pipeline of
+        dense features loads here too, so that the first answer does not wait for it."""
+        from mmintent.bundled import BUNDLED_DIR
+
+        folder = BUNDLED_DIR if model_dir is None else Path(model_dir)
         if not folder.is_dir():
             raise ModelError(f"{folder}: no such model folder (train one with 'mmintent train')")
-        config = _read_json(folder / CONFIG_FILE)
+        stored = _read_json(folder / CONFIG_FILE)
+        config = migrate_config(stored, str(folder / CONFIG_FILE))
         name = check_config(config, str(folder / CONFIG_FILE))
         featurizer = TextFeaturizer.from_state(_read_json(folder / VOCABULARY_FILE),
                                                str(folder / VOCABULARY_FILE))
@@ -150,16 +192,31 @@ class IntentClassifier:
         scaler = SceneScaler.from_state(_read_json(folder / SCENE_STATS_FILE),
                                         str(folder / SCENE_STATS_FILE))
         _check_vocabulary(config["model_config"], featurizer, folder)
-        featurizer.load_pipeline()  # a missing spaCy package fails here, not per request
-        model = build_model(name, config["model_config"])
-        _load_weights(model, folder / WEIGHTS_FILE, featurizer)
+        featurizer.load_dense()  # a missing spaCy package fails here, not per request
+        layout = COMPACT if stored["format_version"] >= COMPACT_SINCE else DENSE
+        with torch_threads(SINGLE_THREADS):
+            model = build_model(name, config["model_config"])
+            _load_weights(model, folder / WEIGHTS_FILE, featurizer, layout)
         return cls(name, config, featurizer, scaler, model)
+
+
+@contextmanager
+def torch_threads(count: int) -> Iterator[None]:
+    """Run the block with ``count`` torch intra-op threads, then restore the setting."""
+    previous = torch.get_num_threads()
+    if previous == count:
+        yield
+        return
+    torch.set_num_threads(count)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
 
 
 def build_model(name: str, model_config: dict[str, Any]) -> torch.nn.Module:
     """The untrained module of model ``name`` with settings ``model_config``."""
-    spec = MODELS[name]
-    return spec.module_class(spec.config_class(**model_config))
+    return get_model(name).build(model_config)
 
 
 def resolved_config(name: str, features: FeatureConfig, model_config: Any,
@@ -168,8 +225,29 @@ def resolved_config(name: str, features: FeatureConfig, model_config: Any,
     from dataclasses import asdict
 
     return {"format": FORMAT, "format_version": FORMAT_VERSION, "mmintent_version": __version__,
-            "model": name, "intents": list(INTENTS), "features": asdict(features),
-            "model_config": asdict(model_config), "training": training}
+            "model": name, "intents": list(INTENTS), "scene_features": list(FEATURE_NAMES),
+            "features": asdict(features), "model_config": asdict(model_config),
+            "training": training}
+
+
+def migrate_config(config: Any, source: str) -> Any:
+    """``config.json`` content of any readable format version brought up to
+    ``FORMAT_VERSION``; ModelError for a folder of a newer version (or no version)."""
+    if not isinstance(config, dict) or config.get("format") != FORMAT:
+        return config  # check_config says what is wrong
+    version = config.get("format_version")
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise ModelError(f"{source}: format_version {version!r} is not a format version "
+                         f"(expected a whole number from 1 to {FORMAT_VERSION})")
+    if version > FORMAT_VERSION:
+        raise ModelError(
+            f"{source}: written by a newer mmintent (model folder format version {version}, "
+            f"from mmintent {config.get('mmintent_version', '?')}); this mmintent "
+            f"{__version__} reads format versions 1 to {FORMAT_VERSION}: upgrade mmintent to "
+            f"load it")
+    for step in range(version + 1, FORMAT_VERSION + 1):
+        config = MIGRATIONS[step](config)
+    return config
 
 
 def check_config(config: Any, source: str) -> str:
@@ -189,6 +267,10 @@ def check_config(config: Any, source: str) -> str:
                          f"{', '.join(MODELS)}")
     if list(config["intents"]) != list(INTENTS):
         raise ModelError(f"{source}: 'intents' differ from the 16 intents of this version")
+    if config["scene_features"] != list(FEATURE_NAMES):
+        raise ModelError(f"{source}: the model reads the scene features "
+                         f"{config['scene_features']!r}; this version computes "
+                         f"{list(FEATURE_NAMES)!r}")
     _check_keys(config["features"], [f.name for f in fields(FeatureConfig)], source,
                 "features.")
     _check_keys(config["model_config"], [f.name for f in fields(MODELS[name].config_class)],
@@ -219,16 +301,22 @@ def _check_keys(section: Any, expected: Sequence[str], source: str, prefix: str)
         raise ModelError(f"{source}: unknown key(s) {', '.join(prefix + k for k in unknown)}")
 
 
-def _load_weights(model: torch.nn.Module, path: Path, featurizer: TextFeaturizer) -> None:
-    from safetensors import SafetensorError
-    from safetensors.torch import load_file
+def _load_weights(model: torch.nn.Module, path: Path, featurizer: TextFeaturizer,
+                  layout: str) -> None:
+    from safetensors import SafetensorError, safe_open
 
     if not path.is_file():
         raise ModelError(f"{path}: missing (expected the weights of the model)")
     try:
-        tensors = load_file(str(path))
+        with safe_open(str(path), framework="pt") as file:
+            metadata = file.metadata()
+            stored = {key: file.get_tensor(key) for key in file.keys()}
     except (SafetensorError, OSError, ValueError, RuntimeError) as error:
         raise ModelError(f"{path}: not a readable safetensors file ({error})") from None
+    tensors, found = dense_tensors(stored, metadata, path)
+    if found != layout:
+        raise ModelError(f"{path}: weights in the {found} layout, but config.json's format "
+                         f"version implies the {layout} layout")
     expected = model.state_dict()
     missing = sorted(set(expected) - set(tensors))
     unknown = sorted(set(tensors) - set(expected))
@@ -282,10 +370,7 @@ def _check_texts(texts: Sequence[str]) -> Sequence[str]:
 
 
 def _check_features(features: Any, count: int) -> np.ndarray:
-    try:
-        array = check_scene(features)
-    except (ValueError, TypeError) as error:
-        raise DataError(f"scene features: {error}") from None
+    array = check_feature_matrix(features, "scene features")
     if len(array) != count:
         raise DataError(f"scene features: {len(array)} rows for {count} texts")
     return array

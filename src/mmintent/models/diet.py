@@ -1,4 +1,4 @@
-"""DIET (intent part) and DIET-M, the paper's multi-modal extension (MODELS.md).
+"""DIET (intent part) and DIET-M, the paper's multi-modal extension (docs/models.md).
 
 Per text: sparse token features -> randomly connected sparse layer (128) with sparse input
 dropout; concatenated with the dense tok2vec vectors when present; a sentence token carrying the
@@ -23,13 +23,16 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import torch
 from torch import nn
 from torch.nn import functional as F
 
-from mmintent.models.features import SCENE_DIM
+from mmintent.core.scene_features import SCENE_DIM
+from mmintent.models.base import IntentModel
 from mmintent.models.inputs import Batch
+from mmintent.models.optim import make_optimizer
 
 
 @dataclass
@@ -66,6 +69,8 @@ class RandomlyConnectedLinear(nn.Module):
     The mask keeps about ``density`` of the weights, plus a tiled identity so that every input
     and every output keeps at least one connection (as Rasa's ``RandomlyConnectedDense``).
     """
+
+    MASKED_WEIGHT = "linear.weight"  # stored as its kept entries (mmintent.models.weights)
 
     def __init__(self, in_features: int, out_features: int, density: float,
                  generator: torch.Generator, bias: bool = True) -> None:
@@ -112,8 +117,11 @@ class SparseLinear(nn.Module):
     row-major order); the table is formed from them with zeros elsewhere. This computes what a
     dense weight times the mask computes, number for number, while the gradient, the L2 penalty
     and the optimiser touch the kept entries only. Saved and loaded as the dense ``weight``
-    table (zeros where the mask is 0), the layout of every model folder.
+    table (zeros where the mask is 0); the model folder stores its kept entries only
+    (``mmintent.models.weights``).
     """
+
+    MASKED_WEIGHT = "weight"
 
     def __init__(self, num_features: int, out_features: int, density: float,
                  generator: torch.Generator) -> None:
@@ -212,7 +220,7 @@ class EncoderLayer(nn.Module):
         return x + self.dropout(self.ffn_out(hidden))  # (U, Lq, C)
 
 
-class DIET(nn.Module):
+class DIET(IntentModel):
     """DIET / DIET-M over a ``Batch``: scores (B, K) are text-intent similarities."""
 
     def __init__(self, config: DIETConfig) -> None:
@@ -301,6 +309,19 @@ class DIET(nn.Module):
                    self.input_projection.linear.weight * self.input_projection.mask,
                    self.text_embed[-1].weight, self.intent_embed.weight]
         return sum(k.pow(2).sum() for k in kernels)
+
+    @classmethod
+    def data_settings(cls, num_features: int, dense_dim: int, seed: int,
+                      given: dict[str, Any]) -> dict[str, Any]:
+        """The featurizer's sizes; the connection masks follow the training seed unless a
+        mask_seed is given."""
+        return {"num_features": num_features, "dense_dim": dense_dim,
+                "mask_seed": given.get("mask_seed", seed)}
+
+    def configure_optimizer(self, name: str, learning_rate: float) -> torch.optim.Optimizer:
+        """As every model, and Adam skips the entries its connection masks hold at 0."""
+        return make_optimizer(self.trainable_parameters(), name, learning_rate,
+                              self.connection_masks() if name == "adam" else None)
 
     def connection_masks(self) -> dict[nn.Parameter, torch.Tensor]:
         """Each masked weight with its fixed 0/1 mask: entries where the mask is 0 never get a

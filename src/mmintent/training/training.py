@@ -1,11 +1,11 @@
-"""Training: settings, the model-agnostic training loop, and ``train`` behind ``mmintent train``.
+"""Training: the model-agnostic training loop, and ``train`` behind ``mmintent train``.
 
 The ``Trainer`` knows only that a model maps a ``Batch`` (and targets) to (scores, loss): it
 runs epochs of batches, evaluates validation accuracy after each, keeps the best state and stops
 early when validation accuracy has not improved for ``patience`` epochs. Batches
-(``mmintent.training.batching``) follow Rasa: the batch size grows linearly from ``batch_size_start`` to
-``batch_size_end`` over the epochs; "balanced" batches mix all intents in every batch, "texts"
-batches hold whole texts with all their rows.
+(``mmintent.training.batching``) follow Rasa: the batch size grows linearly from
+``batch_size_start`` to ``batch_size_end`` over the epochs; "balanced" batches mix all
+intents in every batch, "texts" batches hold whole texts with all their rows.
 """
 
 from __future__ import annotations
@@ -22,42 +22,32 @@ import torch
 from mmintent.core.errors import DataError, ModelError
 from mmintent.core.intents import INTENTS
 from mmintent.core.jsonfiles import read_json
-from mmintent.core.outputs import check_out_dir
-from mmintent.models import MODELS
+from mmintent.data.rows import LabelledRows, read_labelled_rows
+from mmintent.models.base import IntentModel
+from mmintent.models.classifier import IntentClassifier, resolved_config
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
-from mmintent.models.optim import MaskedAdam
+from mmintent.models.registry import get_model
+from mmintent.core.outputs import check_out_dir
 from mmintent.models.settings import check_section
 from mmintent.training.batching import epoch_learning_rate, linear_batch_size, make_batches
 from mmintent.training.config import TrainConfig
 
 
-TRAIN_DEFAULTS: dict[str, TrainConfig] = {
-    "majority": TrainConfig(epochs=0, patience=0),
-    "mlp": TrainConfig(epochs=40, patience=6, optimizer="sgd", learning_rate=0.5,
-                       batch_strategy="shuffled"),
-    "mlp-m": TrainConfig(epochs=40, patience=6, optimizer="sgd", learning_rate=0.5,
-                         batch_strategy="shuffled"),
-    # Rasa trains 300 epochs; on this 2-core CPU an epoch of whole-text batches takes ~45 s,
-    # and validation accuracy levels off as the learning rate decays, after 13-16 epochs
-    "diet": TrainConfig(epochs=16, patience=5, batch_strategy="texts", learning_rate=0.002,
-                        final_learning_rate=0.0001),
-    "diet-m": TrainConfig(epochs=16, patience=5, batch_strategy="texts", learning_rate=0.002,
-                          final_learning_rate=0.0001),
-}
-
-# The DIET models read spaCy tok2vec vectors beside the sparse counts, as Rasa's DIET reads
-# its pipeline's dense featurizer; the MLPs see the sparse counts only. Without the 'spacy'
-# extra, train them with {"features": {"dense": false}} in --config.
-FEATURE_DEFAULTS: dict[str, FeatureConfig] = {
-    "diet": FeatureConfig(dense=True),
-    "diet-m": FeatureConfig(dense=True),
-}
+def train_defaults(model: str) -> TrainConfig:
+    """The training settings ``model`` trains with unless told otherwise (its registry
+    entry's over TrainConfig's defaults); ModelError if the entry names unknown settings."""
+    spec = get_model(model)
+    unknown = sorted(set(spec.training) - {f.name for f in fields(TrainConfig)})
+    if unknown:
+        raise ModelError(f"model {model!r}: training names unknown setting(s) "
+                         f"{', '.join(unknown)} of TrainConfig")
+    return replace(TrainConfig(), **spec.training)
 
 
 def feature_defaults(model: str) -> FeatureConfig:
     """The feature settings ``model`` trains with unless told otherwise."""
-    return FEATURE_DEFAULTS.get(model, FeatureConfig())
+    return replace(FeatureConfig(), **get_model(model).features)
 
 
 @dataclass
@@ -93,7 +83,7 @@ class Trainer:
         self.seed = seed
         self.progress = progress
 
-    def fit(self, model: torch.nn.Module, train_rows: EncodedRows, valid_rows: EncodedRows
+    def fit(self, model: IntentModel, train_rows: EncodedRows, valid_rows: EncodedRows
             ) -> tuple[list[dict[str, float]], int, float, float]:
         """Train ``model`` in place; it ends holding the best state.
 
@@ -102,7 +92,7 @@ class Trainer:
         from tqdm.auto import tqdm
 
         config, rng = self.config, np.random.default_rng(self.seed)
-        optimizer = _optimizer(model, config)
+        optimizer = model.configure_optimizer(config.optimizer, config.learning_rate)
         labels = torch.from_numpy(train_rows.labels)
         history: list[dict[str, float]] = []
         best_accuracy, best_epoch, best_state, seconds_to_best = -1.0, 0, None, 0.0
@@ -158,17 +148,6 @@ def accuracy_of(model: torch.nn.Module, rows: EncodedRows, batch_size: int) -> f
     return correct / max(len(rows), 1)
 
 
-def _optimizer(model: torch.nn.Module, config: TrainConfig) -> torch.optim.Optimizer:
-    parameters = [p for p in model.parameters() if p.requires_grad]
-    if config.optimizer == "adam":  # torch's Adam, faster on masked weights (same numbers)
-        masks = model.connection_masks() if hasattr(model, "connection_masks") else {}
-        return MaskedAdam(parameters, lr=config.learning_rate, masks=masks)
-    if config.optimizer == "sgd":
-        return torch.optim.SGD(parameters, lr=config.learning_rate)
-    raise ModelError(f"training.optimizer: unknown optimizer {config.optimizer!r} "
-                     "(expected 'adam' or 'sgd')")
-
-
 # -- train: data in, model folder out ---------------------------------------------------------
 def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int | None = None,
           config_file: Path | None = None, progress: bool = True,
@@ -180,14 +159,10 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     ``out_dir`` must be new or empty unless ``force`` (a trained model is never replaced by
     accident); that is checked before anything is read.
     """
-    from mmintent.models.classifier import IntentClassifier, resolved_config
-
     check_out_dir(Path(out_dir), (), "train", force)
-    if model not in MODELS:
-        raise ModelError(f"unknown model {model!r}: expected one of {', '.join(MODELS)}")
-    spec = MODELS[model]
+    spec = get_model(model)
     features_config, model_updates, train_config = feature_defaults(model), dict(spec.defaults), \
-        TRAIN_DEFAULTS[model]
+        train_defaults(model)
     sources = [(str(config_file), _read_settings(config_file))] if config_file else []
     sources.append(("overrides", overrides or {}))
     for source, settings in sources:
@@ -198,7 +173,7 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     if epochs is not None:
         train_config = replace(train_config, epochs=epochs)
     _check_train_config(train_config)
-    if train_config.epochs == 0 and TRAIN_DEFAULTS[model].epochs > 0:
+    if train_config.epochs == 0 and train_defaults(model).epochs > 0:
         raise ModelError(f"epochs 0: model {model!r} learns in epochs and needs at least 1 "
                          "(only majority trains without epochs)")
     check_section(model_updates, spec.config_class, "model settings", "model.")
@@ -206,16 +181,13 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     _seed_everything(seed)
     train_data, valid_data = _read_split(Path(data_dir), "train"), _read_split(Path(data_dir), "valid")
     featurizer = TextFeaturizer(features_config).fit(train_data.texts)
-    scaler = SceneScaler.fit(train_data.features)
+    scaler = SceneScaler().fit(train_data.features)
     for key, value in spec.fixed.items():
         if model_updates[key] != value:
             raise ModelError(f"model.{key}: model {model!r} needs {key} = {value}")
     model_updates.update(num_intents=len(INTENTS))
-    config_fields = {f.name for f in fields(spec.config_class)}
-    if "num_features" in config_fields:
-        model_updates.update(num_features=featurizer.num_features, dense_dim=featurizer.dense_dim)
-    if "mask_seed" in config_fields:
-        model_updates.setdefault("mask_seed", seed)
+    model_updates.update(spec.module_class.data_settings(
+        featurizer.num_features, featurizer.dense_dim, seed, model_updates))
     model_config = _updated(spec.config_class(), model_updates, "model")
     module = spec.module_class(model_config)
 
@@ -227,8 +199,8 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     torch.set_num_threads(train_config.threads or threads)
     start = time.perf_counter()
     try:
-        if train_config.epochs == 0 or not any(p.requires_grad for p in module.parameters()):
-            module.fit(torch.from_numpy(train_rows.labels))  # type: ignore[operator]
+        if spec.fitted_by_counting:
+            module.fit(torch.from_numpy(train_rows.labels))
             accuracy = accuracy_of(module, valid_rows, train_config.eval_batch_size)
             history, best_epoch, seconds_to_best = [], 0, time.perf_counter() - start
         else:
@@ -305,15 +277,13 @@ def _check_train_config(config: TrainConfig) -> None:
         raise ModelError("training: batch sizes must be >= 1")
 
 
-def _read_split(data_dir: Path, split: str):
+def _read_split(data_dir: Path, split: str) -> LabelledRows:
     """The rows of ``data_dir/<split>.parquet``, validated by the same reader as evaluation
     (DataError naming the file, column and row at fault)."""
-    from mmintent.evaluation.evaluate import load_evaluation_data
-
     path = data_dir / f"{split}.parquet"
     if not path.is_file():
         raise DataError(f"{path}: missing (run 'mmintent prepare' to build the dataset)")
-    return load_evaluation_data(path)
+    return read_labelled_rows(path)
 
 
 def _labels(intents: list[str]) -> np.ndarray:
