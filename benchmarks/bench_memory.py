@@ -42,7 +42,7 @@ def train_default_model(model_dir: Path) -> Path:
     """A tiny DIET-M with the dense spaCy features, one epoch on the synthetic data (once)."""
     if (model_dir / "config.json").is_file():
         return model_dir
-    from mmintent.data.synthetic import write_synthetic_dataset
+    from mmintent.data.sources.synthetic import write_synthetic_dataset
     from mmintent.training.training import train
 
     print(f"training a tiny diet-m into {model_dir} ...", flush=True)

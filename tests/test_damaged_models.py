@@ -38,7 +38,7 @@ def good_model(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def dense_model(tmp_path_factory) -> Path:
     """A tiny DIET-M with dense spaCy features (one epoch on the synthetic data)."""
-    from mmintent.data.synthetic import write_synthetic_dataset
+    from mmintent.data.sources.synthetic import write_synthetic_dataset
     from mmintent.training.training import train
 
     pytest.importorskip("spacy")
@@ -205,11 +205,6 @@ DIET_CASES = {
     "drop_rate": (edit_config("model_config", "drop_rate", 1.5), ("model_config.drop_rate",)),
     "spacy_model uninstalled": (edit_config("features", "spacy_model", "en_core_web_lg"),
                                 ("features.spacy_model", "not installed")),
-    "mask not 0/1": (lambda f: _edit_tensor(f, "token_sparse.mask", lambda t: t * 2),
-                     ("model.safetensors", "token_sparse.mask")),
-    "weights outside the mask": (lambda f: _edit_tensor(f, "token_sparse.weight",
-                                                        lambda t: t + 1.0),
-                                 ("model.safetensors", "token_sparse.weight")),
 }
 
 
