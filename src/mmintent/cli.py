@@ -31,20 +31,21 @@ RANKING_SHOWN = 5  # ranking entries printed by ``mmintent predict`` (--json car
 
 
 def _run_prepare(args: argparse.Namespace) -> int:
-    from mmintent.data.dataset import build_dataset
-    from mmintent.data.sources.alfred import AlfredSource
+    from mmintent.data.dataset import build_dataset, prepare
     from mmintent.data.sources.synthetic import SyntheticSource
 
     if args.alfred is not None:
-        source = AlfredSource(args.alfred, args.single_split)
+        card = prepare(args.alfred, args.out, seed=args.seed, augment_pct=args.augment,
+                       single_split=args.single_split, progress=not args.quiet,
+                       out_of_scope=args.out_of_scope)
     elif args.synthetic < 3:
         raise DataError(f"--synthetic: at least 3 annotations (one scene per split), "
                         f"got {args.synthetic}")
     else:
-        source = SyntheticSource(args.synthetic, args.seed)
-    card = build_dataset(source, args.out, seed=args.seed, augment_pct=args.augment,
-                         single_split=args.single_split, progress=not args.quiet,
-                         force=args.force)
+        card = build_dataset(SyntheticSource(args.synthetic, args.seed), args.out,
+                             seed=args.seed, augment_pct=args.augment,
+                             single_split=args.single_split, progress=not args.quiet,
+                             force=args.force)
     print(card.summary())
     return 0
 
@@ -70,8 +71,20 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     from mmintent.evaluation.evaluate import evaluate
 
     report = evaluate(model_dir=args.model, data_file=args.data, out_dir=args.out,
-                      force=args.force)
+                      out_of_scope_file=args.out_of_scope, force=args.force)
     print(report.summary())
+    return 0
+
+
+def _run_calibrate(args: argparse.Namespace) -> int:
+    from mmintent.evaluation.calibrate import CalibrationTargets, calibrate
+
+    result = calibrate(
+        model_dir=args.model, data_dir=args.data,
+        targets=CalibrationTargets(refuse_budget=args.refuse_budget / 100.0,
+                                   ask_budget=args.ask_budget / 100.0),
+        detector=args.detector, progress=not args.quiet)
+    print(result.summary())
     return 0
 
 
@@ -116,12 +129,16 @@ def render_interpretation(answer: Interpretation, ranking_shown: int = RANKING_S
     lines = [
         f"text:       {answer.text}",
         f"features:   {named}",
+        f"decision:   {prediction.decision}"
+        + (f" ({prediction.reason})" if prediction.reason else ""),
         f"intent:     {prediction.intent} (confidence {prediction.confidence:.3f})",
-        "ranking:",
     ]
+    if prediction.out_of_scope_score is not None:
+        lines.append(f"out of scope score: {prediction.out_of_scope_score:.3f}")
+    lines.append("ranking:")
     for rank, (name, confidence) in enumerate(prediction.ranking[:ranking_shown], 1):
         lines.append(f"  {rank:2d}. {name:<48s} {confidence:.3f}")
-    lines.append("plan:")
+    lines.append("plan:" if answer.plan.actions else "plan:       none")
     for number, step in enumerate(answer.plan.actions, 1):
         lines.append(f"  {number}. {step.text()}")
     for note in answer.plan.notes:
@@ -130,15 +147,19 @@ def render_interpretation(answer: Interpretation, ranking_shown: int = RANKING_S
 
 
 def _run_predict(args: argparse.Namespace) -> int:
+    from mmintent.scope.decisions import check_threshold
     from mmintent.models.classifier import IntentClassifier
     from mmintent.serving.predict import check_text, interpret
     from mmintent.serving.scene import load_scene
 
     text = check_text(args.text, MAX_TEXT_CHARS, field="the command")
+    check_threshold(args.ask_threshold, "--ask-threshold: ask")
+    check_threshold(args.refuse_threshold, "--refuse-threshold: refuse")
     scene = load_scene(args.scene) if args.scene is not None else None
     features = parse_features_option(args.features) if args.features is not None else None
     classifier = IntentClassifier.load(args.model)
-    answer = interpret(classifier, text, scene=scene, features=features)
+    answer = interpret(classifier, text, scene=scene, features=features,
+                       ask_threshold=args.ask_threshold, refuse_threshold=args.refuse_threshold)
     if args.json:
         print(json.dumps(answer.to_dict(), indent=2))
     else:
@@ -193,6 +214,9 @@ def build_parser() -> argparse.ArgumentParser:
                               "(default 100)")
     prepare.add_argument("--single-split", metavar="NAME", default=None,
                          help="write every instance into NAME.parquet instead of train/valid/test")
+    prepare.add_argument("--no-out-of-scope", dest="out_of_scope", action="store_false",
+                         help="with --alfred: do not write out_of_scope_<split>.parquet (the "
+                              "out-of-scope rows: other ALFRED skills, non-commands, noise)")
     prepare.add_argument("--quiet", action="store_true", help="no progress bar")
     prepare.add_argument("--force", action="store_true",
                          help="write into --out even if it holds files this command did not write")
@@ -218,6 +242,23 @@ def build_parser() -> argparse.ArgumentParser:
                           help="folder for metrics.json, the per-intent table and confusion matrix")
     evaluate.add_argument("--force", action="store_true",
                          help="write into --out even if it holds files this command did not write")
+    evaluate.add_argument("--out-of-scope", type=Path, default=None, metavar="FILE",
+                          help="out-of-scope rows for the detection figures (default: "
+                               "out_of_scope_<data file name> beside --data, when it exists)")
+
+    calibrate = add("calibrate", _run_calibrate,
+                    "Fit a trained model's temperature, out-of-scope detector and ask / refuse "
+                    "thresholds on the valid split, into its folder.")
+    calibrate.add_argument("--model", type=Path, required=True, help="model folder")
+    calibrate.add_argument("--data", type=Path, required=True,
+                           help="prepared data folder (train/valid and out_of_scope_train/valid)")
+    calibrate.add_argument("--refuse-budget", type=float, default=0.4, metavar="PERCENT",
+                           help="percent of valid in-scope rows that may be refused (default 0.4)")
+    calibrate.add_argument("--ask-budget", type=float, default=0.1, metavar="PERCENT",
+                           help="percent of valid in-scope rows that may be asked (default 0.1)")
+    calibrate.add_argument("--no-detector", dest="detector", action="store_false",
+                           help="temperature and ask threshold only (no out-of-scope rows)")
+    calibrate.add_argument("--quiet", action="store_true", help="no progress messages")
 
     reproduce = add("reproduce", _run_reproduce,
                     "Reproduce the paper's Tables 3 and 4 and write report.md.")
@@ -245,6 +286,12 @@ def build_parser() -> argparse.ArgumentParser:
     scene.add_argument("--features", help=f"the {SCENE_DIM} scene features, comma-separated: "
                                           f"{','.join(FEATURE_NAMES)}")
     predict.add_argument("--json", action="store_true", help="print JSON")
+    predict.add_argument("--ask-threshold", type=float, default=None, metavar="P",
+                         help="ask when the calibrated confidence is below P, in [0, 1] "
+                              "(default: the model folder's)")
+    predict.add_argument("--refuse-threshold", type=float, default=None, metavar="P",
+                         help="refuse when the out-of-scope score is at least P, in [0, 1] "
+                              "(default: the model folder's)")
 
     serve = add("serve", _run_serve, "Serve a model over HTTP.")
     serve.add_argument("--model", type=Path, default=None, help=default_model)
