@@ -345,13 +345,15 @@ def test_a_request_failing_in_the_model_never_fails_its_neighbours(model_dir):
 
     class OneBadText:
         def __init__(self, model):
-            self.model, self.name, self.config = model, model.name, model.config
-            self.uses_scene = model.uses_scene
+            self.model = model
 
-        def predict_batch(self, texts, features):
+        def __getattr__(self, name):  # everything else is the real model's
+            return getattr(self.model, name)
+
+        def predict_batch(self, texts, features, **options):
             if "poison" in texts:
                 raise RuntimeError("cannot answer this one")
-            return self.model.predict_batch(texts, features)
+            return self.model.predict_batch(texts, features, **options)
 
     from mmintent.models.classifier import IntentClassifier
 

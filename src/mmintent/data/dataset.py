@@ -149,7 +149,8 @@ def build_dataset(
 def output_files(single_split: str | None = None) -> tuple[str, ...]:
     """The files ``prepare`` writes into its output folder."""
     splits = (single_split,) if single_split is not None else SPLIT_NAMES
-    return (*(f"{name}.parquet" for name in splits), "datacard.json", "datacard.md")
+    return (*(f"{name}.parquet" for name in splits),
+            *(f"out_of_scope_{name}.parquet" for name in splits), "datacard.json", "datacard.md")
 
 
 def _check_settings(seed: int, augment_pct: float, single_split: str | None) -> None:
