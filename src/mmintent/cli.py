@@ -73,6 +73,13 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     report = evaluate(model_dir=args.model, data_file=args.data, out_dir=args.out,
                       out_of_scope_file=args.out_of_scope, force=args.force)
     print(report.summary())
+    if args.rooms is not None:
+        from mmintent.evaluation.grounding import evaluate_in_rooms, grounding_summary
+        from mmintent.models.classifier import IntentClassifier
+
+        figures = evaluate_in_rooms(IntentClassifier.load(args.model), args.data, args.rooms,
+                                    args.out)
+        print(grounding_summary(figures))
     return 0
 
 
@@ -129,8 +136,7 @@ def render_interpretation(answer: Interpretation, ranking_shown: int = RANKING_S
     lines = [
         f"text:       {answer.text}",
         f"features:   {named}",
-        f"decision:   {prediction.decision}"
-        + (f" ({prediction.reason})" if prediction.reason else ""),
+        f"decision:   {answer.decision}" + (f" ({answer.reason})" if answer.reason else ""),
         f"intent:     {prediction.intent} (confidence {prediction.confidence:.3f})",
     ]
     if prediction.out_of_scope_score is not None:
@@ -138,10 +144,20 @@ def render_interpretation(answer: Interpretation, ranking_shown: int = RANKING_S
     lines.append("ranking:")
     for rank, (name, confidence) in enumerate(prediction.ranking[:ranking_shown], 1):
         lines.append(f"  {rank:2d}. {name:<48s} {confidence:.3f}")
+    if answer.entities:
+        lines.append("entities:   " + ", ".join(
+            f"{e.entity}={e.value!r} ({e.object_type})" for e in answer.entities))
+    if answer.grounding is not None:
+        grounding = answer.grounding
+        for role in ("target", "receptacle", "origin"):
+            chosen = getattr(grounding, role)
+            rule = grounding.rules.get(role, "")
+            shown = chosen.id if chosen is not None else "none"
+            lines.append(f"{role + ':':<11s} {shown}" + (f" ({rule})" if rule else ""))
     lines.append("plan:" if answer.plan.actions else "plan:       none")
     for number, step in enumerate(answer.plan.actions, 1):
         lines.append(f"  {number}. {step.text()}")
-    for note in answer.plan.notes:
+    for note in (*answer.notes, *answer.plan.notes):
         lines.append(f"note: {note}")
     return "\n".join(lines)
 
@@ -181,7 +197,41 @@ def _run_serve(args: argparse.Namespace) -> int:
     from mmintent.serving.server import serve
 
     serve(model_dir=args.model, host=args.host, port=args.port,
-          max_text_chars=args.max_text_chars, max_batch=args.max_batch)
+          max_text_chars=args.max_text_chars, max_batch=args.max_batch,
+          max_objects=args.max_objects, language_model=args.lm,
+          max_audio_seconds=args.max_audio_seconds)
+    return 0
+
+
+def _run_build_lm(args: argparse.Namespace) -> int:
+    from mmintent.speech.lm import LanguageModelSettings, build_language_model
+
+    report = build_language_model(args.data, args.out, LanguageModelSettings(order=args.order))
+    print(report.summary())
+    return 0
+
+
+def _run_listen(args: argparse.Namespace) -> int:
+    from mmintent.serving.scene import load_scene
+    from mmintent.serving.listen import listen
+    from mmintent.speech.listen import spoken_answer
+
+    scene = load_scene(args.scene) if args.scene is not None else None
+    features = parse_features_option(args.features) if args.features is not None else None
+    heard = listen(model_dir=args.model, wav=args.wav, mic=args.mic, seconds=args.seconds,
+                   scene=scene, features=features, language_model=args.lm)
+    transcript = heard.transcript
+    if args.json:
+        print(json.dumps(spoken_answer(transcript, heard.answer.to_dict(), heard.recognizer),
+                         indent=2))
+        return 0
+    print(f"transcript: {transcript.text}")
+    print(render_interpretation(heard.answer))
+    print(f"speech:     {transcript.audio_seconds:.1f} s of audio decoded in "
+          f"{transcript.decode_seconds:.2f} s (real-time factor "
+          f"{transcript.real_time_factor:.2f}), {heard.recognizer.name} language model")
+    where = "bundled; 'mmintent info' describes it" if args.model is None else args.model
+    print(f"model:      {heard.classifier.name} ({where})")
     return 0
 
 
@@ -245,6 +295,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--out-of-scope", type=Path, default=None, metavar="FILE",
                           help="out-of-scope rows for the detection figures (default: "
                                "out_of_scope_<data file name> beside --data, when it exists)")
+    evaluate.add_argument("--rooms", type=Path, default=None, metavar="ROOMS.parquet",
+                          help="also place each row in its real room (prepare's rooms.parquet) "
+                               "and report entities, grounding and plans (grounding.json)")
 
     calibrate = add("calibrate", _run_calibrate,
                     "Fit a trained model's temperature, out-of-scope detector and ask / refuse "
@@ -301,6 +354,40 @@ def build_parser() -> argparse.ArgumentParser:
                        help="longest command accepted, in characters (default 1000)")
     serve.add_argument("--max-batch", type=int, default=64, metavar="N",
                        help="most items in one /parse/batch request (default 64)")
+    serve.add_argument("--max-objects", type=int, default=500, metavar="N",
+                       help="most objects in a room scene (default 500)")
+    serve.add_argument("--lm", default=None, metavar="DIR|general|none",
+                       help="language model of POST /parse/audio: a folder from build-lm, "
+                            "'general', or 'none' (default: MODEL/speech-lm if present, "
+                            "else no speech)")
+    serve.add_argument("--max-audio-seconds", type=float, default=60.0, metavar="S",
+                       help="longest recording accepted by /parse/audio (default 60)")
+
+    build_lm = add("build-lm", _run_build_lm,
+                   "Build the domain language model for speech from a train split.")
+    build_lm.add_argument("--data", type=Path, required=True,
+                          help="dataset folder (its train.parquet is read) or a Parquet file")
+    build_lm.add_argument("--out", type=Path, required=True,
+                          help="folder to write (MODEL_DIR/speech-lm is found by listen and "
+                               "serve without --lm)")
+    build_lm.add_argument("--order", type=int, default=3, help="n-gram order (default 3)")
+
+    listen = add("listen", _run_listen,
+                 "Recognise a spoken command offline, then predict its intent and plan.")
+    listen.add_argument("--model", type=Path, default=None, help=default_model)
+    audio = listen.add_mutually_exclusive_group(required=True)
+    audio.add_argument("--wav", type=Path, help="a 16 kHz mono 16-bit WAV file")
+    audio.add_argument("--mic", action="store_true", help="record from the microphone")
+    listen.add_argument("--seconds", type=float, default=5.0,
+                        help="with --mic: seconds to record (default 5)")
+    context = listen.add_mutually_exclusive_group(required=True)
+    context.add_argument("--scene", type=Path, help="scene JSON file")
+    context.add_argument("--features", help=f"the {SCENE_DIM} scene features, comma-separated: "
+                                            f"{','.join(FEATURE_NAMES)}")
+    listen.add_argument("--lm", default=None, metavar="DIR|general",
+                        help="language model: a folder from build-lm or 'general' (default: "
+                             "MODEL/speech-lm if present, else general)")
+    listen.add_argument("--json", action="store_true", help="print the JSON of /parse/audio")
 
     info = add("info", _run_info, "Describe a model folder: its training data, settings, "
                                   "seed, scores and code version (default: the bundled model).")

@@ -11,6 +11,7 @@ ALFRED. Labels are ``geometry.command_actions`` of each row's own features, and 
 
 from __future__ import annotations
 
+import hashlib
 import math
 import re
 import shutil
@@ -32,6 +33,8 @@ from mmintent.data.conditions import (
     sample_annotation,
 )
 from mmintent.data.datacard import DataCard, SplitStats, build_notes
+from mmintent.data.mentions import ROLES, SEGMENT_ROLES
+from mmintent.data.rooms import RealRoom, room_stats, write_rooms
 from mmintent.data.rows import Row, build_row, write_rows
 from mmintent.data.sources import DatasetSource, Skip, SourceItem
 from mmintent.data.sources.alfred import AlfredSource
@@ -39,8 +42,8 @@ from mmintent.data.splits import SPLIT_FRACTIONS, SPLIT_NAMES, assign_scenes, ch
 
 # The version of what the builder writes: raised with every change that changes the rows of
 # some source and seed, so that data built by older code is never reused as if current
-# (``mmintent reproduce`` keys its data on it).
-BUILDER_VERSION = 1
+# (``mmintent reproduce`` keys its data on it). 2: the entity columns after the paper's.
+BUILDER_VERSION = 2
 _COMMAND_ORDER = {command: i for i, command in enumerate(geometry.COMMANDS)}
 _SPLIT_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
@@ -94,6 +97,7 @@ def build_dataset(
     card.notes = build_notes(settings)
 
     rows: list[Row] = []
+    rooms: dict[str, RealRoom] = {}
     seen_trials: dict[str, str] = {}
     skipped: Counter = Counter()
     for entry in source.items(card, settings, progress):
@@ -112,6 +116,8 @@ def build_dataset(
         else:
             card.trajectories_used += 1
             seen_trials[entry.trial_id] = entry.path
+            if entry.room is not None:
+                rooms[entry.trial_id] = entry.room
     card.skipped_trajectories = dict(sorted((k, n) for k, n in skipped.items() if n))
     card.skipped_annotations = dict(sorted(Counter(
         entry["category"] for entry in card.skipped_annotation_list).items()))
@@ -133,6 +139,8 @@ def build_dataset(
         raise DataError(f"cannot create output folder {out_dir}: {error}") from None
     try:
         _write(rows, split_names, partial, card)
+        if rooms:
+            _write_rooms(rooms, rows, partial, card)
         card.written_instances = len(rows)
         card.start_pose_instances = sum(row.start_pose for row in rows)
         card.build_seconds = round(time.perf_counter() - started, 3)
@@ -150,7 +158,8 @@ def output_files(single_split: str | None = None) -> tuple[str, ...]:
     """The files ``prepare`` writes into its output folder."""
     splits = (single_split,) if single_split is not None else SPLIT_NAMES
     return (*(f"{name}.parquet" for name in splits),
-            *(f"out_of_scope_{name}.parquet" for name in splits), "datacard.json", "datacard.md")
+            *(f"out_of_scope_{name}.parquet" for name in splits), "rooms.parquet",
+            "datacard.json", "datacard.md")
 
 
 def _check_settings(seed: int, augment_pct: float, single_split: str | None) -> None:
@@ -183,6 +192,7 @@ def _build_rows(
                  "category": category})
             continue
         used += 1
+        _count_entity_segments(card, ann.segment_roles)
         per_command: Counter = Counter()
         for command, placement in pairs:
             k = per_command[command]
@@ -190,10 +200,25 @@ def _build_rows(
             row = build_row(f"{item.trial_id}:{ann.index}:{command}:{k}", item.scene,
                             item.trial_id, ann.index, command, ann.texts[command], placement,
                             item.target_type, item.receptacle_type)
+            row.origin_type = item.origin_type
+            row.entities = list(ann.entities.get(command, ()))
+            if item.room is not None:
+                row.target_id = item.room.target_id
+                row.receptacle_id = item.room.receptacle_id
+                row.origin_id = item.room.origin_id
             _check_condition(placement.condition, SceneFeatureValues(*row.features),
                              placement.holding)
             rows.append(row)
     card.annotations_used += used
+
+
+def _count_entity_segments(card: DataCard, segment_roles: dict[str, tuple[str, ...]]) -> None:
+    """Count in ``card`` which roles each segment's instruction names (one annotation used)."""
+    for segment, named in segment_roles.items():
+        counts = card.entity_segments.setdefault(segment, {"instructions": 0})
+        counts["instructions"] += 1
+        for role in SEGMENT_ROLES[segment]:
+            counts[role] = counts.get(role, 0) + (role in named)
 
 
 def _check_condition(condition: str, features: SceneFeatureValues, holding: bool) -> None:
@@ -258,7 +283,24 @@ def _write(rows: list[Row], split_names: list[str], out_dir: Path, card: DataCar
             multi_intent=sum(1 for row in split_rows if row.multi_intent),
             scenes=sorted({row.scene for row in split_rows}, key=_scene_order),
             intent_counts={intent: intents.get(intent, 0) for intent in INTENTS},
+            entity_rows={role: sum(1 for row in split_rows
+                                   if any(e["entity"] == role for e in row.entities))
+                         for role in ROLES},
         ))
+
+
+def _write_rooms(rooms: dict[str, RealRoom], rows: list[Row], out_dir: Path,
+                 card: DataCard) -> None:
+    """``rooms.parquet``: the real rooms of the trajectories that have written rows."""
+    split_of = {row.trial_id: row.split for row in rows}
+    kept = {trial: room for trial, room in rooms.items() if trial in split_of}
+    path = out_dir / "rooms.parquet"
+    try:
+        write_rooms(path, kept, split_of)
+    except OSError as error:
+        raise DataError(f"cannot write {path}: {error}") from None
+    card.files[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
+    card.rooms = room_stats(kept)
 
 
 def _scene_order(scene: str) -> tuple[int, str]:

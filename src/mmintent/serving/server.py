@@ -4,6 +4,8 @@ Endpoints (OpenAPI at ``/docs``):
 - ``POST /parse``: ``{"text", "scene"}`` or ``{"text", "features"}`` -> the intent, its
   ranking (Rasa ``/model/parse`` shape) and the plan (``mmintent.serving.predict.Interpretation``);
 - ``POST /parse/batch``: ``{"items": [...]}`` -> ``{"results": [...]}``, in order;
+- ``POST /parse/audio``: a spoken command (WAV) and its scene -> the transcript and the
+  ``/parse`` answer for it (``mmintent.serving.speech_api``);
 - ``GET /health``, ``GET /version``.
 
 Concurrent requests share model calls (``mmintent.serving.microbatching``); the model runs in one worker
@@ -36,7 +38,8 @@ from mmintent.models.classifier import IntentClassifier
 from mmintent.serving.microbatching import MicroBatcher
 from mmintent.serving.predict import interpret_batch
 from mmintent.serving.messages import describe_errors, summarize_errors
-from mmintent.serving.scene import Scene, SceneFeatures
+from mmintent.serving.scene import DEFAULT_MAX_OBJECTS, SceneFeatures, scene_model
+from mmintent.serving.speech_api import AUDIO_PATH, load_recognizer
 
 LOG = logging.getLogger("mmintent.server")
 
@@ -44,6 +47,8 @@ DEFAULT_MAX_TEXT_CHARS = MAX_TEXT_CHARS
 DEFAULT_MAX_BATCH = 64
 DEFAULT_TORCH_THREADS = 1
 CALL_TEXT_CHARS = 8_000  # characters of text per model call at most (one item may be longer)
+DEFAULT_MAX_AUDIO_SECONDS = 60.0
+DEFAULT_MAX_AUDIO_BYTES = 4 * 1024 * 1024
 
 
 # ---- response contract -------------------------------------------------------------------
@@ -71,17 +76,25 @@ class ParseResponse(BaseModel):
     decision: Literal["act", "ask", "refuse", "stop"] = Field(
         description="act: run the plan; ask: in scope but unsure (intent nlu_fallback, the "
                     "ranking lists the candidates); refuse: out of scope (intent out_of_scope); "
-                    "stop: the command says stop or wait (intent stop)")
-    reason: str = Field(description="why the decision is not act ('' for act)")
+                    "stop: the command says stop or wait (intent stop); in a room also ask "
+                    "when the room does not say which object the command means")
+    reason: str = Field(description="why the decision is not act ('' for act), ready to be "
+                                    "said to the person")
     intent: IntentScore
     intent_ranking: list[IntentScore] = Field(description="best first")
     entities: list[dict[str, Any]] = Field(
-        description="always empty: entity linking is outside the model (Rasa compatibility)")
+        description="the objects the words name, shaped as Rasa's entities (entity: target, "
+                    "receptacle or origin; value, start, end, confidence_entity, extractor) "
+                    "plus object_type; found for a room scene, else empty")
     actions: list[PlanStep] = Field(description="the plan, in order")
     plan: str = Field(description="the plan as text",
                       examples=["RotateAgent(toward=Book, degrees=95), PickUpObject(Book)"])
     grounded: bool = Field(description="true when the plan comes from a scene (object types, "
                                        "signed turns), false from features only")
+    grounding: dict[str, Any] | None = Field(
+        default=None, description="for a room: the target, receptacle and origin objects "
+                                  "({id, type} or null), the rule that chose each, and the "
+                                  "candidates where the room does not say which")
     out_of_scope_score: float | None = Field(
         ge=0.0, le=1.0, description="the out-of-scope detector's score (null when the model "
                                     "folder has no detector)")
@@ -125,6 +138,8 @@ class VersionResponse(BaseModel):
     package: str
     version: str
     model: ModelInfo
+    speech: dict[str, Any] | None = Field(
+        description="the recogniser of /parse/audio, null when the service has none")
 
 
 # ---- request contract --------------------------------------------------------------------
@@ -148,8 +163,11 @@ def _not_blank(text: str) -> str:
     return text
 
 
-def request_models(max_text_chars: int, max_batch: int) -> tuple[type[BaseModel], type[BaseModel]]:
+def request_models(max_text_chars: int, max_batch: int,
+                   max_objects: int = DEFAULT_MAX_OBJECTS
+                   ) -> tuple[type[BaseModel], type[BaseModel]]:
     """The request models (parse, batch) for the given limits."""
+    RoomScene = scene_model(max_objects)
     command = Annotated[
         str,
         Field(strict=True, max_length=max_text_chars,
@@ -170,7 +188,9 @@ def request_models(max_text_chars: int, max_batch: int) -> tuple[type[BaseModel]
         ]})
 
         text: command
-        scene: Scene | None = Field(default=None, description="the scene (or give features)")
+        scene: RoomScene | None = Field(  # type: ignore[valid-type]
+            default=None, description="the scene: a room, or the command's two objects (or "
+                                      "give features)")
         features: SceneFeatures | None = Field(
             default=None, description="the 4 scene features (or give scene)")
         thresholds: RequestThresholds | None = Field(
@@ -213,7 +233,8 @@ class JsonBodies:
         self.max_body_bytes = max_body_bytes
 
     async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
-        if scope["type"] != "http" or scope["method"] != "POST":
+        if scope["type"] != "http" or scope["method"] != "POST" \
+                or scope["path"] == AUDIO_PATH:  # audio bodies keep their type and limits
             await self.app(scope, receive, send)
             return
         headers = [(k, v) for k, v in scope["headers"] if k != b"content-type"]
@@ -283,21 +304,29 @@ def create_app(
     max_text_chars: int = DEFAULT_MAX_TEXT_CHARS,
     max_batch: int = DEFAULT_MAX_BATCH,
     classifier: Any = None,
+    max_objects: int = DEFAULT_MAX_OBJECTS,
+    recognizer: Any = None,
+    speech_note: str = "this service runs without speech recognition",
+    max_audio_seconds: float = DEFAULT_MAX_AUDIO_SECONDS,
+    max_audio_bytes: int = DEFAULT_MAX_AUDIO_BYTES,
 ):
     """The FastAPI app serving the model in ``model_dir`` (None: the bundled model), loaded
     in the lifespan handler
     (``classifier`` skips the load when the caller has already loaded it). A model that
-    cannot be loaded makes start-up fail with its ModelError."""
+    cannot be loaded makes start-up fail with its ModelError. ``recognizer``
+    (``mmintent.speech.recognizer.Recognizer``) answers ``/parse/audio``; without it that
+    endpoint answers 503 with ``speech_note``."""
     from fastapi import FastAPI, Request
     from fastapi.exceptions import RequestValidationError
     from fastapi.responses import JSONResponse
     from starlette.exceptions import HTTPException
 
-    check_limits(max_text_chars, max_batch)
+    check_limits(max_text_chars, max_batch, max_objects)
     model_dir = bundled_or(model_dir)
-    ParseRequest, BatchRequest = request_models(max_text_chars, max_batch)
+    ParseRequest, BatchRequest = request_models(max_text_chars, max_batch, max_objects)
     # room for every item at its longest text (JSON escapes take up to 6 bytes a character)
-    max_body_bytes = 16_384 + max_batch * (6 * max_text_chars + 4096)
+    # and its largest room (an object takes up to ~250 bytes)
+    max_body_bytes = 16_384 + max_batch * (6 * max_text_chars + 4096 + 256 * max_objects)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -314,6 +343,8 @@ def create_app(
             return [a.to_dict() for a in answers]
 
         app.state.classifier = model
+        app.state.recognizer = recognizer
+        app.state.speech_note = speech_note
         app.state.batcher = MicroBatcher(answer, max_items=max(max_batch, DEFAULT_MAX_BATCH))
         app.state.started = time.monotonic()
         await app.state.batcher.start()
@@ -355,6 +386,10 @@ def create_app(
         answers = await request.app.state.batcher.submit(list(body.items))
         return JSONResponse({"results": answers})
 
+    from mmintent.serving.speech_api import audio_router
+
+    app.include_router(audio_router(max_audio_seconds, max_audio_bytes, errors))
+
     @app.head("/health", include_in_schema=False)
     @app.get("/health", response_model=HealthResponse)
     async def health(request: Request) -> Any:
@@ -373,6 +408,8 @@ def create_app(
             "version": __version__,
             "model": {"name": model.name, "uses_scene": bool(model.uses_scene),
                       "directory": model_dir.name, "config": _config_summary(model.config)},
+            "speech": (request.app.state.recognizer.describe()
+                       if request.app.state.recognizer is not None else None),
         }
 
     @app.exception_handler(RequestValidationError)
@@ -470,9 +507,11 @@ def return_freed_memory() -> None:
         pass
 
 
-def check_limits(max_text_chars: int, max_batch: int) -> None:
+def check_limits(max_text_chars: int, max_batch: int,
+                 max_objects: int = DEFAULT_MAX_OBJECTS) -> None:
     """Refuse limits that are not positive integers."""
-    for name, value in (("max_text_chars", max_text_chars), ("max_batch", max_batch)):
+    for name, value in (("max_text_chars", max_text_chars), ("max_batch", max_batch),
+                        ("max_objects", max_objects)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise MmintentError(f"{name} must be a positive integer, got {value!r}")
 
@@ -509,6 +548,9 @@ def serve(
     max_text_chars: int = DEFAULT_MAX_TEXT_CHARS,
     max_batch: int = DEFAULT_MAX_BATCH,
     torch_threads: int = DEFAULT_TORCH_THREADS,
+    max_objects: int = DEFAULT_MAX_OBJECTS,
+    language_model: str | Path | None = None,
+    max_audio_seconds: float = DEFAULT_MAX_AUDIO_SECONDS,
 ) -> None:
     """``mmintent serve``: load the model (default: the bundled one; a missing or damaged
     model directory raises
@@ -517,20 +559,36 @@ def serve(
     ``torch_threads`` is the process's torch intra-op thread count: one request is far too
     small to gain from several threads, and on a busy machine their spinning costs several
     times the work itself (DIET-M: ~4 ms a request with 1 thread, ~19 ms with 2 on 2 busy
-    cores)."""
+    cores).
+
+    ``language_model`` is that of ``/parse/audio``: a folder from ``build-lm``, "general",
+    or "none" (no speech); by default the model folder's ``speech-lm/``, and no speech when
+    it has none. Without pocketsphinx installed, the service starts without speech unless
+    ``language_model`` asked for it."""
     import torch
     import uvicorn
 
-    check_limits(max_text_chars, max_batch)
+    check_limits(max_text_chars, max_batch, max_objects)
     if torch_threads < 1:
         raise MmintentError(f"torch_threads must be a positive integer, got {torch_threads!r}")
     torch.set_num_threads(torch_threads)
     return_freed_memory()
     model_dir = bundled_or(model_dir)
+    if not (isinstance(max_audio_seconds, (int, float)) and 0 < max_audio_seconds <= 600):
+        raise MmintentError(f"--max-audio-seconds must be in (0, 600], got {max_audio_seconds!r}")
     classifier = IntentClassifier.load(model_dir)
+    recognizer, speech_note = load_recognizer(model_dir, language_model)
     check_listen(host, port)
+    # 16-bit mono at 16 kHz, plus room for the WAV's header and metadata chunks
+    max_audio_bytes = int(max_audio_seconds * 32_000) + 64 * 1024
     app = create_app(model_dir, max_text_chars=max_text_chars, max_batch=max_batch,
-                     classifier=classifier)
+                     classifier=classifier, max_objects=max_objects,
+                     recognizer=recognizer, speech_note=speech_note,
+                     max_audio_seconds=float(max_audio_seconds),
+                     max_audio_bytes=max_audio_bytes)
+    speech = (f"speech with the {recognizer.name} language model" if recognizer is not None
+              else "no speech: see /parse/audio")
     print(f"mmintent: serving the {classifier.name} model of {model_dir} on "
-          f"http://{host}:{port} (API docs at /docs)", flush=True)
+          f"http://{host}:{port} ({speech}; API docs at /docs)", flush=True)
     uvicorn.run(app, host=host, port=port, log_level="info", access_log=False)
+

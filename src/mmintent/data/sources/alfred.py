@@ -13,6 +13,7 @@ from __future__ import annotations
 import sys
 import unicodedata
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 from mmintent.core import geometry
@@ -29,6 +30,8 @@ from mmintent.data.alfred import (
 )
 from mmintent.data.conditions import PlacementSettings, RealScene, Room
 from mmintent.data.datacard import DataCard
+from mmintent.data.mentions import join_segments, label_segment
+from mmintent.data.rooms import FloorPlanReceptacles, build_room
 from mmintent.data.sources import DatasetSource, Skip, SourceAnnotation, SourceItem
 
 TASK_TYPE = "pick_and_place_simple"
@@ -71,27 +74,50 @@ class AlfredSource(DatasetSource):
 
     def items(self, card: DataCard, settings: PlacementSettings,
               progress: bool) -> Iterator[SourceItem | Skip]:
-        files = self._discover(card)
-        # counted from the folders, not read
+        """The trajectories, each with its real room: the rooms need the receptacles of every
+        trajectory of a floor plan, so all are read before the first is given."""
+        files, others = self._discover(card)
+        # counted from the folders, not read for rows
         yield Skip("no plan", count=sum(card.no_plan.values()))
         yield Skip("other task type", count=sum(card.other_task_types.values()))
         if progress:
             from tqdm import tqdm
             files = tqdm(files, desc="reading ALFRED", unit="traj", file=sys.stderr)
+        receptacles = FloorPlanReceptacles()
+        entries: list[tuple[SourceItem, Trajectory] | Skip] = []
         for split_folder, path in files:
             try:
-                yield self._item(path, split_folder, settings, card)
+                entries.append(self._item(path, split_folder, settings, card))
             except Skip as skip:
-                yield skip
+                entries.append(skip)
+                continue
             except (ArithmeticError, ValueError, RecursionError, MemoryError) as error:
                 # values the reader's rules let through but no scene can be built from: the
                 # file is skipped like a malformed one, never the whole build
-                yield Skip("unreadable or malformed file", f"unusable values "
-                           f"({type(error).__name__}: {str(error)[:200]})", str(path))
+                entries.append(Skip("unreadable or malformed file", f"unusable values "
+                                    f"({type(error).__name__}: {str(error)[:200]})", str(path)))
+                continue
+            receptacles.add(entries[-1][1])
+        for split_folder, path in others:
+            try:
+                receptacles.add(read_trajectory(path, split_folder))
+            except DataError:
+                card.room_evidence_unreadable += 1  # it only lacks evidence for the rooms
+        for entry in entries:
+            if isinstance(entry, Skip):
+                yield entry
+                continue
+            item, trajectory = entry
+            steps = [step for step in trajectory.plan if step.action != "NoOp"]
+            room = build_room(trajectory, receptacles, steps[1].object_id,
+                              steps[3].receptacle_id, item.origin_type)
+            yield replace(item, room=room)
 
-    def _discover(self, card: DataCard) -> list[tuple[str, Path]]:
-        """The trajectory files to read, as (split folder, path); counts in ``card`` what is
-        not worth reading: the test splits (they carry no plan) and the task folders of other
+    def _discover(self, card: DataCard
+                  ) -> tuple[list[tuple[str, Path]], list[tuple[str, Path]]]:
+        """The trajectory files to read for rows, as (split folder, path), and those of other
+        task types (read only for the receptacles of the rooms); counts in ``card`` what
+        gives no rows: the test splits (they carry no plan) and the task folders of other
         task types (their name says so in the official layout)."""
         alfred_dir = self.alfred_dir
         if not alfred_dir.exists():
@@ -122,17 +148,18 @@ class AlfredSource(DatasetSource):
                 "--single-split NAME to build one split from any folder of trajectories")
         if card.trajectories_found == 0:
             raise DataError(f"no {TRAJECTORY_FILE} files under {alfred_dir}")
-        to_read = []
+        to_read, others = [], []
         for split_folder, path in files:
             task_type = folder_task_type(path)
             if task_type is None or task_type == TASK_TYPE:
                 to_read.append((split_folder, path))
             else:
                 card.other_task_types[task_type] = card.other_task_types.get(task_type, 0) + 1
-        return to_read
+                others.append((split_folder, path))
+        return to_read, others
 
     def _item(self, path: Path, split_folder: str, settings: PlacementSettings,
-              card: DataCard) -> SourceItem:
+              card: DataCard) -> tuple[SourceItem, Trajectory]:
         try:
             trajectory = read_trajectory(path, split_folder)
         except DataError as error:
@@ -164,20 +191,47 @@ class AlfredSource(DatasetSource):
         known += [step.location.point for step in steps if step.location is not None]
         room = Room.around(known, settings.room_pad_m, settings.min_room_side_m)
         real = RealScene(start.point, start.rotation_deg, target.point, receptacle.point, room)
+        roles = {"target": target.kind, "receptacle": receptacle.kind,
+                 "origin": steps[1].holder_type}
         return SourceItem(path=str(trajectory.path), scene=trajectory.scene.floor_plan,
                           trial_id=trajectory.task_id, target_type=target.kind,
                           receptacle_type=receptacle.kind, real=real,
-                          annotations=_annotations(trajectory))
+                          annotations=_annotations(trajectory, roles),
+                          origin_type=steps[1].holder_type), trajectory
 
 
-def _annotations(trajectory: Trajectory) -> tuple[SourceAnnotation, ...]:
+def _annotations(trajectory: Trajectory, roles: dict[str, str | None]
+                 ) -> tuple[SourceAnnotation, ...]:
     annotations = []
     for ann in trajectory.annotations:
         problem = _annotation_problem(ann.task_desc, ann.high_descs)
-        texts = {} if problem else {c: command_text(c, ann.task_desc, ann.high_descs)
-                                    for c in geometry.COMMANDS}
-        annotations.append(SourceAnnotation(ann.index, texts, problem))
+        if problem:
+            annotations.append(SourceAnnotation(ann.index, {}, problem))
+            continue
+        texts = {c: command_text(c, ann.task_desc, ann.high_descs) for c in geometry.COMMANDS}
+        entities, segment_roles = _command_entities(ann.task_desc, ann.high_descs, roles, texts)
+        annotations.append(SourceAnnotation(ann.index, texts, None, entities, segment_roles))
     return tuple(annotations)
+
+
+def _command_entities(task_desc: str, high_descs: tuple[str, ...],
+                      roles: dict[str, str | None], texts: dict[str, str]
+                      ) -> tuple[dict[str, list[dict]], dict[str, tuple[str, ...]]]:
+    """The entities of each command's text (as row values): each segment's instruction
+    labelled once, a run's entities joined with the offsets of its text; and the roles each
+    segment's instruction names."""
+    pieces = {"H": segment_text(task_desc)}
+    pieces.update((s, segment_text(high_descs[i])) for s, i in SEGMENT_INDEX.items())
+    own = {segment: label_segment(text, segment, roles) for segment, text in pieces.items()}
+    entities: dict[str, list[dict]] = {}
+    for command in geometry.COMMANDS:
+        segments = ("H",) if command == "H" else geometry.command_segments(command)
+        if " ".join(pieces[s] for s in segments) != texts[command]:  # a bug otherwise
+            raise RuntimeError(f"entity offsets of {command} are not into its text")
+        entities[command] = [e.to_dict() for e in join_segments(
+            [(pieces[s], own[s]) for s in segments])]
+    segment_roles = {s: tuple(sorted({e.entity for e in found})) for s, found in own.items()}
+    return entities, segment_roles
 
 
 def _annotation_problem(task_desc: str, high_descs: tuple[str, ...]) -> str | None:
