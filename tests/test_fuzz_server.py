@@ -56,7 +56,9 @@ def http(base):
 def check_answer(response) -> None:
     """No 500; an error is the JSON error shape; a success is checked against the schema by
     schemathesis's own checks."""
-    assert response.status_code < 500, response.text
+    # the one 5xx the service gives on purpose: speech without a language model (503)
+    unavailable = response.status_code == 503 and "speech_unavailable" in response.text
+    assert response.status_code < 500 or unavailable, response.text
     if response.status_code >= 400:
         body = response.json()
         assert set(body) == ERROR_KEYS, body
