@@ -46,9 +46,9 @@ def main() -> None:
         runs.append(("without the detector", None))
     for label, used in runs:
         classifier.detector = used
-        classifier.featurizer._text_cache.clear()
+        classifier.featurizer.clear_caches()
         if detector is not None:
-            detector.featurizer._text_cache.clear()
+            detector.featurizer.clear_caches()
         for i in range(20):  # warm-up, not timed
             classifier.predict(texts[-1 - i], features[-1 - i])
         times, cpu_times = [], []
@@ -66,7 +66,7 @@ def main() -> None:
               f"p90 {np.percentile(cpu_ms, 90):.2f} ms (load average "
               f"{' '.join(f'{v:.1f}' for v in os.getloadavg())})")
     classifier.detector = detector
-    classifier.featurizer._text_cache.clear()
+    classifier.featurizer.clear_caches()
     start = time.perf_counter()
     classifier.predict_batch(texts, features)
     seconds = time.perf_counter() - start

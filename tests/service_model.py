@@ -75,3 +75,61 @@ THREE_SCENES = (
     (ANGLED, "RotateAgent+PickUpObject", "RotateAgent(toward=Book, degrees=108), PickUpObject(Book)"),
     (FAR, "GoToLocation+PickUpObject", "GoToLocation(Book), PickUpObject(Book)"),
 )
+
+
+
+def same_answer(answer: dict, alone: dict, tolerance: float = 1e-4) -> bool:
+    """Whether ``answer`` is ``alone``, the answer to the same request sent by itself: the same
+    text, intent, plan and features, confidences equal to float32 rounding (a batched matrix
+    product may differ from a single one in the last bit, so intents whose confidences tie
+    to that precision may trade places in the ranking)."""
+    def rest(result: dict) -> dict:
+        return {k: v for k, v in result.items() if k not in ("intent", "intent_ranking")}
+
+    ranked, ranked_alone = answer["intent_ranking"], alone["intent_ranking"]
+    return (rest(answer) == rest(alone)
+            and answer["intent"]["name"] == alone["intent"]["name"]
+            and abs(answer["intent"]["confidence"] - alone["intent"]["confidence"]) < tolerance
+            and len(ranked) == len(ranked_alone)
+            and all(abs(a["confidence"] - b["confidence"]) < tolerance
+                    for a, b in zip(ranked, ranked_alone))
+            and all(a["name"] == b["name"] or abs(a["confidence"] - b["confidence"]) < tolerance
+                    for a, b in zip(ranked, ranked_alone)))
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A free TCP port on ``host``."""
+    import socket
+
+    with socket.socket() as probe:
+        probe.bind((host, 0))
+        return probe.getsockname()[1]
+
+
+def start_server(model_dir: Path, log: Path, host: str = "127.0.0.1", extra: tuple = ()):
+    """``mmintent serve`` of ``model_dir`` in a subprocess, healthy; returns (process, base
+    URL). The caller terminates the process."""
+    import subprocess
+    import sys
+    import time
+
+    import httpx
+
+    port = free_port(host)
+    sink = log.open("w")
+    process = subprocess.Popen(
+        [sys.executable, "-m", "mmintent", "serve", "--model", str(model_dir), "--host", host,
+         "--port", str(port), *extra], stdout=sink, stderr=subprocess.STDOUT)
+    base = f"http://{host}:{port}"
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise RuntimeError(f"server exited with {process.returncode}: {log.read_text()}")
+        try:
+            if httpx.get(f"{base}/health", timeout=1.0).status_code == 200:
+                return process, base
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.1)
+    process.terminate()
+    raise RuntimeError("server did not become healthy")

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from mmintent.core.errors import DataError, MmintentError
+from mmintent.core.inputs import MAX_TEXT_CHARS
 from mmintent.models.registry import PRESET_NAMES, model_names
 from mmintent.core.scene_features import (
     FEATURE_NAMES,
@@ -43,7 +44,8 @@ def _run_prepare(args: argparse.Namespace) -> int:
     else:
         card = build_dataset(SyntheticSource(args.synthetic, args.seed), args.out,
                              seed=args.seed, augment_pct=args.augment,
-                             single_split=args.single_split, progress=not args.quiet)
+                             single_split=args.single_split, progress=not args.quiet,
+                             force=args.force)
     print(card.summary())
     return 0
 
@@ -59,6 +61,7 @@ def _run_train(args: argparse.Namespace) -> int:
         epochs=args.epochs,
         config_file=args.config,
         progress=not args.quiet,
+        force=args.force,
         preset=args.preset,
     )
     print(result.summary())
@@ -69,7 +72,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     from mmintent.evaluation.evaluate import evaluate
 
     report = evaluate(model_dir=args.model, data_file=args.data, out_dir=args.out,
-                      out_of_scope_file=args.out_of_scope)
+                      out_of_scope_file=args.out_of_scope, force=args.force)
     print(report.summary())
     if args.rooms is not None:
         from mmintent.evaluation.grounding import evaluate_in_rooms, grounding_summary
@@ -104,6 +107,7 @@ def _run_reproduce(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         jobs=args.jobs,
         report_only=args.report_only,
+        force=args.force,
     )
     print(f"report written to {report_path}")
     return 0
@@ -182,7 +186,7 @@ def _run_predict(args: argparse.Namespace) -> int:
     from mmintent.serving.predict import check_text, interpret
     from mmintent.serving.scene import load_scene
 
-    text = check_text(args.text, field="the command")
+    text = check_text(args.text, MAX_TEXT_CHARS, field="the command")
     check_threshold(args.ask_threshold, "--ask-threshold: ask")
     check_threshold(args.refuse_threshold, "--refuse-threshold: refuse")
     scene = load_scene(args.scene) if args.scene is not None else None
@@ -282,6 +286,8 @@ def build_parser() -> argparse.ArgumentParser:
                          help="with --alfred: do not write out_of_scope_<split>.parquet (the "
                               "out-of-scope rows: other ALFRED skills, non-commands, noise)")
     prepare.add_argument("--quiet", action="store_true", help="no progress bar")
+    prepare.add_argument("--force", action="store_true",
+                         help="write into --out even if it holds files this command did not write")
 
     train = add("train", _run_train, "Train a classifier on a prepared dataset.")
     train.add_argument("--model", required=True, choices=model_names(),
@@ -299,12 +305,16 @@ def build_parser() -> argparse.ArgumentParser:
                             "'robust' DIET-M's settings for speech-recogniser text "
                             "(docs/robustness.md)")
     train.add_argument("--quiet", action="store_true", help="no progress bar")
+    train.add_argument("--force", action="store_true",
+                       help="replace --out even if it is not empty (e.g. an earlier model)")
 
     evaluate = add("evaluate", _run_evaluate, "Evaluate a trained model on a Parquet file.")
     evaluate.add_argument("--model", type=Path, required=True, help="model folder")
     evaluate.add_argument("--data", type=Path, required=True, help="Parquet file to evaluate on")
     evaluate.add_argument("--out", type=Path, default=None,
                           help="folder for metrics.json, the per-intent table and confusion matrix")
+    evaluate.add_argument("--force", action="store_true",
+                         help="write into --out even if it holds files this command did not write")
     evaluate.add_argument("--out-of-scope", type=Path, default=None, metavar="FILE",
                           help="out-of-scope rows for the detection figures (default: "
                                "out_of_scope_<data file name> beside --data, when it exists)")
@@ -336,10 +346,12 @@ def build_parser() -> argparse.ArgumentParser:
                            help="a smaller version of the same report, in minutes")
     reproduce.add_argument("--jobs", type=int, default=1,
                            help="runs at a time, each in its own process with one torch "
-                                "thread (default 1; 2 on a 2-core machine)")
+                                "thread (default 1)")
     reproduce.add_argument("--report-only", action="store_true",
                            help="train nothing: write the report from the runs finished so far")
     reproduce.add_argument("--quiet", action="store_true", help="no progress bars")
+    reproduce.add_argument("--force", action="store_true",
+                         help="write into --out even if it holds files this command did not write")
 
     robust = add("robustness", _run_robustness,
                  "Accuracy under speech-recogniser text, everyday phrasing and perception noise.")

@@ -19,6 +19,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from mmintent.core.errors import DataError
+from mmintent.core.inputs import MAX_DISTANCE_M  # no two in-range positions are farther apart
 
 
 @dataclass(frozen=True)
@@ -34,7 +35,7 @@ class SceneFeature:
     def problem(self, value: float) -> str | None:
         """What is wrong with ``value`` for this feature (a finite number is assumed), or
         None."""
-        if self.maximum is None and value < self.minimum:
+        if self.unit == "m" and value < self.minimum:
             bound = "negative" if self.minimum == 0 else f"below {self.minimum:g} {self.unit}"
             return f"{self.name} is a distance and cannot be {bound}, got {value}"
         if self.maximum is not None and not self.minimum <= value <= self.maximum:
@@ -44,11 +45,11 @@ class SceneFeature:
 
 
 SCENE_FEATURES: tuple[SceneFeature, ...] = (
-    SceneFeature("agent_target_m", "m", 0.0, None,
+    SceneFeature("agent_target_m", "m", 0.0, MAX_DISTANCE_M,
                  "distance from the agent to the target; 0 when the agent holds the target"),
-    SceneFeature("agent_receptacle_m", "m", 0.0, None,
+    SceneFeature("agent_receptacle_m", "m", 0.0, MAX_DISTANCE_M,
                  "distance from the agent to the receptacle"),
-    SceneFeature("target_receptacle_m", "m", 0.0, None,
+    SceneFeature("target_receptacle_m", "m", 0.0, MAX_DISTANCE_M,
                  "distance from the target to the receptacle (a held target is at the agent)"),
     SceneFeature("bearing_deg", "deg", 0.0, 180.0,
                  "angle between the agent's heading and the direction to the next object "

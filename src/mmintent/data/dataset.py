@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import math
 import re
+import shutil
 import time
 from collections import Counter, defaultdict
 from collections.abc import Sequence
@@ -22,6 +23,7 @@ from pathlib import Path
 
 from mmintent.core import geometry
 from mmintent.core.errors import DataError, MmintentError
+from mmintent.core.outputs import check_out_dir, partial_folder, replace_folder
 from mmintent.core.intents import INTENTS
 from mmintent.core.scene_features import SceneFeatureValues
 from mmintent.data.conditions import (
@@ -50,6 +52,7 @@ def prepare(
     alfred_dir: Path, out_dir: Path, seed: int = 0, augment_pct: float = 100.0,
     single_split: str | None = None, progress: bool = True,
     settings: PlacementSettings = PlacementSettings(), out_of_scope: bool = False,
+    force: bool = False,
 ) -> DataCard:
     """Build the dataset from ``alfred_dir`` (the json_2.1.0 folder, or with ``single_split``
     any folder of trajectories) into ``out_dir``: train/valid/test.parquet (or
@@ -57,14 +60,14 @@ def prepare(
     ``out_of_scope_<split>.parquet`` (``mmintent.data.out_of_scope``, on the scene split of
     the in-scope files, whose bytes are the same either way). Returns the data card."""
     card = build_dataset(AlfredSource(Path(alfred_dir), single_split), out_dir, seed,
-                         augment_pct, single_split, progress, settings)
+                         augment_pct, single_split, progress, settings, force=force)
     if out_of_scope:
         from mmintent.data.out_of_scope import build_beside
 
         card.out_of_scope = build_beside(Path(card.alfred_dir), Path(out_dir), seed,
                                          single_split)
         try:
-            card.write(Path(out_dir))
+            card.write(Path(out_dir))  # the data card, rewritten atomically with the new files
         except OSError as error:
             raise DataError(f"cannot write the data card into {out_dir}: {error}") from None
     return card
@@ -74,7 +77,7 @@ def build_dataset(
     source: DatasetSource, out_dir: Path, seed: int = 0, augment_pct: float = 100.0,
     single_split: str | None = None, progress: bool = True,
     settings: PlacementSettings = PlacementSettings(),
-    fractions: Sequence[float] = SPLIT_FRACTIONS,
+    fractions: Sequence[float] = SPLIT_FRACTIONS, force: bool = False,
 ) -> DataCard:
     """Build the dataset of ``source`` into ``out_dir``: the 28 instances of every usable
     annotation, scenes assigned to train / valid / test in ``fractions`` of the instances (or
@@ -84,6 +87,7 @@ def build_dataset(
     started = time.perf_counter()
     out_dir = Path(out_dir)
     _check_settings(seed, augment_pct, single_split)
+    check_out_dir(out_dir, output_files(single_split), "prepare", force)
     card = DataCard(
         alfred_dir=source.location(), out_dir=str(out_dir), seed=seed,
         augment_pct=float(augment_pct), single_split=single_split, settings=asdict(settings),
@@ -127,17 +131,35 @@ def build_dataset(
 
     split_names = _assign_splits(rows, seed, single_split, fractions)
     rows = _drop_unaugmented(rows, seed, augment_pct)
-    _write(rows, split_names, out_dir, card)
-    if rooms:
-        _write_rooms(rooms, rows, out_dir, card)
-    card.written_instances = len(rows)
-    card.start_pose_instances = sum(row.start_pose for row in rows)
-    card.build_seconds = round(time.perf_counter() - started, 3)
+    # the whole dataset is written into a temporary sibling folder and renamed into place:
+    # a folder at its name always holds the splits and the data card of one build
     try:
-        card.write(out_dir)
+        partial = partial_folder(out_dir)
     except OSError as error:
-        raise DataError(f"cannot write the data card into {out_dir}: {error}") from None
+        raise DataError(f"cannot create output folder {out_dir}: {error}") from None
+    try:
+        _write(rows, split_names, partial, card)
+        if rooms:
+            _write_rooms(rooms, rows, partial, card)
+        card.written_instances = len(rows)
+        card.start_pose_instances = sum(row.start_pose for row in rows)
+        card.build_seconds = round(time.perf_counter() - started, 3)
+        try:
+            card.write(partial)
+            replace_folder(partial, out_dir, owned=output_files(single_split))
+        except OSError as error:
+            raise DataError(f"cannot write the dataset into {out_dir}: {error}") from None
+    finally:
+        shutil.rmtree(partial, ignore_errors=True)
     return card
+
+
+def output_files(single_split: str | None = None) -> tuple[str, ...]:
+    """The files ``prepare`` writes into its output folder."""
+    splits = (single_split,) if single_split is not None else SPLIT_NAMES
+    return (*(f"{name}.parquet" for name in splits),
+            *(f"out_of_scope_{name}.parquet" for name in splits), "rooms.parquet",
+            "datacard.json", "datacard.md")
 
 
 def _check_settings(seed: int, augment_pct: float, single_split: str | None) -> None:
@@ -239,7 +261,8 @@ def _drop_unaugmented(rows: list[Row], seed: int, augment_pct: float) -> list[Ro
 
 
 def _write(rows: list[Row], split_names: list[str], out_dir: Path, card: DataCard) -> None:
-    """One Parquet file per split, rows sorted by scene, trial, annotation and command."""
+    """One Parquet file per split, rows sorted by scene, trial, annotation and command
+    (``out_dir`` is the temporary folder that ``build_dataset`` renames into place)."""
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as error:

@@ -21,6 +21,7 @@ import pyarrow.parquet as pq
 
 from mmintent.core import geometry
 from mmintent.core.errors import DataError
+from mmintent.core.inputs import command_problem
 from mmintent.core.intents import INTENTS, intent_name
 from mmintent.core.scene_features import SCENE_DIM, check_feature_matrix, features_text
 from mmintent.data.conditions import Placement
@@ -217,9 +218,11 @@ def read_labelled_rows(data_file: Path) -> LabelledRows:
     frame = frame.reset_index(drop=True)
     texts = frame["text"].to_numpy()
     for position, text in enumerate(texts):
-        if not isinstance(text, str):
+        problem = command_problem(text)  # the service's rules (mmintent.core.inputs)
+        if problem is not None:
+            shown = repr(text) if len(repr(text)) <= 60 else repr(text)[:57] + "..."
             raise DataError(f"{data_file}: column 'text', {_row_name(frame, position)}: "
-                            f"expected a string, got {text!r}")
+                            f"{problem}, got {shown}")
     known = set(INTENTS)
     intents = frame["intent"].to_numpy()
     for position, intent in enumerate(intents):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,12 +21,15 @@ from typing import Any, Protocol
 import numpy as np
 import pandas as pd
 
+from mmintent.core.outputs import check_out_dir, partial_folder, replace_folder
 from mmintent.core.intents import INTENTS
 from mmintent.data.rows import LabelledRows, read_labelled_rows
 from mmintent.evaluation import metrics
 from mmintent.evaluation.plots import plot_confusion
 from mmintent.models.classifier import IntentClassifier
 
+OUTPUT_FILES = ("metrics.json", "per_intent.csv", "confusion_matrix.csv", "confusion_matrix.png",
+                "errors.csv", "reliability.png")  # what --out receives
 CHUNK_ROWS = 2048  # rows per predict_batch call: bounds memory on large files
 
 
@@ -184,9 +188,7 @@ def _errors_frame(data: EvaluationData, predicted: list[str], confidence: np.nda
 def write_outputs(report: EvaluationReport, out_dir: Path) -> list[Path]:
     """metrics.json, per_intent.csv, confusion_matrix.csv/.png and errors.csv in ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = {name: out_dir / name for name in ("metrics.json", "per_intent.csv",
-                                               "confusion_matrix.csv", "confusion_matrix.png",
-                                               "errors.csv")}
+    paths = {name: out_dir / name for name in OUTPUT_FILES if name != "reliability.png"}
     paths["metrics.json"].write_text(json.dumps(report.metrics, indent=2, allow_nan=False) + "\n")
     per_intent = pd.DataFrame.from_dict(report.metrics["per_intent"], orient="index")
     per_intent.index.name = "intent"
@@ -257,14 +259,20 @@ def evaluate_classifier(
     )
     if out_dir is not None:
         report.out_dir = Path(out_dir)
-        report.files = write_outputs(report, report.out_dir)
+        partial = partial_folder(report.out_dir)  # renamed into place once all is written
+        try:
+            written = write_outputs(report, partial)
+            replace_folder(partial, report.out_dir, owned=OUTPUT_FILES)
+        finally:
+            shutil.rmtree(partial, ignore_errors=True)
+        report.files = [report.out_dir / path.name for path in written]
     return report
 
 
 def evaluate(
     model_dir: Path, data_file: Path, out_dir: Path | None = None,
     chunk_rows: int = CHUNK_ROWS, progress: bool = False,
-    out_of_scope_file: Path | None = None, scope: bool = True,
+    out_of_scope_file: Path | None = None, scope: bool = True, force: bool = False,
 ) -> EvaluationReport:
     """Load the model in ``model_dir``, predict every row of ``data_file`` and compute the
     metrics; with ``out_dir``, write metrics.json, per_intent.csv, confusion_matrix.csv,
@@ -274,6 +282,8 @@ def evaluate(
     missing or damaged model raises ModelError, a bad data file DataError."""
     from mmintent.data.out_of_scope import FILE_PREFIX, load_out_of_scope
 
+    if out_dir is not None:  # before anything is read
+        check_out_dir(Path(out_dir), OUTPUT_FILES, "evaluate", force)
     data = load_evaluation_data(Path(data_file))  # fail on bad data before loading a model
     out_of_scope = None
     if scope:

@@ -25,6 +25,7 @@ refused. The versions are listed in docs/models.md ("The model folder").
 from __future__ import annotations
 
 import json
+import shutil
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, fields
@@ -38,6 +39,7 @@ from mmintent import __version__
 from mmintent.core.errors import DataError, ModelError
 from mmintent.core.intents import INTENTS
 from mmintent.core.jsonfiles import read_json
+from mmintent.core.outputs import partial_folder, replace_folder
 from mmintent.core.scene_features import FEATURE_NAMES, check_feature_matrix
 from mmintent.models.features import (
     ADDED_FEATURE_SETTINGS, FeatureConfig, SceneScaler, TextFeaturizer,
@@ -45,6 +47,7 @@ from mmintent.models.features import (
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
 from mmintent.models.registry import MODELS, get_model
 from mmintent.models.weights import COMPACT, DENSE, compact_tensors, dense_tensors, masked_weights
+from mmintent.models.settings import check_section
 from mmintent.scope.decisions import ACT, Calibration, Thresholds, decide
 from mmintent.scope.detector import OutOfScopeDetector
 
@@ -55,6 +58,8 @@ CONFIG_FILE = "config.json"
 VOCABULARY_FILE = "vocabulary.json"
 SCENE_STATS_FILE = "scene_stats.json"
 WEIGHTS_FILE = "model.safetensors"
+MODEL_FILES = (CONFIG_FILE, VOCABULARY_FILE, SCENE_STATS_FILE, WEIGHTS_FILE, "calibration.json",
+               "out_of_scope.json", "calibration.png")  # what a model folder holds of ours
 RANKING_LENGTH = 10  # intents listed in a prediction's ranking [Rasa ranking_length 10]
 # torch threads of ``load`` and ``predict``: one command is far too small to gain from more,
 # and on a busy machine their spinning costs many times the work (DIET-M on 2 cores at load
@@ -123,7 +128,10 @@ class IntentClassifier:
     def encode(self, texts: Sequence[str], features: np.ndarray,
                labels: np.ndarray | None = None) -> EncodedRows:
         """Rows -> model input (the same path for training, evaluation and prediction)."""
-        return encode_rows(self.featurizer, self.scaler, texts, features, labels)
+        try:
+            return encode_rows(self.featurizer, self.scaler, texts, features, labels)
+        except ValueError as error:
+            raise DataError(str(error)) from None
 
     def scores(self, rows: EncodedRows, batch_size: int = 512) -> np.ndarray:
         """(N, K) raw intent scores (before temperature and softmax), in batches of similar
@@ -181,6 +189,9 @@ class IntentClassifier:
 
     def _prediction(self, text: str, probabilities: np.ndarray, oos: float | None,
                     thresholds: Thresholds) -> Prediction:
+        if not np.isfinite(probabilities).all():  # never a NaN confidence, whatever the input
+            raise DataError(f"{text[:40]!r}: the model's confidences are not finite numbers "
+                            "for this input (scene features far outside the trained range)")
         top = np.argsort(-probabilities, kind="stable")[:RANKING_LENGTH]
         ranking = [(self.intents[i], float(probabilities[i])) for i in top]
         decision = decide(text, ranking[0][0], ranking[0][1],
@@ -190,22 +201,30 @@ class IntentClassifier:
 
     # -- the model folder ----------------------------------------------------------------------
     def save(self, model_dir: str | Path) -> None:
-        """Write the model folder (created if needed; files are overwritten), the weights in
-        the compact layout."""
+        """Write the model folder, the weights in the compact layout: built under a
+        temporary sibling name, then renamed into place, so a folder at its name is always
+        complete (a kill while saving leaves the old folder, or none, never new settings
+        beside old weights). An existing folder is replaced; files in it that are not the
+        model's are kept."""
         from safetensors.torch import save_file
 
-        folder = Path(model_dir)
-        folder.mkdir(parents=True, exist_ok=True)
-        _write_json(folder / CONFIG_FILE, self.config)
-        _write_json(folder / VOCABULARY_FILE, self.featurizer.state())
-        _write_json(folder / SCENE_STATS_FILE, self.scaler.state())
-        tensors, metadata = compact_tensors(self.model.state_dict(),
-                                            masked_weights(self.model))
-        save_file(tensors, str(folder / WEIGHTS_FILE), metadata=metadata)
-        if self.calibration.details is not None:
-            self.calibration.save(folder)
-        if self.detector is not None:
-            self.detector.save(folder)
+        final = Path(model_dir)
+        folder = partial_folder(final)
+        try:
+            _write_json(folder / CONFIG_FILE, self.config)
+            _write_json(folder / VOCABULARY_FILE, self.featurizer.state())
+            _write_json(folder / SCENE_STATS_FILE, self.scaler.state())
+            tensors, metadata = compact_tensors(self.model.state_dict(),
+                                                masked_weights(self.model))
+            save_file(tensors, str(folder / WEIGHTS_FILE), metadata=metadata)
+            if self.calibration.details is not None:
+                self.calibration.save(folder)
+            if self.detector is not None:
+                self.detector.save(folder)
+            replace_folder(folder, final, owned=MODEL_FILES)
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
 
     @classmethod
     def load(cls, model_dir: str | Path | None = None) -> IntentClassifier:
@@ -227,6 +246,8 @@ class IntentClassifier:
                              f"those in {CONFIG_FILE}")
         scaler = SceneScaler.from_state(_read_json(folder / SCENE_STATS_FILE),
                                         str(folder / SCENE_STATS_FILE))
+        _check_vocabulary(config["model_config"], featurizer, folder)
+        featurizer.load_dense()  # a missing spaCy package fails here, not per request
         layout = COMPACT if stored["format_version"] >= COMPACT_SINCE else DENSE
         with torch_threads(SINGLE_THREADS):
             model = build_model(name, config["model_config"])
@@ -314,6 +335,12 @@ def check_config(config: Any, source: str) -> str:
                 "features.", optional=ADDED_FEATURE_SETTINGS)
     _check_keys(config["model_config"], [f.name for f in fields(MODELS[name].config_class)],
                 source, "model_config.")
+    check_section(config["features"], FeatureConfig, source, "features.")
+    check_section(config["model_config"], MODELS[name].config_class, source, "model_config.")
+    if config["model_config"]["num_intents"] != len(INTENTS):
+        raise ModelError(f"{source}: model_config.num_intents is "
+                         f"{config['model_config']['num_intents']}, expected {len(INTENTS)}")
+
     for key, value in MODELS[name].fixed.items():
         if config["model_config"][key] != value:
             raise ModelError(f"{source}: model {name!r} needs model_config.{key} = "
@@ -366,11 +393,26 @@ def _load_weights(model: torch.nn.Module, path: Path, featurizer: TextFeaturizer
                              f"{expected[key].dtype}")
         if not torch.isfinite(tensor).all():
             raise ModelError(f"{path}: tensor {key!r} contains NaN or infinite values")
-    num_features = getattr(getattr(model, "config", None), "num_features", None)
-    if num_features is not None and num_features != featurizer.num_features:
-        raise ModelError(f"{path.parent / VOCABULARY_FILE}: {featurizer.num_features} features "
-                         f"but config.json says num_features {num_features}")
+    for key, tensor in tensors.items():
+        if key.endswith("mask") and not ((tensor == 0) | (tensor == 1)).all():
+            raise ModelError(f"{path}: tensor {key!r} is a connection mask but holds values "
+                             "other than 0 and 1")
+        table = key.removesuffix("mask") + "weight"
+        if key.endswith("mask") and table in tensors and tensors[table].shape == tensor.shape \
+                and bool((tensors[table][tensor == 0] != 0).any()):
+            raise ModelError(f"{path}: tensor {table!r} has weights where its mask "
+                             f"{key!r} has no connection")
     model.load_state_dict(tensors, strict=True)
+
+
+def _check_vocabulary(model_config: dict[str, Any], featurizer: TextFeaturizer,
+                      folder: Path) -> None:
+    """The vocabulary's sizes must be those the weights were built for (config.json)."""
+    for key, size in (("num_features", featurizer.num_features),
+                      ("dense_dim", featurizer.dense_dim)):
+        if key in model_config and model_config[key] != size:
+            raise ModelError(f"{folder / VOCABULARY_FILE}: gives {key} {size} but "
+                             f"{CONFIG_FILE} says model_config.{key} {model_config[key]}")
 
 
 def _mean_dense(features: Any) -> np.ndarray:
@@ -382,7 +424,7 @@ def _mean_dense(features: Any) -> np.ndarray:
 
 
 def _read_json(path: Path) -> Any:
-    if not path.is_file():
+    if not path.exists() and not path.is_symlink():  # a FIFO or device is read_json's to refuse
         raise ModelError(f"{path}: missing (expected a model folder written by mmintent train)")
     return read_json(path, error=ModelError)
 

@@ -9,13 +9,15 @@
 - ``SceneScaler``: standardises the scene features with train mean and std.
 
 Featurisation is cached per word and per text: the dataset repeats each text under several scenes.
+Both caches are bounded (least recently used first out), so that a service fed an endless
+stream of new texts keeps a fixed amount of memory for them.
 """
 
 from __future__ import annotations
 
 import math
 import re
-from collections import Counter
+from collections import Counter, OrderedDict
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -27,8 +29,10 @@ from mmintent.core.scene_features import SCENE_DIM, features_text
 
 _TOKEN = re.compile(r"[^\W_]+|[^\w\s]|_")
 _PUNCTUATION = re.compile(r"^(?:[^\w\s]|_)$")
-_CACHE_LIMIT = 200_000  # texts kept in the featurisation cache before it is cleared
+TEXT_CACHE_BYTES = 32 * 2**20  # featurised texts kept, by the bytes of their arrays
+WORD_CACHE_WORDS = 20_000  # featurised words kept (an entry, two lists, takes 1-2 kB)
 _DENSE_BATCH = 256  # texts per spaCy tok2vec call
+SCALE_BOUND = 1e6  # scene statistics: |mean| at most this, std within [1/this, this]
 
 
 def tokenize(text: str) -> list[str]:
@@ -86,6 +90,12 @@ class TextFeatures:
     def num_tokens(self) -> int:
         return len(self.offsets) - 1
 
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the arrays."""
+        dense = self.dense.nbytes if self.dense is not None else 0
+        return self.ids.nbytes + self.counts.nbytes + self.offsets.nbytes + dense
+
 
 class TextFeaturizer:
     """Word and char n-gram vocabularies from train texts; sparse (and dense) token features.
@@ -100,8 +110,9 @@ class TextFeaturizer:
         self.char_ngrams_: list[str] | None = None
         self._word_index: dict[str, int] = {}
         self._gram_index: dict[str, int] = {}
-        self._word_cache: dict[str, tuple[list[int], list[float]]] = {}
-        self._text_cache: dict[str, TextFeatures] = {}
+        self._word_cache: OrderedDict[str, tuple[list[int], list[float]]] = OrderedDict()
+        self._text_cache: OrderedDict[str, TextFeatures] = OrderedDict()
+        self._text_cache_bytes = 0
         self._nlp: Any = None
 
     # -- fitting and state -------------------------------------------------------------------
@@ -131,8 +142,13 @@ class TextFeaturizer:
         self.words_, self.char_ngrams_ = words, grams
         self._word_index = {w: i for i, w in enumerate(words)}
         self._gram_index = {g: len(words) + i for i, g in enumerate(grams)}
+        self.clear_caches()
+
+    def clear_caches(self) -> None:
+        """Forget every featurised word and text."""
         self._word_cache.clear()
         self._text_cache.clear()
+        self._text_cache_bytes = 0
 
     @property
     def num_features(self) -> int:
@@ -176,6 +192,7 @@ class TextFeaturizer:
     def _word_features(self, word: str) -> tuple[list[int], list[float]]:
         cached = self._word_cache.get(word)
         if cached is not None:
+            self._word_cache.move_to_end(word)
             return cached
         ids: list[int] = []
         counts: list[float] = []
@@ -190,6 +207,8 @@ class TextFeaturizer:
                 ids.append(gram_id)
                 counts.append(float(count))
         self._word_cache[word] = (ids, counts)
+        if len(self._word_cache) > WORD_CACHE_WORDS:
+            self._word_cache.popitem(last=False)
         return ids, counts
 
     def transform(self, text: str) -> TextFeatures:
@@ -201,16 +220,28 @@ class TextFeaturizer:
         not yet cached are computed in batches, with the same values as one by one."""
         self._check_fitted()
         found = [self._text_cache.get(text) for text in texts]
+        for text, features in zip(texts, found):
+            if features is not None:
+                self._text_cache.move_to_end(text)
         missing = list(dict.fromkeys(t for t, f in zip(texts, found) if f is None))
         tokens = [self.tokens(text) for text in missing]
         dense = self._dense_vectors(tokens) if self.config.dense else [None] * len(missing)
         made = {text: self._sparse_features(words, vectors)
                 for text, words, vectors in zip(missing, tokens, dense)}
         for text, features in made.items():
-            if len(self._text_cache) >= _CACHE_LIMIT:
-                self._text_cache.clear()
-            self._text_cache[text] = features
+            self._remember(text, features)
         return [f if f is not None else made[text] for text, f in zip(texts, found)]
+
+    def _remember(self, text: str, features: TextFeatures) -> None:
+        """Cache ``features``, dropping the least recently used texts beyond TEXT_CACHE_BYTES."""
+        size = features.nbytes + len(text)
+        if size > TEXT_CACHE_BYTES // 16:  # one text never takes a large share of the cache
+            return
+        self._text_cache[text] = features
+        self._text_cache_bytes += size
+        while self._text_cache_bytes > TEXT_CACHE_BYTES:
+            old_text, old = self._text_cache.popitem(last=False)
+            self._text_cache_bytes -= old.nbytes + len(old_text)
 
     def _sparse_features(self, tokens: list[str], dense: np.ndarray | None) -> TextFeatures:
         ids: list[int] = []
@@ -236,12 +267,19 @@ class TextFeaturizer:
         if not tokens:
             return []
         self.load_dense()
+        from contextlib import nullcontext
+
         from spacy.tokens import Doc
 
-        docs = (Doc(self._nlp.vocab, words=words) for words in tokens if words)
-        vectors = iter(self._nlp.get_pipe("tok2vec").pipe(docs, batch_size=_DENSE_BATCH))
-        return [np.ascontiguousarray(next(vectors).tensor, dtype=np.float32) if words
-                else np.zeros((0, self.dense_dim), dtype=np.float32) for words in tokens]
+        # spaCy keeps every new word's string and lexeme for good; in a memory zone (spaCy
+        # 3.8) they are freed at its end, so a stream of new words never grows the vocabulary
+        # (the vectors are the same: a word's features come from its own string)
+        zone = getattr(self._nlp, "memory_zone", None)
+        with zone() if zone is not None else nullcontext():
+            docs = (Doc(self._nlp.vocab, words=words) for words in tokens if words)
+            vectors = iter(self._nlp.get_pipe("tok2vec").pipe(docs, batch_size=_DENSE_BATCH))
+            return [np.array(next(vectors).tensor, dtype=np.float32, order="C") if words
+                    else np.zeros((0, self.dense_dim), dtype=np.float32) for words in tokens]
 
 
 def load_spacy(package: str) -> Any:
@@ -293,7 +331,12 @@ class SceneScaler:
         features = _scene_matrix(features)
         mean = np.asarray(self.mean_)
         std = np.asarray(self.std_)
-        return ((features - mean) / std).astype(np.float32)
+        scaled = ((features - mean) / std).astype(np.float32)
+        if not np.isfinite(scaled).all():  # past float32's range once standardised
+            row = int(np.flatnonzero(~np.isfinite(scaled).all(axis=1))[0])
+            raise ValueError(f"scene features of row {row} are too large once standardised "
+                             f"(beyond float32's range): {features[row].tolist()}")
+        return scaled
 
     def state(self) -> dict[str, Any]:
         if not self.fitted:
@@ -303,15 +346,23 @@ class SceneScaler:
     @classmethod
     def from_state(cls, state: dict[str, Any], source: str) -> SceneScaler:
         try:
-            mean, std = [float(v) for v in state["mean"]], [float(v) for v in state["std"]]
-        except (KeyError, TypeError, ValueError) as error:
+            mean, std = state["mean"], state["std"]
+            numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                          for v in [*mean, *std])
+        except (KeyError, TypeError) as error:
             raise ModelError(f"{source}: not a scene statistics file ({error})") from None
-        if len(mean) != SCENE_DIM or len(std) != SCENE_DIM:
-            raise ModelError(f"{source}: 'mean' and 'std' must have {SCENE_DIM} values "
+        if not numbers or len(mean) != SCENE_DIM or len(std) != SCENE_DIM:
+            raise ModelError(f"{source}: 'mean' and 'std' must be lists of {SCENE_DIM} numbers "
                              f"{features_text()}")
-        if not all(math.isfinite(v) for v in mean) or not all(math.isfinite(v) and v > 0
-                                                               for v in std):
-            raise ModelError(f"{source}: statistics must be finite and std positive")
+        mean, std = [float(v) for v in mean], [float(v) for v in std]
+        # a std of 1e-300 or a mean of 1e300 would push every standardised feature past
+        # float32 and make NaN confidences
+        if not all(math.isfinite(v) and abs(v) <= SCALE_BOUND for v in mean):
+            raise ModelError(f"{source}: 'mean' must be finite numbers within "
+                             f"+-{SCALE_BOUND:g}, got {mean}")
+        if not all(math.isfinite(v) and 1.0 / SCALE_BOUND <= v <= SCALE_BOUND for v in std):
+            raise ModelError(f"{source}: 'std' must be numbers in [{1.0 / SCALE_BOUND:g}, "
+                             f"{SCALE_BOUND:g}], got {std}")
         scaler = cls()
         scaler.mean_, scaler.std_ = mean, std
         return scaler

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from mmintent.core.errors import DataError
+from mmintent.core.inputs import command_problem
 from mmintent.core.scene_features import SCENE_DIM, SceneFeatureValues
 from mmintent.scope.decisions import ACT, ASK
 from mmintent.serving.grounding import Entity, Grounding, find_entities, ground, grounded_features
@@ -28,15 +29,9 @@ if TYPE_CHECKING:
 
 def check_text(text: Any, max_chars: int | None = None, field: str = "text") -> str:
     """Refuse a command that is not a string, empty, whitespace only or too long."""
-    if not isinstance(text, str):
-        raise DataError(f"{field}: expected a string, got {type(text).__name__}")
-    if not text.strip():
-        raise DataError(f"{field}: the command is empty or whitespace only")
-    if not any(character.isalnum() for character in text):
-        raise DataError(f"{field}: the command has no words (no letter or digit)")
-    if max_chars is not None and len(text) > max_chars:
-        raise DataError(f"{field}: the command has {len(text)} characters, at most "
-                        f"{max_chars} are accepted")
+    problem = command_problem(text, max_chars)
+    if problem is not None:
+        raise DataError(f"{field}: {problem}")
     return text
 
 

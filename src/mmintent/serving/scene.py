@@ -33,6 +33,7 @@ from pydantic_core import InitErrorDetails, PydanticCustomError
 
 from mmintent.core.errors import DataError
 from mmintent.core.geometry import scene_features
+from mmintent.core.inputs import MAX_COORDINATE_M, MAX_HEADING_DEG
 from mmintent.core.jsonfiles import read_json
 from mmintent.core.scene_features import (
     FEATURE_NAMES,
@@ -52,6 +53,10 @@ DEFAULT_MAX_OBJECTS = 500  # objects a room may hold (mmintent serve --max-objec
 
 # A finite JSON number: an int or a float, never NaN, an infinity, a string or a boolean.
 FiniteNumber = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+
+# A position coordinate in metres within +-MAX_COORDINATE_M.
+Coordinate = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-MAX_COORDINATE_M,
+                                    le=MAX_COORDINATE_M)]
 
 # An ALFRED object type such as ``Book``, ``CounterTop`` or ``ButterKnife``.
 ObjectType = Annotated[
@@ -112,11 +117,12 @@ class _Strict(BaseModel):
 class Agent(_Strict):
     """The agent's pose."""
 
-    x: FiniteNumber = Field(description="x position, metres (ALFRED coordinates)")
-    z: FiniteNumber = Field(description="z position, metres (ALFRED coordinates)")
+    x: Coordinate = Field(description="x position, metres (ALFRED coordinates)")
+    z: Coordinate = Field(description="z position, metres (ALFRED coordinates)")
     heading_deg: FiniteNumber = Field(
+        ge=-MAX_HEADING_DEG, le=MAX_HEADING_DEG,
         description="heading in degrees: 0 faces +z, 90 faces +x (ALFRED rotation); "
-                    "any finite value, taken modulo 360",
+                    "taken modulo 360",
     )
 
     @property
@@ -128,8 +134,8 @@ class SceneObject(_Strict):
     """An object of the scene: its ALFRED type and position."""
 
     type: ObjectType
-    x: FiniteNumber = Field(description="x position, metres (ALFRED coordinates)")
-    z: FiniteNumber = Field(description="z position, metres (ALFRED coordinates)")
+    x: Coordinate = Field(description="x position, metres (ALFRED coordinates)")
+    z: Coordinate = Field(description="z position, metres (ALFRED coordinates)")
 
     @property
     def position(self) -> tuple[float, float]:

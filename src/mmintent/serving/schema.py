@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from mmintent.core.inputs import MAX_COORDINATE_M
 from mmintent.serving.scene import Scene
 
 SCHEMA_FILE = Path(__file__).parent / "schemas" / "scene.schema.json"
@@ -26,7 +27,8 @@ def scene_json_schema() -> dict[str, Any]:
         "description": (
             "The scene a robot perceives when a command is given, in ALFRED's horizontal "
             "plane: positions (x, z) in metres, heading in degrees (0 faces +z, 90 faces +x). "
-            "Numbers must be finite. See docs/scene-format.md."
+            f"Numbers must be finite, positions within +-{MAX_COORDINATE_M:g} m. See "
+            "docs/scene-format.md."
         ),
     }
 

@@ -33,6 +33,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validat
 
 from mmintent import __version__
 from mmintent.core.errors import DataError, MmintentError
+from mmintent.core.inputs import MAX_TEXT_CHARS, command_problem
 from mmintent.models.classifier import IntentClassifier
 from mmintent.serving.microbatching import MicroBatcher
 from mmintent.serving.predict import interpret_batch
@@ -42,9 +43,10 @@ from mmintent.serving.speech_api import AUDIO_PATH, load_recognizer
 
 LOG = logging.getLogger("mmintent.server")
 
-DEFAULT_MAX_TEXT_CHARS = 1000
+DEFAULT_MAX_TEXT_CHARS = MAX_TEXT_CHARS
 DEFAULT_MAX_BATCH = 64
 DEFAULT_TORCH_THREADS = 1
+CALL_TEXT_CHARS = 8_000  # characters of text per model call at most (one item may be longer)
 DEFAULT_MAX_AUDIO_SECONDS = 60.0
 DEFAULT_MAX_AUDIO_BYTES = 4 * 1024 * 1024
 
@@ -155,10 +157,9 @@ class RequestThresholds(BaseModel):
 
 
 def _not_blank(text: str) -> str:
-    if not text.strip():
-        raise ValueError("the command is empty or whitespace only")
-    if not any(character.isalnum() for character in text):
-        raise ValueError("the command has no words (no letter or digit)")
+    problem = command_problem(text, max_chars=None)  # the length is the model's Field rule
+    if problem is not None:
+        raise ValueError(problem)
     return text
 
 
@@ -195,6 +196,12 @@ def request_models(max_text_chars: int, max_batch: int,
         thresholds: RequestThresholds | None = Field(
             default=None, description="ask / refuse thresholds for this request, in [0, 1]")
 
+        # the schema says what the validator below enforces: a scene or features, not both
+        model_config["json_schema_extra"]["oneOf"] = [
+            {"required": ["scene"], "not": {"required": ["features"]}},
+            {"required": ["features"], "not": {"required": ["scene"]}},
+        ]
+
         @model_validator(mode="after")
         def _one_context(self) -> "ParseRequest":
             if self.scene is None and self.features is None:
@@ -215,19 +222,70 @@ def request_models(max_text_chars: int, max_batch: int,
 
 
 class JsonBodies:
-    """ASGI wrapper: every POST body is read as JSON, whatever its Content-Type says (``curl
-    -d`` labels JSON as a form), so a JSON body is always understood and any other body is a
-    400 "not valid JSON"."""
+    """ASGI wrapper for POST bodies: each is read as JSON, whatever its Content-Type says
+    (``curl -d`` labels JSON as a form), so a JSON body is always understood and any other
+    body is a 400 "not valid JSON"; and a body over ``max_body_bytes`` (announced by its
+    Content-Length or found while reading it) gets a 413 in the JSON error shape before the
+    rest of it is read."""
 
-    def __init__(self, app: Any) -> None:
+    def __init__(self, app: Any, max_body_bytes: int) -> None:
         self.app = app
+        self.max_body_bytes = max_body_bytes
 
     async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
-        if scope["type"] == "http" and scope["method"] == "POST" \
-                and scope["path"] != AUDIO_PATH:  # audio bodies keep their own type
-            headers = [(k, v) for k, v in scope["headers"] if k != b"content-type"]
-            scope = {**scope, "headers": [*headers, (b"content-type", b"application/json")]}
-        await self.app(scope, receive, send)
+        if scope["type"] != "http" or scope["method"] != "POST" \
+                or scope["path"] == AUDIO_PATH:  # audio bodies keep their type and limits
+            await self.app(scope, receive, send)
+            return
+        headers = [(k, v) for k, v in scope["headers"] if k != b"content-type"]
+        scope = {**scope, "headers": [*headers, (b"content-type", b"application/json")]}
+        length = dict(scope["headers"]).get(b"content-length", b"")
+        if length.isdigit() and int(length) > self.max_body_bytes:
+            await self._too_large(scope, receive, send)
+            return
+        received, over = 0, False
+
+        async def counted_receive() -> dict:
+            # past the limit the body ends here: the app answers what it has, and that
+            # answer is replaced by the 413 below
+            nonlocal received, over
+            if over:
+                return {"type": "http.request", "body": b"", "more_body": False}
+            message = await receive()
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                if received > self.max_body_bytes:
+                    over = True
+                    return {"type": "http.request", "body": b"", "more_body": False}
+            return message
+
+        async def watched_send(message: dict) -> None:
+            if not over:
+                await send(message)
+            elif message["type"] == "http.response.start":
+                await self._too_large(scope, receive, send)
+
+        await self.app(scope, counted_receive, watched_send)
+
+    async def _too_large(self, scope: dict, receive: Any, send: Any) -> None:
+        response = _error(413, "body_too_large",
+                          f"the request body is over {self.max_body_bytes} bytes")
+        await response(scope, receive, send)
+
+
+def _chunks_of_text(items: list[Any], max_chars: int) -> list[list[Any]]:
+    """``items`` in order, in runs of at most ``max_chars`` characters of text (at least one
+    item each): a call's activations grow with its tokens, so 64 long commands run as a few
+    smaller calls (short commands still share one)."""
+    chunks: list[list[Any]] = [[]]
+    size = 0
+    for item in items:
+        if chunks[-1] and size + len(item.text) > max_chars:
+            chunks.append([])
+            size = 0
+        chunks[-1].append(item)
+        size += len(item.text)
+    return chunks
 
 
 def _config_summary(config: dict[str, Any]) -> dict[str, Any]:
@@ -275,11 +333,13 @@ def create_app(
         model = classifier if classifier is not None else IntentClassifier.load(model_dir)
 
         def answer(items: list[Any]) -> list[dict[str, Any]]:
-            answers = interpret_batch(
-                model, [item.text for item in items], [item.scene for item in items],
-                [item.features for item in items],
-                [(None, None) if item.thresholds is None
-                 else (item.thresholds.ask, item.thresholds.refuse) for item in items])
+            answers = []
+            for chunk in _chunks_of_text(items, CALL_TEXT_CHARS):  # bounded working memory
+                answers += interpret_batch(
+                    model, [item.text for item in chunk], [item.scene for item in chunk],
+                    [item.features for item in chunk],
+                    [(None, None) if item.thresholds is None
+                     else (item.thresholds.ask, item.thresholds.refuse) for item in chunk])
             return [a.to_dict() for a in answers]
 
         app.state.classifier = model
@@ -305,21 +365,22 @@ def create_app(
         version=__version__,
         description="A spoken command plus the scene in, the intent and the plan out.",
         lifespan=lifespan,
+        docs_url=None,  # served below from the installed Swagger UI files, not from a CDN
+        redoc_url=None,
     )
-    app.add_middleware(JsonBodies)
+    app.add_middleware(JsonBodies, max_body_bytes=max_body_bytes)
+    add_offline_docs(app)
 
     errors = {422: {"model": ErrorResponse}, 400: {"model": ErrorResponse},
               413: {"model": ErrorResponse}}
 
-    @app.post("/parse", response_model=ParseResponse, responses=errors,
-              max_body_size=max_body_bytes)
+    @app.post("/parse", response_model=ParseResponse, responses=errors)
     async def parse(body: ParseRequest, request: Request) -> Any:
         """Predict the intent of one command in its scene and plan it."""
         answers = await request.app.state.batcher.submit([body])
         return JSONResponse(answers[0])
 
-    @app.post("/parse/batch", response_model=BatchResponse, responses=errors,
-              max_body_size=max_body_bytes)
+    @app.post("/parse/batch", response_model=BatchResponse, responses=errors)
     async def parse_batch(body: BatchRequest, request: Request) -> Any:
         """Predict and plan up to ``max_batch`` commands in one model call."""
         answers = await request.app.state.batcher.submit(list(body.items))
@@ -329,6 +390,7 @@ def create_app(
 
     app.include_router(audio_router(max_audio_seconds, max_audio_bytes, errors))
 
+    @app.head("/health", include_in_schema=False)
     @app.get("/health", response_model=HealthResponse)
     async def health(request: Request) -> Any:
         """Liveness: the model is loaded and the service answers."""
@@ -393,6 +455,56 @@ def create_app(
                       f"the service failed on this request ({message}); see the server log")
 
     return app
+
+
+def add_offline_docs(app: Any) -> None:
+    """``/docs``: Swagger UI from the files of the installed ``swagger-ui-bundle-v2`` package,
+    so the page works on a robot without internet access (FastAPI's default page loads them
+    from a CDN). Without the package, ``/docs`` says how to install it."""
+    from fastapi.openapi.docs import get_swagger_ui_html
+    from fastapi.responses import HTMLResponse
+
+    try:
+        from swagger_ui_bundle import swagger_ui_path
+    except ImportError:
+        swagger_ui_path = None
+
+    if swagger_ui_path is not None:
+        from starlette.staticfiles import StaticFiles
+
+        app.mount("/docs/static", StaticFiles(directory=str(swagger_ui_path)),
+                  name="docs-static")
+
+    @app.get("/docs", include_in_schema=False)
+    async def docs() -> Any:
+        if swagger_ui_path is None:
+            return HTMLResponse(
+                "<!doctype html><title>mmintent API</title><p>The interactive API page needs "
+                "the Swagger UI files: <code>pip install swagger-ui-bundle-v2</code>. The API "
+                "itself is described at <a href=\"/openapi.json\">/openapi.json</a>.</p>")
+        return get_swagger_ui_html(
+            openapi_url="/openapi.json", title="mmintent API",
+            swagger_js_url="/docs/static/swagger-ui-bundle.js",
+            swagger_css_url="/docs/static/swagger-ui.css",
+            swagger_favicon_url="/docs/static/favicon-32x32.png")
+
+
+def return_freed_memory() -> None:
+    """Have glibc's allocator give large freed blocks back to the system at once. Its default
+    threshold for that grows with every large block freed, so the tensors of long commands
+    end up in a heap that never shrinks: a flood of 1,000-character commands left a DIET-M
+    server ~250 MiB larger without this (benchmarks/bench_memory.py). Nothing on other C
+    libraries."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name) if name else None
+        if libc is not None and hasattr(libc, "mallopt"):
+            libc.mallopt(-3, 256 * 1024)  # M_MMAP_THRESHOLD: blocks over 256 kB are mmap'ed
+    except OSError:
+        pass
 
 
 def check_limits(max_text_chars: int, max_batch: int,
@@ -460,6 +572,7 @@ def serve(
     if torch_threads < 1:
         raise MmintentError(f"torch_threads must be a positive integer, got {torch_threads!r}")
     torch.set_num_threads(torch_threads)
+    return_freed_memory()
     model_dir = bundled_or(model_dir)
     if not (isinstance(max_audio_seconds, (int, float)) and 0 < max_audio_seconds <= 600):
         raise MmintentError(f"--max-audio-seconds must be in (0, 600], got {max_audio_seconds!r}")

@@ -28,6 +28,8 @@ from mmintent.models.classifier import IntentClassifier, resolved_config
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
 from mmintent.models.registry import PAPER_PRESET, PRESET_NAMES, get_model
+from mmintent.core.outputs import check_out_dir
+from mmintent.models.settings import check_section
 from mmintent.training.batching import epoch_learning_rate, linear_batch_size, make_batches
 from mmintent.training.config import ADDED_TRAIN_SETTINGS, TrainConfig
 
@@ -177,13 +179,17 @@ def accuracy_of(model: torch.nn.Module, rows: EncodedRows, batch_size: int) -> f
 # -- train: data in, model folder out ---------------------------------------------------------
 def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int | None = None,
           config_file: Path | None = None, progress: bool = True,
-          overrides: dict | None = None, preset: str | None = None) -> TrainResult:
+          overrides: dict | None = None, preset: str | None = None,
+          force: bool = False) -> TrainResult:
     """Train model ``model`` on ``data_dir``/{train,valid}.parquet and save it to ``out_dir``.
 
     Settings: the model's defaults, or those of ``preset`` (e.g. "paper"), then
     ``config_file`` (JSON with optional sections "features", "model", "training"), then
     ``overrides`` (same shape), then ``epochs``.
+    ``out_dir`` must be new or empty unless ``force`` (a trained model is never replaced by
+    accident); that is checked before anything is read.
     """
+    check_out_dir(Path(out_dir), (), "train", force)
     spec = get_model(model)
     features_config, model_updates, train_config = resolved_defaults(model, preset)
     sources = [(str(config_file), _read_settings(config_file))] if config_file else []
@@ -196,6 +202,10 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     if epochs is not None:
         train_config = replace(train_config, epochs=epochs)
     _check_train_config(train_config)
+    if train_config.epochs == 0 and train_defaults(model).epochs > 0:
+        raise ModelError(f"epochs 0: model {model!r} learns in epochs and needs at least 1 "
+                         "(only majority trains without epochs)")
+    check_section(model_updates, spec.config_class, "model settings", "model.")
 
     _seed_everything(seed)
     train_data, valid_data = _read_split(Path(data_dir), "train"), _read_split(Path(data_dir), "valid")
@@ -310,7 +320,9 @@ def _updated(settings: Any, updates: dict[str, Any], source: str) -> Any:
         if not ok:
             raise ModelError(f"{source}: setting {key!r} must be {type(default).__name__}, "
                              f"got {value!r}")
-    return replace(settings, **updates)
+    updated = replace(settings, **updates)
+    check_section(asdict(updated), type(settings), source, "")  # types, ranges, sizes
+    return updated
 
 
 def _same_kind(default: Any, value: Any) -> bool:

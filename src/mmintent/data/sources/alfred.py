@@ -18,6 +18,7 @@ from pathlib import Path
 
 from mmintent.core import geometry
 from mmintent.core.errors import DataError
+from mmintent.core.inputs import command_problem
 from mmintent.data.alfred import (
     PLAN_SPLITS,
     TEST_SPLITS,
@@ -89,6 +90,12 @@ class AlfredSource(DatasetSource):
                 entries.append(self._item(path, split_folder, settings, card))
             except Skip as skip:
                 entries.append(skip)
+                continue
+            except (ArithmeticError, ValueError, RecursionError, MemoryError) as error:
+                # values the reader's rules let through but no scene can be built from: the
+                # file is skipped like a malformed one, never the whole build
+                entries.append(Skip("unreadable or malformed file", f"unusable values "
+                                    f"({type(error).__name__}: {str(error)[:200]})", str(path)))
                 continue
             receptacles.add(entries[-1][1])
         for split_folder, path in others:
@@ -235,4 +242,16 @@ def _annotation_problem(task_desc: str, high_descs: tuple[str, ...]) -> str | No
             return f"empty instruction: high_descs[{i}] is empty"
     if not task_desc.strip():
         return "empty task_desc: the high-level task has no text"
+    # every command the annotation gives must pass the service's rules
+    # (mmintent.core.inputs.command_problem)
+    for where, text in [*((f"high_descs[{i}]", t) for i, t in enumerate(high_descs)),
+                        ("task_desc", task_desc)]:
+        if not segment_text(text).strip():
+            return f"empty instruction: {where} is empty after normalisation"
+        if not any(character.isalnum() for character in text):
+            return f"instruction without words: {where} is {text[:40]!r} (no letter or digit)"
+    for command in geometry.COMMANDS:
+        problem = command_problem(command_text(command, task_desc, high_descs))
+        if problem is not None:
+            return f"instruction too long: command {command}: {problem}"
     return None
