@@ -8,6 +8,7 @@ predictions that depend on the scene. Imported by test_predict.py and test_serve
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import shutil
 from pathlib import Path
@@ -133,3 +134,17 @@ def start_server(model_dir: Path, log: Path, host: str = "127.0.0.1", extra: tup
         time.sleep(0.1)
     process.terminate()
     raise RuntimeError("server did not become healthy")
+
+
+@contextlib.contextmanager
+def running_server(model_dir: Path, log: Path, extra: tuple = ()):
+    """``start_server`` as a context: yields the base URL, stops the server on exit, and
+    checks that its log holds no traceback."""
+    process, base = start_server(model_dir, log, extra=extra)
+    try:
+        yield base
+    finally:
+        process.terminate()
+        process.wait(timeout=30)
+    text = log.read_text()
+    assert "Traceback" not in text, text

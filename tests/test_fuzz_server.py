@@ -20,7 +20,7 @@ import pytest
 import schemathesis
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from service_model import same_answer, service_model_dir, start_server
+from service_model import running_server, same_answer, service_model_dir
 
 ERROR_KEYS = {"error", "message", "details"}
 SUPPRESSED = [HealthCheck.too_slow, HealthCheck.function_scoped_fixture,
@@ -31,14 +31,8 @@ SUPPRESSED = [HealthCheck.too_slow, HealthCheck.function_scoped_fixture,
 def base(tmp_path_factory):
     model_dir = service_model_dir(tmp_path_factory)
     log = tmp_path_factory.mktemp("fuzz_server") / "server.log"
-    process, url = start_server(model_dir, log)
-    try:
+    with running_server(model_dir, log) as url:
         yield url
-    finally:
-        process.terminate()
-        process.wait(timeout=30)
-    text = log.read_text()
-    assert "Traceback" not in text, text
 
 
 @pytest.fixture(scope="module")

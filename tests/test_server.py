@@ -14,8 +14,8 @@ from pathlib import Path
 
 import httpx
 import pytest
-from service_model import (ANGLED, FACING, FAR, THREE_SCENES, same_answer, scene,
-                           service_model_dir)
+from service_model import (ANGLED, FACING, FAR, THREE_SCENES, running_server, same_answer,
+                           scene, service_model_dir)
 
 from mmintent import __version__
 from mmintent.core.intents import INTENTS, intent_actions
@@ -53,23 +53,9 @@ def model_dir(tmp_path_factory):
 @pytest.fixture(scope="module")
 def server(model_dir, tmp_path_factory):
     """``mmintent serve`` in a subprocess; yields its base URL and checks its log at the end."""
-    port = free_port()
     log = tmp_path_factory.mktemp("server") / "server.log"
-    with log.open("w") as sink:
-        process = subprocess.Popen(
-            [sys.executable, "-m", "mmintent", "serve", "--model", str(model_dir),
-             "--host", HOST, "--port", str(port)],
-            stdout=sink, stderr=subprocess.STDOUT,
-        )
-        base = f"http://{HOST}:{port}"
-        try:
-            wait_healthy(base, process)
-            yield base
-        finally:
-            process.terminate()
-            process.wait(timeout=30)
-    text = log.read_text()
-    assert "Traceback" not in text, text
+    with running_server(model_dir, log) as base:
+        yield base
 
 
 @pytest.fixture(scope="module")
@@ -85,8 +71,11 @@ class ThreadServer:
         import uvicorn
 
         self.port = free_port()
+        # a long keep-alive: a loaded test machine must not close a pooled connection between
+        # two requests of one test (the client would see "disconnected without a response")
         self.server = uvicorn.Server(uvicorn.Config(app, host=HOST, port=self.port,
-                                                    log_level="critical"))
+                                                    log_level="critical",
+                                                    timeout_keep_alive=120))
         self.thread = threading.Thread(target=self.server.run, daemon=True)
 
     def __enter__(self) -> str:

@@ -1,13 +1,9 @@
 """Decisions over real HTTP: ``mmintent serve`` on a calibrated model with an out-of-scope
 detector answers refuse, stop, act and ask, and validates per-request thresholds."""
 
-import subprocess
-import sys
-
 import httpx
 import pytest
-from service_model import FACING, calibrated_model_dir
-from test_server import HOST, free_port, wait_healthy
+from service_model import FACING, calibrated_model_dir, running_server
 
 IN_SCOPE = "pick up the book."
 OUT_OF_SCOPE = "slice the apple with the knife."
@@ -16,21 +12,9 @@ OUT_OF_SCOPE = "slice the apple with the knife."
 @pytest.fixture(scope="module")
 def client(tmp_path_factory):
     model = calibrated_model_dir(tmp_path_factory)
-    port = free_port()
     log = tmp_path_factory.mktemp("decisions") / "server.log"
-    with log.open("w") as sink:
-        process = subprocess.Popen(
-            [sys.executable, "-m", "mmintent", "serve", "--model", str(model), "--host", HOST,
-             "--port", str(port)], stdout=sink, stderr=subprocess.STDOUT)
-        base = f"http://{HOST}:{port}"
-        try:
-            wait_healthy(base, process)
-            with httpx.Client(base_url=base, timeout=30.0) as http:
-                yield http
-        finally:
-            process.terminate()
-            process.wait(timeout=30)
-    assert "Traceback" not in log.read_text()
+    with running_server(model, log) as base, httpx.Client(base_url=base, timeout=30.0) as http:
+        yield http
 
 
 def _parse(client, text, **extra):

@@ -4,14 +4,11 @@ multipart; bad audio gets a 4xx in the service's error shape."""
 
 import json
 import struct
-import subprocess
-import sys
 
 import httpx
 import pytest
-from service_model import ANGLED, FACING, FAR
+from service_model import ANGLED, FACING, FAR, running_server
 from speech_model import needs_speech, speech_model_dir, spoken_wav
-from test_server import HOST, free_port, wait_healthy
 
 from mmintent.models.classifier import IntentClassifier
 from mmintent.serving.predict import interpret
@@ -40,23 +37,10 @@ def book(tmp_path_factory) -> bytes:
 
 @pytest.fixture(scope="module")
 def server(model_dir, tmp_path_factory):
-    port = free_port()
     log = tmp_path_factory.mktemp("speech_server") / "server.log"
-    with log.open("w") as sink:
-        process = subprocess.Popen(
-            [sys.executable, "-m", "mmintent", "serve", "--model", str(model_dir),
-             "--host", HOST, "--port", str(port), "--max-audio-seconds", str(MAX_SECONDS)],
-            stdout=sink, stderr=subprocess.STDOUT)
-        base = f"http://{HOST}:{port}"
-        try:
-            wait_healthy(base, process)
-            yield base
-        finally:
-            process.terminate()
-            process.wait(timeout=30)
-    text = log.read_text()
-    assert "Traceback" not in text, text
-    assert "speech with the domain language model" in text
+    with running_server(model_dir, log, extra=("--max-audio-seconds", str(MAX_SECONDS))) as base:
+        yield base
+    assert "speech with the domain language model" in log.read_text()
 
 
 @pytest.fixture(scope="module")
