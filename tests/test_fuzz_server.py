@@ -112,7 +112,7 @@ GOOD_ITEMS = st.one_of(
     st.fixed_dictionaries({"text": TEXTS, "scene": SCENES}),
     st.fixed_dictionaries({"text": TEXTS, "features": FEATURES}),
 )
-HUGE = st.sampled_from([1e39, -1e39, 1e200, -1e308, 1.7e308, 3.5e38, 1e6, -1e5])
+HUGE = st.sampled_from([1e39, -1e39, 1e200, -1e308, 1.7e308, 3.5e38, 2e6, -5e6])  # bad anywhere
 BAD_ITEMS = st.one_of(
     # numbers past float32 or past the accepted ranges, in every numeric field
     st.tuples(GOOD_ITEMS, HUGE, st.integers(0, 6)).map(lambda t: _with_number(*t)),
