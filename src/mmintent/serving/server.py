@@ -221,6 +221,40 @@ def request_models(max_text_chars: int, max_batch: int,
     return ParseRequest, BatchRequest
 
 
+class InternalErrors:
+    """ASGI wrapper that answers a request whose handling raised with a 500 in the JSON error
+    shape and keeps its connection open. (Starlette's handler for ``Exception`` sends the
+    response and then raises again, and uvicorn then closes the connection, so the client's
+    next request on it, which may be another caller's, fails with a connection reset.)"""
+
+    def __init__(self, app: Any) -> None:
+        self.app = app
+
+    async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        started = False
+
+        async def tracked(message: dict) -> None:
+            nonlocal started
+            started = started or message["type"] == "http.response.start"
+            await send(message)
+
+        try:
+            await self.app(scope, receive, tracked)
+        except Exception as exc:
+            LOG.error("request %s %s failed", scope.get("method"), scope.get("path"),
+                      exc_info=exc)
+            if started:  # part of an answer is out: only closing the connection is left
+                raise
+            message = str(exc) if isinstance(exc, MmintentError) else type(exc).__name__
+            response = _error(500, "internal_error",
+                              f"the service failed on this request ({message}); see the "
+                              "server log")
+            await response(scope, receive, send)
+
+
 class JsonBodies:
     """ASGI wrapper for POST bodies: each is read as JSON, whatever its Content-Type says
     (``curl -d`` labels JSON as a form), so a JSON body is always understood and any other
@@ -368,6 +402,7 @@ def create_app(
         docs_url=None,  # served below from the installed Swagger UI files, not from a CDN
         redoc_url=None,
     )
+    app.add_middleware(InternalErrors)
     app.add_middleware(JsonBodies, max_body_bytes=max_body_bytes)
     add_offline_docs(app)
 
@@ -446,13 +481,6 @@ def create_app(
     @app.exception_handler(DataError)
     async def data_error(request: Request, exc: DataError):
         return _error(422, "invalid_request", str(exc))
-
-    @app.exception_handler(Exception)
-    async def internal_error(request: Request, exc: Exception):
-        LOG.error("request %s %s failed", request.method, request.url.path, exc_info=exc)
-        message = str(exc) if isinstance(exc, MmintentError) else type(exc).__name__
-        return _error(500, "internal_error",
-                      f"the service failed on this request ({message}); see the server log")
 
     return app
 
