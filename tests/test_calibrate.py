@@ -162,3 +162,31 @@ def test_evaluate_reports_when_not_to_act(calibrated, tmp_path_factory, tmp_path
 
     assert evaluate_classifier(plain, data / "test.parquet").metrics["accuracy"] == \
         metrics["accuracy"]
+
+
+def test_a_crash_while_saving_leaves_the_folder_as_it_was(calibrated, tmp_path_factory,
+                                                         tmp_path, monkeypatch):
+    """The calibrated folder is built beside the model folder and renamed into place: a
+    failure while writing it leaves the old calibration whole; without a detector, an
+    earlier detector is not kept beside the new calibration."""
+    from mmintent.scope import detector as detector_module
+
+    data = service_data_dir(tmp_path_factory)
+    folder = tmp_path / "model"
+    shutil.copytree(calibrated, folder)
+    before = {path.name: path.read_bytes() for path in folder.iterdir()}
+
+    def disk_full(self, target):
+        (target / DETECTOR_FILE).write_text("{", encoding="utf-8")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(detector_module.OutOfScopeDetector, "save", disk_full)
+    with pytest.raises(MmintentError, match="No space left on device"):
+        calibrate(folder, data, progress=False)
+    assert {path.name: path.read_bytes() for path in folder.iterdir()} == before
+    assert [p.name for p in tmp_path.iterdir()] == ["model"]  # no partial folder left
+    monkeypatch.undo()
+    assert main(["calibrate", "--model", str(folder), "--data", str(data), "--quiet",
+                 "--no-detector"]) == 0
+    assert not (folder / DETECTOR_FILE).exists() and not (folder / DETECTOR_WEIGHTS).exists()
+    assert IntentClassifier.load(folder).detector is None

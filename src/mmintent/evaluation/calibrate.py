@@ -25,6 +25,7 @@ budget buys is bounded by them.
 
 from __future__ import annotations
 
+import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -34,6 +35,7 @@ import numpy as np
 import pandas as pd
 
 from mmintent.core.errors import DataError, MmintentError
+from mmintent.core.outputs import partial_folder, replace_folder
 from mmintent.core.intents import INTENTS
 from mmintent.data.out_of_scope import SOURCES, load_out_of_scope, split_file
 from mmintent.evaluation.scope import ScoredRows, score_rows, scope_metrics, summary_lines
@@ -41,7 +43,7 @@ from mmintent.scope.calibration import (
     fit_temperature, fit_top_map, floor_for_budget, softmax, threshold_for_budget,
 )
 from mmintent.scope.decisions import Calibration, Thresholds
-from mmintent.scope.detector import DetectorConfig, fit_detector
+from mmintent.scope.detector import DETECTOR_FILE, DETECTOR_WEIGHTS, DetectorConfig, fit_detector
 
 PLOT_FILE = "calibration.png"
 
@@ -135,17 +137,30 @@ def _calibrate(model_dir: Path, data_dir: Path, targets: CalibrationTargets, det
                "detector": {"config": asdict(detector_config), "history": history}
                if detector else None}
     classifier.calibration = Calibration(temperature, thresholds, details, top_map)
+    # The calibrated folder is built as a copy beside the model folder and renamed into its
+    # place, so that a crash never leaves a folder with a half-written calibration.
+    partial = partial_folder(model_dir)
     try:
-        classifier.calibration.save(model_dir)
+        for entry in model_dir.iterdir():
+            if entry.is_dir():
+                shutil.copytree(entry, partial / entry.name)
+            else:
+                shutil.copy2(entry, partial / entry.name)
+        classifier.calibration.save(partial)
         if classifier.detector is not None:
-            classifier.detector.save(model_dir)
+            classifier.detector.save(partial)
+        else:  # an earlier calibration's detector is not this one's
+            for name in (DETECTOR_FILE, DETECTOR_WEIGHTS):
+                (partial / name).unlink(missing_ok=True)
         plot_reliability({"before (T = 1)": metrics["reliability_before"],
                           f"after (T = {temperature:.2f}, isotonic top)":
                           metrics["reliability_after"]},
-                         model_dir / PLOT_FILE,
+                         partial / PLOT_FILE,
                          f"{classifier.name} on valid: ECE {metrics['ece_before']:.4f} before, "
                          f"{metrics['ece_after']:.4f} after")
+        replace_folder(partial, model_dir)
     except OSError as error:
+        shutil.rmtree(partial, ignore_errors=True)
         raise MmintentError(f"cannot write the calibration into {model_dir}: {error}") from None
     return CalibrationResult(model_dir, temperature, thresholds, metrics, history,
                              time.perf_counter() - started)
