@@ -15,7 +15,8 @@ import pytest
 from mmintent.bundled import BUNDLE_FILE, BUNDLED_DIR
 from mmintent.bundled.info import folder_preset, model_info, stale_settings
 from mmintent.cli import main
-from mmintent.models.classifier import FORMAT_VERSION, IntentClassifier
+from mmintent.models.classifier import IntentClassifier
+from mmintent.models.folder import FORMAT_VERSION
 from mmintent.models.registry import MODELS
 
 REPOSITORY = Path(__file__).resolve().parent.parent

@@ -10,13 +10,8 @@ import numpy as np
 import pytest
 
 from mmintent.core.errors import ModelError
-from mmintent.models.classifier import (
-    FORMAT_VERSION,
-    MIGRATIONS,
-    V1_SCENE_FEATURES,
-    IntentClassifier,
-    migrate_config,
-)
+from mmintent.models.classifier import IntentClassifier
+from mmintent.models.folder import FORMAT_VERSION, MIGRATIONS, V1_SCENE_FEATURES, migrate_config
 
 FIXTURES = Path(__file__).parent / "fixtures" / "models"
 FOLDERS = sorted(p for p in FIXTURES.iterdir() if p.is_dir())

@@ -9,7 +9,8 @@ import torch
 from mmintent.core.intents import INTENTS
 from mmintent.models.diet import DIETConfig
 from mmintent.models.registry import MODELS
-from mmintent.models.classifier import IntentClassifier, build_model, resolved_config
+from mmintent.models.classifier import IntentClassifier, build_model
+from mmintent.models.folder import resolved_config
 from mmintent.models.diet import DIET, EncoderLayer, connection_mask
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import collate, encode_rows

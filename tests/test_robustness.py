@@ -105,7 +105,7 @@ def test_bad_data_is_one_line_naming_the_file(test_file, model_dir, tmp_path, ca
 
 
 def test_the_figures_as_markdown_for_the_reproduction_report(test_file, model_dir, tmp_path):
-    from mmintent.evaluation.robustness import robustness_markdown
+    from mmintent.evaluation.robustness_report import robustness_markdown
 
     chosen = (Perturbation("typed", 0.0), Perturbation("position noise", 0.1))
     robustness([model_dir], test_file, tmp_path, perturbations=chosen, everyday=False)

@@ -6,7 +6,7 @@ from pathlib import Path
 import jsonschema
 import pytest
 
-from mmintent.cli import parse_features_option
+from mmintent.commands import parse_features_option
 from mmintent.core import geometry
 from mmintent.core.errors import DataError
 from mmintent.serving.messages import describe_errors, field_path

@@ -13,7 +13,8 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from mmintent.core.errors import ModelError
-from mmintent.models.classifier import FORMAT_VERSION, IntentClassifier
+from mmintent.models.classifier import IntentClassifier
+from mmintent.models.folder import FORMAT_VERSION
 from mmintent.models.weights import compact_tensors, dense_tensors, masked_weights
 from mmintent.training.training import train
 

@@ -1,256 +1,20 @@
-"""The ``mmintent`` command: argument parsing and printing only; the work is in the modules.
-
-Each subcommand has a ``_run_<name>`` handler that imports what it needs when it runs, so
-``mmintent --help`` stays fast and optional libraries load only where used.
+"""The ``mmintent`` command: its arguments and the entry point. Each subcommand's handler is
+in ``mmintent.commands``; it imports what it needs when it runs, so ``mmintent --help`` stays
+fast and optional libraries load only where used.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-from mmintent.core.errors import DataError, MmintentError
-from mmintent.core.inputs import MAX_TEXT_CHARS
+from mmintent import commands
+from mmintent.core.errors import MmintentError
+from mmintent.core.scene_features import FEATURE_NAMES, SCENE_DIM
 from mmintent.models.registry import PRESET_NAMES, model_names
-from mmintent.core.scene_features import (
-    FEATURE_NAMES,
-    SCENE_DIM,
-    SceneFeatureValues,
-    check_feature_values,
-)
-
-if TYPE_CHECKING:
-    from mmintent.serving.predict import Interpretation
-
-RANKING_SHOWN = 5  # ranking entries printed by ``mmintent predict`` (--json carries all)
-
-
-def _run_prepare(args: argparse.Namespace) -> int:
-    from mmintent.data.dataset import build_dataset, prepare
-    from mmintent.data.sources.synthetic import SyntheticSource
-
-    if args.alfred is not None:
-        card = prepare(args.alfred, args.out, seed=args.seed, augment_pct=args.augment,
-                       single_split=args.single_split, progress=not args.quiet,
-                       out_of_scope=args.out_of_scope)
-    elif args.synthetic < 3:
-        raise DataError(f"--synthetic: at least 3 annotations (one scene per split), "
-                        f"got {args.synthetic}")
-    else:
-        card = build_dataset(SyntheticSource(args.synthetic, args.seed), args.out,
-                             seed=args.seed, augment_pct=args.augment,
-                             single_split=args.single_split, progress=not args.quiet,
-                             force=args.force)
-    print(card.summary())
-    return 0
-
-
-def _run_train(args: argparse.Namespace) -> int:
-    from mmintent.training.training import train
-
-    result = train(
-        model=args.model,
-        data_dir=args.data,
-        out_dir=args.out,
-        seed=args.seed,
-        epochs=args.epochs,
-        config_file=args.config,
-        progress=not args.quiet,
-        force=args.force,
-        preset=args.preset,
-    )
-    print(result.summary())
-    return 0
-
-
-def _run_evaluate(args: argparse.Namespace) -> int:
-    from mmintent.evaluation.evaluate import evaluate
-
-    report = evaluate(model_dir=args.model, data_file=args.data, out_dir=args.out,
-                      out_of_scope_file=args.out_of_scope, force=args.force)
-    print(report.summary())
-    if args.rooms is not None:
-        from mmintent.evaluation.grounding import evaluate_in_rooms, grounding_summary
-        from mmintent.models.classifier import IntentClassifier
-
-        figures = evaluate_in_rooms(IntentClassifier.load(args.model), args.data, args.rooms,
-                                    args.out)
-        print(grounding_summary(figures))
-    return 0
-
-
-def _run_calibrate(args: argparse.Namespace) -> int:
-    from mmintent.evaluation.calibrate import CalibrationTargets, calibrate
-
-    result = calibrate(
-        model_dir=args.model, data_dir=args.data,
-        targets=CalibrationTargets(refuse_budget=args.refuse_budget / 100.0,
-                                   ask_budget=args.ask_budget / 100.0),
-        detector=args.detector, progress=not args.quiet)
-    print(result.summary())
-    return 0
-
-
-def _run_reproduce(args: argparse.Namespace) -> int:
-    from mmintent.reproduction.reproduce import reproduce
-
-    report_path = reproduce(
-        alfred_dir=args.alfred,
-        out_dir=args.out,
-        seeds=args.seeds,
-        quick=args.quick,
-        progress=not args.quiet,
-        jobs=args.jobs,
-        report_only=args.report_only,
-        force=args.force,
-    )
-    print(f"report written to {report_path}")
-    return 0
-
-
-def parse_features_option(text: str) -> SceneFeatureValues:
-    """``--features a,b,c,d``: the scene features as comma-separated finite numbers, in the
-    order of the feature table; MmintentError naming the feature otherwise."""
-    parts = [part.strip() for part in text.split(",")]
-    if len(parts) != SCENE_DIM:
-        raise DataError(f"--features: expected {SCENE_DIM} comma-separated numbers "
-                        f"({','.join(FEATURE_NAMES)}), got {len(parts)} in {text!r}")
-    values = []
-    for name, part in zip(FEATURE_NAMES, parts):
-        try:
-            values.append(float(part))
-        except ValueError:
-            raise DataError(f"--features: {name} must be a number, got {part!r}") from None
-    return check_feature_values(values, source="--features")
-
-
-def _run_robustness(args: argparse.Namespace) -> int:
-    from mmintent.evaluation.robustness import robustness
-
-    report = robustness(model_dirs=args.model, data_file=args.data, out_dir=args.out,
-                        seed=args.seed, everyday=not args.no_everyday, progress=not args.quiet)
-    print(report.summary())
-    return 0
-
-
-def _run_everyday(args: argparse.Namespace) -> int:
-    from mmintent.data.everyday import write_everyday
-
-    path = write_everyday(args.out, seed=args.seed, commands_file=args.commands)
-    print(f"everyday set written to {path}")
-    return 0
-
-
-def render_interpretation(answer: Interpretation, ranking_shown: int = RANKING_SHOWN) -> str:
-    """``mmintent predict``'s readable report of one answer."""
-    named = "  ".join(f"{name}={value:.3f}" for name, value in zip(FEATURE_NAMES,
-                                                                    answer.features))
-    prediction = answer.prediction
-    lines = [
-        f"text:       {answer.text}",
-        f"features:   {named}",
-        f"decision:   {answer.decision}" + (f" ({answer.reason})" if answer.reason else ""),
-        f"intent:     {prediction.intent} (confidence {prediction.confidence:.3f})",
-    ]
-    if prediction.out_of_scope_score is not None:
-        lines.append(f"out of scope score: {prediction.out_of_scope_score:.3f}")
-    lines.append("ranking:")
-    for rank, (name, confidence) in enumerate(prediction.ranking[:ranking_shown], 1):
-        lines.append(f"  {rank:2d}. {name:<48s} {confidence:.3f}")
-    if answer.entities:
-        lines.append("entities:   " + ", ".join(
-            f"{e.entity}={e.value!r} ({e.object_type})" for e in answer.entities))
-    if answer.grounding is not None:
-        grounding = answer.grounding
-        for role in ("target", "receptacle", "origin"):
-            chosen = getattr(grounding, role)
-            rule = grounding.rules.get(role, "")
-            shown = chosen.id if chosen is not None else "none"
-            lines.append(f"{role + ':':<11s} {shown}" + (f" ({rule})" if rule else ""))
-    lines.append("plan:" if answer.plan.actions else "plan:       none")
-    for number, step in enumerate(answer.plan.actions, 1):
-        lines.append(f"  {number}. {step.text()}")
-    for note in (*answer.notes, *answer.plan.notes):
-        lines.append(f"note: {note}")
-    return "\n".join(lines)
-
-
-def _run_predict(args: argparse.Namespace) -> int:
-    from mmintent.scope.decisions import check_threshold
-    from mmintent.models.classifier import IntentClassifier
-    from mmintent.serving.predict import check_text, interpret
-    from mmintent.serving.scene import load_scene
-
-    text = check_text(args.text, MAX_TEXT_CHARS, field="the command")
-    check_threshold(args.ask_threshold, "--ask-threshold: ask")
-    check_threshold(args.refuse_threshold, "--refuse-threshold: refuse")
-    scene = load_scene(args.scene) if args.scene is not None else None
-    features = parse_features_option(args.features) if args.features is not None else None
-    classifier = IntentClassifier.load(args.model)
-    answer = interpret(classifier, text, scene=scene, features=features,
-                       ask_threshold=args.ask_threshold, refuse_threshold=args.refuse_threshold)
-    if args.json:
-        print(json.dumps(answer.to_dict(), indent=2))
-    else:
-        print(render_interpretation(answer))
-        where = "bundled; 'mmintent info' describes it" if args.model is None else args.model
-        print(f"model:      {classifier.name} ({where})")
-    return 0
-
-
-def _run_info(args: argparse.Namespace) -> int:
-    from mmintent.bundled.info import model_info, render_info
-
-    info = model_info(args.model)
-    print(json.dumps(info, indent=2) if args.json else render_info(info))
-    return 0
-
-
-def _run_serve(args: argparse.Namespace) -> int:
-    from mmintent.serving.server import serve
-
-    serve(model_dir=args.model, host=args.host, port=args.port,
-          max_text_chars=args.max_text_chars, max_batch=args.max_batch,
-          max_objects=args.max_objects, language_model=args.lm,
-          max_audio_seconds=args.max_audio_seconds)
-    return 0
-
-
-def _run_build_lm(args: argparse.Namespace) -> int:
-    from mmintent.speech.lm import LanguageModelSettings, build_language_model
-
-    report = build_language_model(args.data, args.out, LanguageModelSettings(order=args.order))
-    print(report.summary())
-    return 0
-
-
-def _run_listen(args: argparse.Namespace) -> int:
-    from mmintent.serving.scene import load_scene
-    from mmintent.serving.listen import listen
-    from mmintent.speech.listen import spoken_answer
-
-    scene = load_scene(args.scene) if args.scene is not None else None
-    features = parse_features_option(args.features) if args.features is not None else None
-    heard = listen(model_dir=args.model, wav=args.wav, mic=args.mic, seconds=args.seconds,
-                   scene=scene, features=features, language_model=args.lm)
-    transcript = heard.transcript
-    if args.json:
-        print(json.dumps(spoken_answer(transcript, heard.answer.to_dict(), heard.recognizer),
-                         indent=2))
-        return 0
-    print(f"transcript: {transcript.text}")
-    print(render_interpretation(heard.answer))
-    print(f"speech:     {transcript.audio_seconds:.1f} s of audio decoded in "
-          f"{transcript.decode_seconds:.2f} s (real-time factor "
-          f"{transcript.real_time_factor:.2f}), {heard.recognizer.name} language model")
-    where = "bundled; 'mmintent info' describes it" if args.model is None else args.model
-    print(f"model:      {heard.classifier.name} ({where})")
-    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -260,14 +24,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action=_Version, nargs=0,
                         help="show the version and the bundled model, and exit")
-    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    subcommands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def add(name: str, handler: Callable[[argparse.Namespace], int], help_text: str):
-        sub = commands.add_parser(name, help=help_text, description=help_text)
+        sub = subcommands.add_parser(name, help=help_text, description=help_text)
         sub.set_defaults(handler=handler)
         return sub
 
-    prepare = add("prepare", _run_prepare, "Build the situated intent dataset from ALFRED.")
+    prepare = add("prepare", commands.run_prepare, "Build the situated intent dataset from ALFRED.")
     source = prepare.add_mutually_exclusive_group(required=True)
     source.add_argument("--alfred", type=Path,
                         help="ALFRED json_2.1.0 folder (or, with --single-split, any folder "
@@ -289,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     prepare.add_argument("--force", action="store_true",
                          help="write into --out even if it holds files this command did not write")
 
-    train = add("train", _run_train, "Train a classifier on a prepared dataset.")
+    train = add("train", commands.run_train, "Train a classifier on a prepared dataset.")
     train.add_argument("--model", required=True, choices=model_names(),
                        help="the model to train: " + ", ".join(model_names()))
     train.add_argument("--data", type=Path, required=True,
@@ -308,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--force", action="store_true",
                        help="replace --out even if it is not empty (e.g. an earlier model)")
 
-    evaluate = add("evaluate", _run_evaluate, "Evaluate a trained model on a Parquet file.")
+    evaluate = add("evaluate", commands.run_evaluate, "Evaluate a trained model on a Parquet file.")
     evaluate.add_argument("--model", type=Path, required=True, help="model folder")
     evaluate.add_argument("--data", type=Path, required=True, help="Parquet file to evaluate on")
     evaluate.add_argument("--out", type=Path, default=None,
@@ -322,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="also place each row in its real room (prepare's rooms.parquet) "
                                "and report entities, grounding and plans (grounding.json)")
 
-    calibrate = add("calibrate", _run_calibrate,
+    calibrate = add("calibrate", commands.run_calibrate,
                     "Fit a trained model's temperature, out-of-scope detector and ask / refuse "
                     "thresholds on the valid split, into its folder.")
     calibrate.add_argument("--model", type=Path, required=True, help="model folder")
@@ -336,7 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
                            help="temperature and ask threshold only (no out-of-scope rows)")
     calibrate.add_argument("--quiet", action="store_true", help="no progress messages")
 
-    reproduce = add("reproduce", _run_reproduce,
+    reproduce = add("reproduce", commands.run_reproduce,
                     "Reproduce the paper's Tables 3 and 4 and write report.md.")
     reproduce.add_argument("--alfred", type=Path, required=True, help="ALFRED json_2.1.0 folder")
     reproduce.add_argument("--out", type=Path, required=True, help="output folder")
@@ -353,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--force", action="store_true",
                          help="write into --out even if it holds files this command did not write")
 
-    robust = add("robustness", _run_robustness,
+    robust = add("robustness", commands.run_robustness,
                  "Accuracy under speech-recogniser text, everyday phrasing and perception noise.")
     robust.add_argument("--model", type=Path, nargs="+", required=True, metavar="DIR",
                         help="model folder(s); several are compared side by side")
@@ -367,7 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="leave out the everyday-phrasing set")
     robust.add_argument("--quiet", action="store_true", help="no progress lines")
 
-    everyday = add("everyday", _run_everyday,
+    everyday = add("everyday", commands.run_everyday,
                    "Write the everyday-phrasing set, placed in scenes, as a Parquet file.")
     everyday.add_argument("--out", type=Path, required=True, help="the .parquet file to write")
     everyday.add_argument("--seed", type=int, default=0, help="seed of the scenes (default 0)")
@@ -375,7 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="a commands file of the same format (default: the packaged set)")
 
     default_model = "model folder (default: the bundled DIET-M, see 'mmintent info')"
-    predict = add("predict", _run_predict, "Predict the intent and plan for one command.")
+    predict = add("predict", commands.run_predict, "Predict the intent and plan for one command.")
     predict.add_argument("--model", type=Path, default=None, help=default_model)
     predict.add_argument("text", help="the command, e.g. \"pick up the book\"")
     scene = predict.add_mutually_exclusive_group(required=True)
@@ -390,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
                          help="refuse when the out-of-scope score is at least P, in [0, 1] "
                               "(default: the model folder's)")
 
-    serve = add("serve", _run_serve, "Serve a model over HTTP.")
+    serve = add("serve", commands.run_serve, "Serve a model over HTTP.")
     serve.add_argument("--model", type=Path, default=None, help=default_model)
     serve.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     serve.add_argument("--port", type=int, default=8000, help="port (default 8000)")
@@ -407,7 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--max-audio-seconds", type=float, default=60.0, metavar="S",
                        help="longest recording accepted by /parse/audio (default 60)")
 
-    build_lm = add("build-lm", _run_build_lm,
+    build_lm = add("build-lm", commands.run_build_lm,
                    "Build the domain language model for speech from a train split.")
     build_lm.add_argument("--data", type=Path, required=True,
                           help="dataset folder (its train.parquet is read) or a Parquet file")
@@ -416,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
                                "serve without --lm)")
     build_lm.add_argument("--order", type=int, default=3, help="n-gram order (default 3)")
 
-    listen = add("listen", _run_listen,
+    listen = add("listen", commands.run_listen,
                  "Recognise a spoken command offline, then predict its intent and plan.")
     listen.add_argument("--model", type=Path, default=None, help=default_model)
     audio = listen.add_mutually_exclusive_group(required=True)
@@ -433,7 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "MODEL/speech-lm if present, else general)")
     listen.add_argument("--json", action="store_true", help="print the JSON of /parse/audio")
 
-    info = add("info", _run_info, "Describe a model folder: its training data, settings, "
+    info = add("info", commands.run_info, "Describe a model folder: its training data, settings, "
                                   "seed, scores and code version (default: the bundled model).")
     info.add_argument("--model", type=Path, default=None,
                       help="model folder (default: the bundled DIET-M)")

@@ -298,7 +298,7 @@ def write_report(
                   "## Remaining DIET-M errors", "", *_error_pairs(dietm_folders), ""]
     robustness_file = out_dir / "robustness" / "robustness.json"
     if robustness_file.is_file():  # written by mmintent robustness --out OUT/robustness
-        from mmintent.evaluation.robustness import robustness_markdown
+        from mmintent.evaluation.robustness_report import robustness_markdown
 
         lines += ["## Robustness: speech-recogniser text, everyday phrasing, perception noise",
                   "", *robustness_markdown(json.loads(robustness_file.read_text()),

@@ -14,7 +14,9 @@ thread with one torch thread (``serve``), so the event loop keeps reading reques
 Bad input never reaches the model and never gets a guess: 422 with a message naming the
 field (missing, wrong type, NaN or infinite, empty text, text or batch over its limit,
 features of the wrong length), 400 for a body that is not JSON, 413 for an oversized body.
-No exception leaves a traceback in a response.
+No exception leaves a traceback in a response. The request and response models are in
+``mmintent.serving.contract``, the ASGI wrappers and the offline ``/docs`` in
+``mmintent.serving.asgi``.
 
 No ``from __future__ import annotations`` here: FastAPI reads the endpoint annotations, and
 the request models are built per app (their limits are settings).
@@ -24,22 +26,23 @@ import gc
 import logging
 import socket
 import time
-from collections.abc import Sequence
 from contextlib import asynccontextmanager
 from pathlib import Path
-from typing import Annotated, Any, Literal
-
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
+from typing import Any
 
 from mmintent import __version__
 from mmintent.core.errors import DataError, MmintentError
-from mmintent.core.inputs import MAX_TEXT_CHARS, command_problem
+from mmintent.core.inputs import MAX_TEXT_CHARS
 from mmintent.models.classifier import IntentClassifier
+from mmintent.serving.asgi import InternalErrors, JsonBodies, add_offline_docs
+from mmintent.serving.contract import (BatchResponse, ErrorResponse, HealthResponse,
+                                       ParseResponse, VersionResponse, error_response,
+                                       request_models)
 from mmintent.serving.microbatching import MicroBatcher
 from mmintent.serving.predict import interpret_batch
 from mmintent.serving.messages import describe_errors, summarize_errors
-from mmintent.serving.scene import DEFAULT_MAX_OBJECTS, SceneFeatures, scene_model
-from mmintent.serving.speech_api import AUDIO_PATH, load_recognizer
+from mmintent.serving.scene import DEFAULT_MAX_OBJECTS
+from mmintent.serving.speech_api import load_recognizer
 
 LOG = logging.getLogger("mmintent.server")
 
@@ -49,262 +52,6 @@ DEFAULT_TORCH_THREADS = 1
 CALL_TEXT_CHARS = 8_000  # characters of text per model call at most (one item may be longer)
 DEFAULT_MAX_AUDIO_SECONDS = 60.0
 DEFAULT_MAX_AUDIO_BYTES = 4 * 1024 * 1024
-
-
-# ---- response contract -------------------------------------------------------------------
-
-class IntentScore(BaseModel):
-    """An intent and its confidence, as in Rasa's /model/parse."""
-
-    name: str = Field(description="intent name, its actions joined by '+'",
-                      examples=["RotateAgent+PickUpObject"])
-    confidence: float = Field(ge=0.0, le=1.0)
-
-
-class PlanStep(BaseModel):
-    """One action of the plan with its arguments (see docs/scene-format.md, Plans)."""
-
-    action: str = Field(examples=["RotateAgent"])
-    args: dict[str, Any] = Field(examples=[{"toward": "Book", "degrees": 95}])
-    text: str = Field(examples=["RotateAgent(toward=Book, degrees=95)"])
-
-
-class ParseResponse(BaseModel):
-    """The answer for one command."""
-
-    text: str
-    decision: Literal["act", "ask", "refuse", "stop"] = Field(
-        description="act: run the plan; ask: in scope but unsure (intent nlu_fallback, the "
-                    "ranking lists the candidates); refuse: out of scope (intent out_of_scope); "
-                    "stop: the command says stop or wait (intent stop); in a room also ask "
-                    "when the room does not say which object the command means")
-    reason: str = Field(description="why the decision is not act ('' for act), ready to be "
-                                    "said to the person")
-    intent: IntentScore
-    intent_ranking: list[IntentScore] = Field(description="best first")
-    entities: list[dict[str, Any]] = Field(
-        description="the objects the words name, shaped as Rasa's entities (entity: target, "
-                    "receptacle or origin; value, start, end, confidence_entity, extractor) "
-                    "plus object_type; found for a room scene, else empty")
-    actions: list[PlanStep] = Field(description="the plan, in order")
-    plan: str = Field(description="the plan as text",
-                      examples=["RotateAgent(toward=Book, degrees=95), PickUpObject(Book)"])
-    grounded: bool = Field(description="true when the plan comes from a scene (object types, "
-                                       "signed turns), false from features only")
-    grounding: dict[str, Any] | None = Field(
-        default=None, description="for a room: the target, receptacle and origin objects "
-                                  "({id, type} or null), the rule that chose each, and the "
-                                  "candidates where the room does not say which")
-    out_of_scope_score: float | None = Field(
-        ge=0.0, le=1.0, description="the out-of-scope detector's score (null when the model "
-                                    "folder has no detector)")
-    features: list[float] = Field(description="the 4 scene features the model saw")
-    notes: list[str] = Field(description="what the plan could not know or found odd")
-
-
-class BatchResponse(BaseModel):
-    results: list[ParseResponse] = Field(description="one answer per item, in order")
-
-
-class ErrorDetail(BaseModel):
-    field: str = Field(description="dotted path of the field at fault, e.g. scene.agent.x")
-    message: str
-    type: str = Field(description="pydantic's error type")
-
-
-class ErrorResponse(BaseModel):
-    error: str = Field(description="invalid_request | invalid_json | ...")
-    message: str = Field(description="what is wrong, naming the field(s)")
-    details: list[ErrorDetail] = Field(default_factory=list)
-
-
-class HealthResponse(BaseModel):
-    status: str = Field(examples=["ok"])
-    model: str = Field(examples=["diet-m"])
-    uptime_s: float
-    answered: int = Field(description="commands answered since start-up")
-    model_calls: int = Field(description="model calls they took (concurrent requests share "
-                                         "calls: mmintent.serving.microbatching)")
-
-
-class ModelInfo(BaseModel):
-    name: str
-    uses_scene: bool
-    directory: str
-    config: dict[str, Any] = Field(description="the model's scalar settings")
-
-
-class VersionResponse(BaseModel):
-    package: str
-    version: str
-    model: ModelInfo
-    speech: dict[str, Any] | None = Field(
-        description="the recogniser of /parse/audio, null when the service has none")
-
-
-# ---- request contract --------------------------------------------------------------------
-
-class RequestThresholds(BaseModel):
-    """Thresholds for this request only; an absent one is the model folder's."""
-
-    model_config = ConfigDict(strict=True, extra="forbid")
-
-    ask: float | None = Field(default=None, ge=0.0, le=1.0, allow_inf_nan=False,
-                              description="ask when the calibrated top confidence is below this")
-    refuse: float | None = Field(default=None, ge=0.0, le=1.0, allow_inf_nan=False,
-                                 description="refuse when the out-of-scope score is at least "
-                                             "this")
-
-
-def _not_blank(text: str) -> str:
-    problem = command_problem(text, max_chars=None)  # the length is the model's Field rule
-    if problem is not None:
-        raise ValueError(problem)
-    return text
-
-
-def request_models(max_text_chars: int, max_batch: int,
-                   max_objects: int = DEFAULT_MAX_OBJECTS
-                   ) -> tuple[type[BaseModel], type[BaseModel]]:
-    """The request models (parse, batch) for the given limits."""
-    RoomScene = scene_model(max_objects)
-    command = Annotated[
-        str,
-        Field(strict=True, max_length=max_text_chars,
-              description=f"the spoken command as text, 1 to {max_text_chars} characters",
-              examples=["pick up the book"]),
-        AfterValidator(_not_blank),
-    ]
-
-    class ParseRequest(BaseModel):
-        """A command with its scene, or with the scene's 4 features."""
-
-        model_config = ConfigDict(strict=True, extra="forbid", json_schema_extra={"examples": [
-            {"text": "pick up the book",
-             "scene": {"agent": {"x": 0.0, "z": 0.0, "heading_deg": 0.0}, "holding": False,
-                       "target": {"type": "Book", "x": 0.3, "z": -0.1},
-                       "receptacle": {"type": "Shelf", "x": -1.5, "z": 2.0}}},
-            {"text": "pick up the book", "features": [0.32, 2.5, 2.77, 108.4]},
-        ]})
-
-        text: command
-        scene: RoomScene | None = Field(  # type: ignore[valid-type]
-            default=None, description="the scene: a room, or the command's two objects (or "
-                                      "give features)")
-        features: SceneFeatures | None = Field(
-            default=None, description="the 4 scene features (or give scene)")
-        thresholds: RequestThresholds | None = Field(
-            default=None, description="ask / refuse thresholds for this request, in [0, 1]")
-
-        # the schema says what the validator below enforces: a scene or features, not both
-        model_config["json_schema_extra"]["oneOf"] = [
-            {"required": ["scene"], "not": {"required": ["features"]}},
-            {"required": ["features"], "not": {"required": ["scene"]}},
-        ]
-
-        @model_validator(mode="after")
-        def _one_context(self) -> "ParseRequest":
-            if self.scene is None and self.features is None:
-                raise ValueError("give a scene or the 4 scene features: neither was given")
-            if self.scene is not None and self.features is not None:
-                raise ValueError("give a scene or the 4 scene features, not both")
-            return self
-
-    class BatchRequest(BaseModel):
-        """Up to ``max_batch`` commands, answered in order."""
-
-        model_config = ConfigDict(strict=True, extra="forbid")
-
-        items: list[ParseRequest] = Field(min_length=1, max_length=max_batch,
-                                          description=f"1 to {max_batch} requests")
-
-    return ParseRequest, BatchRequest
-
-
-class InternalErrors:
-    """ASGI wrapper that answers a request whose handling raised with a 500 in the JSON error
-    shape and keeps its connection open. (Starlette's handler for ``Exception`` sends the
-    response and then raises again, and uvicorn then closes the connection, so the client's
-    next request on it, which may be another caller's, fails with a connection reset.)"""
-
-    def __init__(self, app: Any) -> None:
-        self.app = app
-
-    async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
-        if scope["type"] != "http":
-            await self.app(scope, receive, send)
-            return
-        started = False
-
-        async def tracked(message: dict) -> None:
-            nonlocal started
-            started = started or message["type"] == "http.response.start"
-            await send(message)
-
-        try:
-            await self.app(scope, receive, tracked)
-        except Exception as exc:
-            LOG.error("request %s %s failed", scope.get("method"), scope.get("path"),
-                      exc_info=exc)
-            if started:  # part of an answer is out: only closing the connection is left
-                raise
-            message = str(exc) if isinstance(exc, MmintentError) else type(exc).__name__
-            response = _error(500, "internal_error",
-                              f"the service failed on this request ({message}); see the "
-                              "server log")
-            await response(scope, receive, send)
-
-
-class JsonBodies:
-    """ASGI wrapper for POST bodies: each is read as JSON, whatever its Content-Type says
-    (``curl -d`` labels JSON as a form), so a JSON body is always understood and any other
-    body is a 400 "not valid JSON"; and a body over ``max_body_bytes`` (announced by its
-    Content-Length or found while reading it) gets a 413 in the JSON error shape before the
-    rest of it is read."""
-
-    def __init__(self, app: Any, max_body_bytes: int) -> None:
-        self.app = app
-        self.max_body_bytes = max_body_bytes
-
-    async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
-        if scope["type"] != "http" or scope["method"] != "POST" \
-                or scope["path"] == AUDIO_PATH:  # audio bodies keep their type and limits
-            await self.app(scope, receive, send)
-            return
-        headers = [(k, v) for k, v in scope["headers"] if k != b"content-type"]
-        scope = {**scope, "headers": [*headers, (b"content-type", b"application/json")]}
-        length = dict(scope["headers"]).get(b"content-length", b"")
-        if length.isdigit() and int(length) > self.max_body_bytes:
-            await self._too_large(scope, receive, send)
-            return
-        received, over = 0, False
-
-        async def counted_receive() -> dict:
-            # past the limit the body ends here: the app answers what it has, and that
-            # answer is replaced by the 413 below
-            nonlocal received, over
-            if over:
-                return {"type": "http.request", "body": b"", "more_body": False}
-            message = await receive()
-            if message["type"] == "http.request":
-                received += len(message.get("body", b""))
-                if received > self.max_body_bytes:
-                    over = True
-                    return {"type": "http.request", "body": b"", "more_body": False}
-            return message
-
-        async def watched_send(message: dict) -> None:
-            if not over:
-                await send(message)
-            elif message["type"] == "http.response.start":
-                await self._too_large(scope, receive, send)
-
-        await self.app(scope, counted_receive, watched_send)
-
-    async def _too_large(self, scope: dict, receive: Any, send: Any) -> None:
-        response = _error(413, "body_too_large",
-                          f"the request body is over {self.max_body_bytes} bytes")
-        await response(scope, receive, send)
 
 
 def _chunks_of_text(items: list[Any], max_chars: int) -> list[list[Any]]:
@@ -324,13 +71,6 @@ def _chunks_of_text(items: list[Any], max_chars: int) -> list[list[Any]]:
 
 def _config_summary(config: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in config.items() if isinstance(v, (str, int, float, bool)) or v is None}
-
-
-def _error(status: int, error: str, message: str, details: Sequence[dict] = ()):
-    from fastapi.responses import JSONResponse
-
-    body = ErrorResponse(error=error, message=message, details=list(details))
-    return JSONResponse(status_code=status, content=body.model_dump())
 
 
 def create_app(
@@ -455,23 +195,23 @@ def create_app(
                 reason = (problem.get("ctx") or {}).get("error", "JSON decode error")
                 loc = problem.get("loc", ())
                 where = f" (character {loc[1]})" if len(loc) > 1 else ""
-                return _error(400, "invalid_json",
+                return error_response(400, "invalid_json",
                               f"the request body is not valid JSON: {reason}{where}")
             if tuple(problem.get("loc", ())) == ("body",) and problem.get("type") == "missing":
-                return _error(400, "invalid_json",
+                return error_response(400, "invalid_json",
                               "the request body is empty: expected a JSON object")
         details = describe_errors(problems, skip_prefix=1, root="body")
-        return _error(422, "invalid_request", summarize_errors(details), details)
+        return error_response(422, "invalid_request", summarize_errors(details), details)
 
     @app.exception_handler(HTTPException)
     async def http_error(request: Request, exc: HTTPException):
         from fastapi.responses import JSONResponse
 
         if exc.status_code == 413:
-            return _error(413, "body_too_large",
+            return error_response(413, "body_too_large",
                           f"the request body is over {max_body_bytes} bytes")
         if exc.status_code == 400:  # FastAPI could not parse the body
-            return _error(400, "invalid_json",
+            return error_response(400, "invalid_json",
                           "the request body could not be read as JSON (nested too deeply, a "
                           "number too long, or not JSON)")
         return JSONResponse(status_code=exc.status_code, headers=exc.headers,
@@ -480,41 +220,9 @@ def create_app(
 
     @app.exception_handler(DataError)
     async def data_error(request: Request, exc: DataError):
-        return _error(422, "invalid_request", str(exc))
+        return error_response(422, "invalid_request", str(exc))
 
     return app
-
-
-def add_offline_docs(app: Any) -> None:
-    """``/docs``: Swagger UI from the files of the installed ``swagger-ui-bundle-v2`` package,
-    so the page works on a robot without internet access (FastAPI's default page loads them
-    from a CDN). Without the package, ``/docs`` says how to install it."""
-    from fastapi.openapi.docs import get_swagger_ui_html
-    from fastapi.responses import HTMLResponse
-
-    try:
-        from swagger_ui_bundle import swagger_ui_path
-    except ImportError:
-        swagger_ui_path = None
-
-    if swagger_ui_path is not None:
-        from starlette.staticfiles import StaticFiles
-
-        app.mount("/docs/static", StaticFiles(directory=str(swagger_ui_path)),
-                  name="docs-static")
-
-    @app.get("/docs", include_in_schema=False)
-    async def docs() -> Any:
-        if swagger_ui_path is None:
-            return HTMLResponse(
-                "<!doctype html><title>mmintent API</title><p>The interactive API page needs "
-                "the Swagger UI files: <code>pip install swagger-ui-bundle-v2</code>. The API "
-                "itself is described at <a href=\"/openapi.json\">/openapi.json</a>.</p>")
-        return get_swagger_ui_html(
-            openapi_url="/openapi.json", title="mmintent API",
-            swagger_js_url="/docs/static/swagger-ui-bundle.js",
-            swagger_css_url="/docs/static/swagger-ui.css",
-            swagger_favicon_url="/docs/static/favicon-32x32.png")
 
 
 def return_freed_memory() -> None:

@@ -97,7 +97,7 @@ def audio_router(max_audio_seconds: float, max_audio_bytes: int, responses: dict
     from fastapi.responses import JSONResponse
     from starlette.concurrency import run_in_threadpool
 
-    from mmintent.serving.server import ParseResponse, _error
+    from mmintent.serving.contract import ParseResponse, error_response
     from mmintent.speech.listen import hear, spoken_answer
 
     class ParseAudioResponse(ParseResponse):
@@ -146,7 +146,7 @@ def audio_router(max_audio_seconds: float, max_audio_bytes: int, responses: dict
             except DataError as fault:
                 raise _Refused(422, "no_speech", str(fault)) from None
         except _Refused as refused:
-            return _error(refused.status, refused.error, refused.message, refused.details or ())
+            return error_response(refused.status, refused.error, refused.message, refused.details or ())
         item = _Item(transcript.text, scene, features)
         answers = await request.app.state.batcher.submit([item])
         return JSONResponse(spoken_answer(transcript, answers[0], recognizer))

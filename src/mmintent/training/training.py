@@ -24,7 +24,8 @@ from mmintent.core.intents import INTENTS
 from mmintent.core.jsonfiles import read_json
 from mmintent.data.rows import LabelledRows, read_labelled_rows
 from mmintent.models.base import IntentModel
-from mmintent.models.classifier import IntentClassifier, resolved_config
+from mmintent.models.classifier import IntentClassifier
+from mmintent.models.folder import resolved_config
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
 from mmintent.models.registry import PAPER_PRESET, PRESET_NAMES, get_model
