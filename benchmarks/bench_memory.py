@@ -5,8 +5,17 @@ Starts the real server (``python -m mmintent serve``) on a free port of 127.0.0.
 ``--flooders`` clients each send ``/parse/batch`` requests of 64 distinct, never repeated
 1,000-character texts (``--batches`` requests in all), while one probe client sends a normal
 ``/parse`` request every 50 ms. The server's resident memory (VmRSS) is sampled every 0.25 s.
-Prints the RSS at start, its peak and at the end, the probe's p50 / p99 / max latency during
-the flood, and whether the peak stayed under ``--ceiling`` MiB (exit status 1 if not).
+Prints the probe's p50 / p99 / max latency alone (3 s before the flood) and during the flood,
+the batches' latency and the flood's throughput, the RSS at start, its peak and at the end,
+the machine's load average (the latencies are wall times: other work on the machine shows in
+them), and whether the peak stayed under ``--ceiling`` MiB (exit status 1 if not, or on an
+error). A batch refused with 503 (over the server's cap of batch items in flight) is sent
+again after the seconds of its Retry-After header, as a client should; the refusals are
+counted, not errors.
+
+The probe's latency under the flood is what the service's fair scheduling is for
+(``mmintent.serving.microbatching``): single commands go before batches, which run in bounded
+chunks, so a command waits for at most about one chunk, not for the batches ahead of it.
 
 Every flood text is new, so every one is featurised and offered to the text cache: without a
 bound on the caches the RSS grows with every batch (the flood of the default settings took a
@@ -21,6 +30,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import random
 import subprocess
 import sys
@@ -62,11 +72,14 @@ def unique_text(rng: random.Random, number: int, length: int = 1000) -> str:
     return " ".join(words)[:length]
 
 
-async def flood(port: int, flooders: int, batches: int, seed: int) -> tuple[int, int]:
-    rng, sent, errors, number = random.Random(seed), 0, 0, 0
+async def flood(port: int, flooders: int, batches: int, seed: int,
+                latencies: list[float]) -> tuple[int, int, int]:
+    """Sends the batches; returns (sent, errors, 503 refusals); ``latencies`` gets each
+    answered batch's seconds from its first sending."""
+    rng, sent, errors, refused, number = random.Random(seed), 0, 0, 0, 0
 
     async def flooder() -> None:
-        nonlocal sent, errors, number
+        nonlocal sent, errors, refused, number
         connection = Connection(port)
         try:
             while sent < batches:
@@ -76,14 +89,20 @@ async def flood(port: int, flooders: int, batches: int, seed: int) -> tuple[int,
                     number += 1
                     items.append({"text": unique_text(rng, number),
                                   "features": [0.3, 2.0, 2.0, 20.0]})
-                status, _ = await connection.post("/parse/batch",
-                                                  json.dumps({"items": items}).encode())
+                body = json.dumps({"items": items}).encode()
+                start = time.perf_counter()
+                status, _ = await connection.post("/parse/batch", body)
+                while status == 503 and "retry-after" in connection.headers:
+                    refused += 1
+                    await asyncio.sleep(float(connection.headers["retry-after"]))
+                    status, _ = await connection.post("/parse/batch", body)
+                latencies.append(time.perf_counter() - start)
                 errors += status != 200
         finally:
             connection.close()
 
     await asyncio.gather(*(flooder() for _ in range(flooders)))
-    return sent, errors
+    return sent, errors, refused
 
 
 async def probe(port: int, stop: threading.Event, latencies: list[float]) -> int:
@@ -139,20 +158,26 @@ def main(argv: list[str] | None = None) -> int:
         threading.Timer(3.0, quiet_stop.set).start()
         asyncio.run(probe(port, quiet_stop, quiet))
         latencies: list[float] = []
+        batch_latencies: list[float] = []
+        load_before = os.getloadavg()[0]
 
-        async def flood_and_probe() -> tuple[tuple[int, int], int]:
+        async def flood_and_probe() -> tuple[tuple[int, int, int], int]:
             probe_stop = threading.Event()
             probing = asyncio.create_task(probe(port, probe_stop, latencies))
             began = time.perf_counter()
-            flooded = await flood(port, args.flooders, args.batches, args.seed)
+            flooded = await flood(port, args.flooders, args.batches, args.seed,
+                                  batch_latencies)
+            seconds = time.perf_counter() - began
             probe_stop.set()
             probe_errors = await probing
             print(f"flood: {flooded[0]} batches of 64 unique 1,000-character texts "
                   f"({flooded[0] * 64:,} texts) from {args.flooders} clients in "
-                  f"{time.perf_counter() - began:.1f} s, {flooded[1]} errors")
+                  f"{seconds:.1f} s ({flooded[0] * 64 / seconds:.1f} texts/s), {flooded[1]} "
+                  f"errors, {flooded[2]} refusals (503) retried after Retry-After")
             return flooded, probe_errors
 
-        (_, flood_errors), probe_errors = asyncio.run(flood_and_probe())
+        (_, flood_errors, _), probe_errors = asyncio.run(flood_and_probe())
+        load_after = os.getloadavg()[0]
         stop.set()
         sampler.join()
         end = rss_mib(server.pid)
@@ -167,9 +192,12 @@ def main(argv: list[str] | None = None) -> int:
                 f"ms ({len(ordered)} requests)")
 
     peak = max(samples)
+    print(f"machine: {os.cpu_count()} cores, load average {load_before:.1f} before the flood, "
+          f"{load_after:.1f} after")
     print(f"model: {model} from {model_dir}")
     print(f"normal /parse alone:        {quantiles(quiet)}")
     print(f"normal /parse during flood: {quantiles(latencies)}, {probe_errors} errors")
+    print(f"/parse/batch during flood:  {quantiles(batch_latencies)}")
     print(f"server RSS: {samples[0]:.1f} MiB at start, peak {peak:.1f} MiB, {end:.1f} MiB at "
           f"the end")
     within = peak < args.ceiling and not flood_errors and not probe_errors

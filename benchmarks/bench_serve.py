@@ -100,6 +100,7 @@ class Connection:
         self.port = port
         self.reader: asyncio.StreamReader | None = None
         self.writer: asyncio.StreamWriter | None = None
+        self.headers: dict[str, str] = {}
 
     async def post(self, path: str, body: bytes) -> tuple[int, bytes]:
         if self.writer is None:
@@ -110,12 +111,11 @@ class Connection:
         await self.writer.drain()
         status_line = await self.reader.readline()
         status = int(status_line.split()[1])
-        length = 0
+        self.headers = {}  # the last answer's headers, names in lower case
         while (line := await self.reader.readline()) not in (b"\r\n", b""):
             name, _, value = line.decode().partition(":")
-            if name.lower() == "content-length":
-                length = int(value)
-        return status, await self.reader.readexactly(length)
+            self.headers[name.strip().lower()] = value.strip()
+        return status, await self.reader.readexactly(int(self.headers.get("content-length", 0)))
 
     def close(self) -> None:
         if self.writer is not None:

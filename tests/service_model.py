@@ -148,3 +148,43 @@ def running_server(model_dir: Path, log: Path, extra: tuple = ()):
         process.wait(timeout=30)
     text = log.read_text()
     assert "Traceback" not in text, text
+
+
+class ThreadServer:
+    """uvicorn serving ``app`` in a thread of the test process, on a free loopback port (for
+    apps built in the test, e.g. around a wrapped model); ``with`` yields the base URL."""
+
+    def __init__(self, app, host: str = "127.0.0.1") -> None:
+        import threading
+
+        import uvicorn
+
+        self.host, self.port = host, free_port(host)
+        # a long keep-alive: a loaded test machine must not close a pooled connection between
+        # two requests of one test (the client would see "disconnected without a response")
+        self.server = uvicorn.Server(uvicorn.Config(app, host=host, port=self.port,
+                                                    log_level="critical",
+                                                    timeout_keep_alive=120))
+        self.thread = threading.Thread(target=self.server.run, daemon=True)
+
+    def __enter__(self) -> str:
+        import time
+
+        import httpx
+
+        self.thread.start()
+        base = f"http://{self.host}:{self.port}"
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(f"{base}/health", timeout=1.0).status_code == 200:
+                    return base
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.05)
+        self.__exit__()
+        raise RuntimeError("in-process server did not become healthy")
+
+    def __exit__(self, *exc) -> None:
+        self.server.should_exit = True
+        self.thread.join(timeout=30)

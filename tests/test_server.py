@@ -7,15 +7,14 @@ import math
 import socket
 import subprocess
 import sys
-import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import httpx
 import pytest
-from service_model import (ANGLED, FACING, FAR, THREE_SCENES, running_server, same_answer,
-                           scene, service_model_dir)
+from service_model import (ANGLED, FACING, FAR, THREE_SCENES, ThreadServer, running_server,
+                           same_answer, scene, service_model_dir)
 
 from mmintent import __version__
 from mmintent.core.intents import INTENTS, intent_actions
@@ -62,31 +61,6 @@ def server(model_dir, tmp_path_factory):
 def client(server):
     with httpx.Client(base_url=server, timeout=30.0) as http:
         yield http
-
-
-class ThreadServer:
-    """uvicorn serving ``app`` in a thread of the test process, on a free loopback port."""
-
-    def __init__(self, app) -> None:
-        import uvicorn
-
-        self.port = free_port()
-        # a long keep-alive: a loaded test machine must not close a pooled connection between
-        # two requests of one test (the client would see "disconnected without a response")
-        self.server = uvicorn.Server(uvicorn.Config(app, host=HOST, port=self.port,
-                                                    log_level="critical",
-                                                    timeout_keep_alive=120))
-        self.thread = threading.Thread(target=self.server.run, daemon=True)
-
-    def __enter__(self) -> str:
-        self.thread.start()
-        base = f"http://{HOST}:{self.port}"
-        wait_healthy(base, timeout=30.0)
-        return base
-
-    def __exit__(self, *exc) -> None:
-        self.server.should_exit = True
-        self.thread.join(timeout=30)
 
 
 # ---- the happy path -----------------------------------------------------------------------

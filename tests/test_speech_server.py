@@ -142,7 +142,7 @@ def test_without_a_language_model_the_endpoint_says_why(tmp_path_factory):
     from service_model import service_model_dir
 
     from mmintent.serving.server import create_app
-    from test_server import ThreadServer
+    from service_model import ThreadServer
 
     app = create_app(service_model_dir(tmp_path_factory),
                      speech_note="no language model for speech (build-lm)")

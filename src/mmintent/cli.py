@@ -162,6 +162,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="longest command accepted, in characters (default 1000)")
     serve.add_argument("--max-batch", type=int, default=64, metavar="N",
                        help="most items in one /parse/batch request (default 64)")
+    serve.add_argument("--max-batch-items-in-flight", type=int, default=512, metavar="N",
+                       help="most /parse/batch items admitted and not yet answered; a batch "
+                            "over it gets 503 with Retry-After (default 512)")
     serve.add_argument("--max-objects", type=int, default=500, metavar="N",
                        help="most objects in a room scene (default 500)")
     serve.add_argument("--lm", default=None, metavar="DIR|general|none",

@@ -210,7 +210,8 @@ def run_serve(args: argparse.Namespace) -> int:
     serve(model_dir=args.model, host=args.host, port=args.port,
           max_text_chars=args.max_text_chars, max_batch=args.max_batch,
           max_objects=args.max_objects, language_model=args.lm,
-          max_audio_seconds=args.max_audio_seconds)
+          max_audio_seconds=args.max_audio_seconds,
+          max_batch_items_in_flight=args.max_batch_items_in_flight)
     return 0
 
 

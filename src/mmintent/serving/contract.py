@@ -87,6 +87,8 @@ class HealthResponse(BaseModel):
     answered: int = Field(description="commands answered since start-up")
     model_calls: int = Field(description="model calls they took (concurrent requests share "
                                          "calls: mmintent.serving.microbatching)")
+    batch_items_in_flight: int = Field(description="/parse/batch items admitted and not yet "
+                                                   "answered (over the cap a batch gets 503)")
 
 
 class ModelInfo(BaseModel):

@@ -10,11 +10,14 @@ Endpoints (OpenAPI at ``/docs``):
 
 Concurrent requests share model calls (``mmintent.serving.microbatching``); the model runs in one worker
 thread with one torch thread (``serve``), so the event loop keeps reading requests meanwhile.
+Single commands are scheduled before batches, which run in bounded chunks taking turns, so a
+command never waits behind a bulk job; batch items in flight are capped (503 with Retry-After
+over the cap; docs/service.md).
 
 Bad input never reaches the model and never gets a guess: 422 with a message naming the
 field (missing, wrong type, NaN or infinite, empty text, text or batch over its limit,
-features of the wrong length), 400 for a body that is not JSON, 413 for an oversized body.
-No exception leaves a traceback in a response. The request and response models are in
+features of the wrong length), 400 for a body that is not JSON, 413 for an oversized body,
+503 for a batch over the cap of batch items in flight. No exception leaves a traceback in a response. The request and response models are in
 ``mmintent.serving.contract``, the ASGI wrappers and the offline ``/docs`` in
 ``mmintent.serving.asgi``.
 
@@ -38,7 +41,7 @@ from mmintent.serving.asgi import InternalErrors, JsonBodies, add_offline_docs
 from mmintent.serving.contract import (BatchResponse, ErrorResponse, HealthResponse,
                                        ParseResponse, VersionResponse, error_response,
                                        request_models)
-from mmintent.serving.microbatching import MicroBatcher
+from mmintent.serving.microbatching import MicroBatcher, Overloaded
 from mmintent.serving.predict import interpret_batch
 from mmintent.serving.messages import describe_errors, summarize_errors
 from mmintent.serving.scene import DEFAULT_MAX_OBJECTS
@@ -49,24 +52,18 @@ LOG = logging.getLogger("mmintent.server")
 DEFAULT_MAX_TEXT_CHARS = MAX_TEXT_CHARS
 DEFAULT_MAX_BATCH = 64
 DEFAULT_TORCH_THREADS = 1
-CALL_TEXT_CHARS = 8_000  # characters of text per model call at most (one item may be longer)
+# The work of one model call at most, in characters: its item count times its longest text
+# plus ITEM_CHARS (the fixed work of an item, spaCy's and the plan's, is worth ~40 characters
+# of text). A call holds one 1,000-character command (DIET-M on one core: ~25 ms for a new
+# one) or 21 short ones (~20 ms), so a single command never waits for the model much longer
+# than that (mmintent.serving.microbatching). Two long commands a call (2,500) cost a single
+# command's median 30-45 ms under a flood of long batches instead of 20 ms, for no throughput
+# gain measured (benchmarks/bench_memory.py, docs/service.md).
+CALL_CHARS = 1_200
+ITEM_CHARS = 40
+DEFAULT_MAX_BATCH_ITEMS_IN_FLIGHT = 512  # batch items admitted and not yet answered
 DEFAULT_MAX_AUDIO_SECONDS = 60.0
 DEFAULT_MAX_AUDIO_BYTES = 4 * 1024 * 1024
-
-
-def _chunks_of_text(items: list[Any], max_chars: int) -> list[list[Any]]:
-    """``items`` in order, in runs of at most ``max_chars`` characters of text (at least one
-    item each): a call's activations grow with its tokens, so 64 long commands run as a few
-    smaller calls (short commands still share one)."""
-    chunks: list[list[Any]] = [[]]
-    size = 0
-    for item in items:
-        if chunks[-1] and size + len(item.text) > max_chars:
-            chunks.append([])
-            size = 0
-        chunks[-1].append(item)
-        size += len(item.text)
-    return chunks
 
 
 def _config_summary(config: dict[str, Any]) -> dict[str, Any]:
@@ -83,19 +80,22 @@ def create_app(
     speech_note: str = "this service runs without speech recognition",
     max_audio_seconds: float = DEFAULT_MAX_AUDIO_SECONDS,
     max_audio_bytes: int = DEFAULT_MAX_AUDIO_BYTES,
+    max_batch_items_in_flight: int = DEFAULT_MAX_BATCH_ITEMS_IN_FLIGHT,
 ):
     """The FastAPI app serving the model in ``model_dir`` (None: the bundled model), loaded
     in the lifespan handler
     (``classifier`` skips the load when the caller has already loaded it). A model that
     cannot be loaded makes start-up fail with its ModelError. ``recognizer``
     (``mmintent.speech.recognizer.Recognizer``) answers ``/parse/audio``; without it that
-    endpoint answers 503 with ``speech_note``."""
+    endpoint answers 503 with ``speech_note``. ``/parse/batch`` answers 503 with a Retry-After
+    header when its items would take the batch items in flight over
+    ``max_batch_items_in_flight``."""
     from fastapi import FastAPI, Request
     from fastapi.exceptions import RequestValidationError
     from fastapi.responses import JSONResponse
     from starlette.exceptions import HTTPException
 
-    check_limits(max_text_chars, max_batch, max_objects)
+    check_limits(max_text_chars, max_batch, max_objects, max_batch_items_in_flight)
     model_dir = bundled_or(model_dir)
     ParseRequest, BatchRequest = request_models(max_text_chars, max_batch, max_objects)
     # room for every item at its longest text (JSON escapes take up to 6 bytes a character)
@@ -107,19 +107,21 @@ def create_app(
         model = classifier if classifier is not None else IntentClassifier.load(model_dir)
 
         def answer(items: list[Any]) -> list[dict[str, Any]]:
-            answers = []
-            for chunk in _chunks_of_text(items, CALL_TEXT_CHARS):  # bounded working memory
-                answers += interpret_batch(
-                    model, [item.text for item in chunk], [item.scene for item in chunk],
-                    [item.features for item in chunk],
-                    [(None, None) if item.thresholds is None
-                     else (item.thresholds.ask, item.thresholds.refuse) for item in chunk])
+            answers = interpret_batch(
+                model, [item.text for item in items], [item.scene for item in items],
+                [item.features for item in items],
+                [(None, None) if item.thresholds is None
+                 else (item.thresholds.ask, item.thresholds.refuse) for item in items])
             return [a.to_dict() for a in answers]
 
         app.state.classifier = model
         app.state.recognizer = recognizer
         app.state.speech_note = speech_note
-        app.state.batcher = MicroBatcher(answer, max_items=max(max_batch, DEFAULT_MAX_BATCH))
+        # each call's work is bounded (and with it the working memory): see CALL_CHARS
+        app.state.batcher = MicroBatcher(
+            answer, max_items=max(max_batch, DEFAULT_MAX_BATCH),
+            size=lambda item: len(item.text) + ITEM_CHARS, max_call_size=CALL_CHARS,
+            max_bulk_items=max_batch_items_in_flight)
         app.state.started = time.monotonic()
         await app.state.batcher.start()
         # The start-up heap (torch, FastAPI, the model) lives as long as the service; frozen,
@@ -155,10 +157,18 @@ def create_app(
         answers = await request.app.state.batcher.submit([body])
         return JSONResponse(answers[0])
 
-    @app.post("/parse/batch", response_model=BatchResponse, responses=errors)
+    overloaded = {503: {"model": ErrorResponse, "description": (
+        f"over {max_batch_items_in_flight} batch items in flight: retry after the seconds of "
+        "the Retry-After header"), "headers": {"Retry-After": {
+            "description": "seconds to wait before retrying", "schema": {"type": "integer"}}}}}
+
+    @app.post("/parse/batch", response_model=BatchResponse,
+              responses={**errors, **overloaded})
     async def parse_batch(body: BatchRequest, request: Request) -> Any:
-        """Predict and plan up to ``max_batch`` commands in one model call."""
-        answers = await request.app.state.batcher.submit(list(body.items))
+        """Predict and plan up to ``max_batch`` commands. They run in bounded chunks that
+        take turns with single commands and other batches, so a batch never holds up a
+        single command."""
+        answers = await request.app.state.batcher.submit(list(body.items), bulk=True)
         return JSONResponse({"results": answers})
 
     from mmintent.serving.speech_api import audio_router
@@ -172,7 +182,8 @@ def create_app(
         state = request.app.state
         return {"status": "ok", "model": state.classifier.name,
                 "uptime_s": round(time.monotonic() - state.started, 3),
-                "answered": state.batcher.items, "model_calls": state.batcher.calls}
+                "answered": state.batcher.items, "model_calls": state.batcher.calls,
+                "batch_items_in_flight": state.batcher.bulk_items_in_flight}
 
     @app.get("/version", response_model=VersionResponse)
     async def version(request: Request) -> Any:
@@ -222,6 +233,12 @@ def create_app(
     async def data_error(request: Request, exc: DataError):
         return error_response(422, "invalid_request", str(exc))
 
+    @app.exception_handler(Overloaded)
+    async def overloaded_error(request: Request, exc: Overloaded):
+        response = error_response(503, "overloaded", str(exc))
+        response.headers["Retry-After"] = str(exc.retry_after_s)
+        return response
+
     return app
 
 
@@ -244,12 +261,18 @@ def return_freed_memory() -> None:
 
 
 def check_limits(max_text_chars: int, max_batch: int,
-                 max_objects: int = DEFAULT_MAX_OBJECTS) -> None:
-    """Refuse limits that are not positive integers."""
+                 max_objects: int = DEFAULT_MAX_OBJECTS,
+                 max_batch_items_in_flight: int = DEFAULT_MAX_BATCH_ITEMS_IN_FLIGHT) -> None:
+    """Refuse limits that are not positive integers, and a cap of batch items in flight
+    below one batch."""
     for name, value in (("max_text_chars", max_text_chars), ("max_batch", max_batch),
-                        ("max_objects", max_objects)):
+                        ("max_objects", max_objects),
+                        ("max_batch_items_in_flight", max_batch_items_in_flight)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise MmintentError(f"{name} must be a positive integer, got {value!r}")
+    if max_batch_items_in_flight < max_batch:
+        raise MmintentError(f"max_batch_items_in_flight ({max_batch_items_in_flight}) must be "
+                            f"at least max_batch ({max_batch}): one whole batch")
 
 
 def check_listen(host: str, port: int) -> None:
@@ -287,6 +310,7 @@ def serve(
     max_objects: int = DEFAULT_MAX_OBJECTS,
     language_model: str | Path | None = None,
     max_audio_seconds: float = DEFAULT_MAX_AUDIO_SECONDS,
+    max_batch_items_in_flight: int = DEFAULT_MAX_BATCH_ITEMS_IN_FLIGHT,
 ) -> None:
     """``mmintent serve``: load the model (default: the bundled one; a missing or damaged
     model directory raises
@@ -304,7 +328,7 @@ def serve(
     import torch
     import uvicorn
 
-    check_limits(max_text_chars, max_batch, max_objects)
+    check_limits(max_text_chars, max_batch, max_objects, max_batch_items_in_flight)
     if torch_threads < 1:
         raise MmintentError(f"torch_threads must be a positive integer, got {torch_threads!r}")
     torch.set_num_threads(torch_threads)
@@ -321,7 +345,8 @@ def serve(
                      classifier=classifier, max_objects=max_objects,
                      recognizer=recognizer, speech_note=speech_note,
                      max_audio_seconds=float(max_audio_seconds),
-                     max_audio_bytes=max_audio_bytes)
+                     max_audio_bytes=max_audio_bytes,
+                     max_batch_items_in_flight=max_batch_items_in_flight)
     speech = (f"speech with the {recognizer.name} language model" if recognizer is not None
               else "no speech: see /parse/audio")
     print(f"mmintent: serving the {classifier.name} model of {model_dir} on "
