@@ -58,10 +58,16 @@ def server(model_dir, tmp_path_factory):
         yield base
 
 
+def flood_batches(seed: int, count: int) -> list[list[dict]]:
+    rng = random.Random(seed)
+    return [[{"text": long_text(rng, 64 * b + i), "features": [0.3, 2.0, 2.0, 20.0]}
+             for i in range(64)] for b in range(count)]
+
+
 def test_a_single_command_is_answered_while_large_batches_are_in_flight(server):
-    rng = random.Random(0)
-    batches = [[{"text": long_text(rng, 64 * b + i), "features": [0.3, 2.0, 2.0, 20.0]}
-                for i in range(64)] for b in range(4)]
+    """``mmintent serve`` with batches of 64 long commands in flight from several clients: a
+    single command sent after them is answered while they still run."""
+    batches = flood_batches(0, 4)
     single = {"text": "pick up the book", "scene": ANGLED}
     with httpx.Client(base_url=server, timeout=120) as http:
         alone = http.post("/parse", json=single).json()
@@ -73,16 +79,14 @@ def test_a_single_command_is_answered_while_large_batches_are_in_flight(server):
 
         with ThreadPoolExecutor(max_workers=len(batches)) as pool:
             flood = [pool.submit(send, items) for items in batches]
-            until(lambda: http.get("/health").json()["batch_items_in_flight"] == 256,
-                  what="the four batches to be admitted")
+            until(lambda: http.get("/health").json()["batch_items_in_flight"] >= 128,
+                  what="two batches to be admitted")
             answer = http.post("/parse", json=single)
             in_flight = http.get("/health").json()["batch_items_in_flight"]
-            done = sum(f.done() for f in flood)
             results = [f.result() for f in flood]
         calls = http.get("/health").json()["model_calls"] - calls_before
     assert answer.status_code == 200 and same_answer(answer.json(), alone)
-    # answered while the batches still had work in flight, none of them finished
-    assert in_flight > 0 and done == 0
+    assert in_flight > 0  # answered while batch work was still in flight
     assert all(r.status_code == 200 for r in results)
     assert [len(r.json()["results"]) for r in results] == [64] * 4
     # each batch ran in chunks of at most CALL_CHARS of work, not in one call
@@ -133,14 +137,46 @@ class GatedModel:
     def __init__(self, model) -> None:
         self.model = model
         self.gate = threading.Event()
+        self.waiting = 0  # calls that reached the gate
 
     def __getattr__(self, name):  # everything else is the real model's
         return getattr(self.model, name)
 
     def predict_batch(self, *args, **options):
+        self.waiting += 1
         if not self.gate.wait(timeout=120):
             raise RuntimeError("the test never opened the gate")
         return self.model.predict_batch(*args, **options)
+
+
+def test_a_single_command_goes_before_the_batches_queued_ahead_of_it(model_dir):
+    """The order made certain: the model is held while three batches are admitted and a
+    single command arrives after them; once released, the single command is answered while
+    nearly all of the batches' work is still to do."""
+    from mmintent.models.classifier import IntentClassifier
+
+    model = GatedModel(IntentClassifier.load(model_dir))
+    app = create_app(model_dir, classifier=model)
+    batches = flood_batches(1, 3)
+    single = {"text": "pick up the book", "scene": FAR}
+    with ThreadServer(app) as base, httpx.Client(base_url=base, timeout=120) as http, \
+            ThreadPoolExecutor(max_workers=4) as pool:
+        flood = [pool.submit(http.post, "/parse/batch", json={"items": items})
+                 for items in batches]
+        until(lambda: http.get("/health").json()["batch_items_in_flight"] == 192,
+              what="the three batches to be admitted")
+        until(lambda: model.waiting > 0, what="the first chunk to wait in the model")
+        answer = pool.submit(http.post, "/parse", json=single)
+        until(lambda: app.state.batcher.interactive_waiting == 1,
+              what="the single command to be queued")
+        model.gate.set()
+        answer = answer.result()
+        in_flight = http.get("/health").json()["batch_items_in_flight"]
+        results = [f.result() for f in flood]
+        alone = http.post("/parse", json=single).json()
+    assert answer.status_code == 200 and same_answer(answer.json(), alone)
+    assert in_flight >= 192 - 64  # no more than one batch's worth answered meanwhile
+    assert all(r.status_code == 200 for r in results)
 
 
 def test_batches_over_the_cap_get_503_with_retry_after(model_dir):

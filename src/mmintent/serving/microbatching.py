@@ -107,6 +107,11 @@ class MicroBatcher(Generic[Item, Result]):
         """Items of bulk submissions admitted and not yet answered."""
         return self._bulk_in_flight
 
+    @property
+    def interactive_waiting(self) -> int:
+        """Interactive submissions waiting for a call (not counting the running call)."""
+        return len(self._interactive)
+
     async def start(self) -> None:
         """Start the batching loop on the running event loop."""
         self._wakeup = asyncio.Event()
