@@ -5,10 +5,12 @@ each recipe for a few epochs, each scored by ``mmintent robustness`` on the subs
         [--train-fraction 0.25] [--valid-fraction 0.2] [--test-fraction 0.25] [--epochs 8]
         [--recipes paper,...]
 
-Recipes: ``paper`` (the paper's preset: punctuation tokens, no augmentation),
-``no-punctuation`` (punctuation dropped only), ``spoken`` (+ spoken variants and recogniser
-errors, no short forms), ``default`` (DIET-M's default), ``default+scene`` (+ perceived-scene
-jitter). Prints one line per recipe: typed, recogniser form, 10 % word errors, everyday set,
+Recipes: ``paper`` (the paper's preset: punctuation tokens, no augmentation), ``bare``
+(punctuation dropped only), ``spoken-bare`` (punctuation dropped, spoken re-wordings and
+recogniser errors, no short forms), ``no-punctuation`` (that preset: + short spoken forms),
+``default`` (DIET-M's defaults: punctuation tokens kept, half of the texts replaced by spoken
+variants), ``default-70`` (70 % of the texts), ``default+scene`` (+ perceived-scene jitter).
+Prints one line per recipe: typed, recogniser form, 10 % word errors, everyday set,
 0.05 m position noise (with the label rule's own accuracy there).
 """
 
@@ -23,16 +25,16 @@ from mmintent.evaluation.robustness import Perturbation, robustness
 from mmintent.reproduction.reproduce import subsample_annotations
 from mmintent.training.training import train
 
-NO_AUGMENTATION = {"augment_text_share": 0.0, "augment_paraphrase": 0.0, "augment_short": 0.0,
-                   "augment_word_errors": 0.0}
 RECIPES: dict[str, tuple[str | None, dict]] = {
     "paper": ("paper", {}),
-    "no-punctuation": ("robust", {"training": NO_AUGMENTATION}),
-    "spoken": ("robust", {"training": {"augment_short": 0.0}}),
-    "robust": ("robust", {}),
-    "robust+scene": ("robust", {"training": {"augment_scene_share": 0.3,
-                                             "augment_position_m": 0.03,
-                                             "augment_heading_deg": 3.0}}),
+    "bare": ("paper", {"features": {"punctuation": False}}),  # punctuation dropped only
+    "spoken-bare": ("no-punctuation", {"training": {"augment_short": 0.0}}),
+    "no-punctuation": ("no-punctuation", {}),
+    "default": (None, {}),
+    "default-70": (None, {"training": {"augment_text_share": 0.7}}),
+    "default+scene": (None, {"training": {"augment_scene_share": 0.3,
+                                          "augment_position_m": 0.03,
+                                          "augment_heading_deg": 3.0}}),
 }
 CHOSEN = (Perturbation("typed", 0.0), Perturbation("recogniser form", 0.0),
           Perturbation("recogniser errors", 0.1), Perturbation("position noise", 0.05))

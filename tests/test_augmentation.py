@@ -94,27 +94,29 @@ def test_without_punctuation_typed_and_recogniser_text_are_the_same_tokens():
     assert "." in with_marks.tokens(TEXT)
 
 
-def test_the_paper_preset_is_the_settings_of_before_and_robust_adds_augmentation():
+def test_the_paper_preset_is_the_settings_of_before_and_the_defaults_add_augmentation():
     features, _, training = resolved_defaults("diet-m", "paper")
     assert features.punctuation is True
     assert all(getattr(training, k) == v for k, v in ADDED_TRAIN_SETTINGS.items())
-    assert resolved_defaults("diet-m") == resolved_defaults("diet-m", "paper")
-    robust_features, _, robust_training = resolved_defaults("diet-m", "robust")
-    assert robust_features.punctuation is False and robust_training.augment_text_share > 0
-    assert replace(robust_training, **ADDED_TRAIN_SETTINGS) == training
+    default_features, _, default_training = resolved_defaults("diet-m")
+    assert default_features == features and default_training.augment_text_share > 0
+    assert replace(default_training, **ADDED_TRAIN_SETTINGS) == training
+    bare_features, _, bare_training = resolved_defaults("diet-m", "no-punctuation")
+    assert bare_features.punctuation is False and bare_training == default_training
     for model in ("majority", "mlp", "mlp-m", "diet"):
         assert resolved_defaults(model, "paper") == resolved_defaults(model)
-        assert resolved_defaults(model, "robust") == resolved_defaults(model)
-    assert PRESET_NAMES == ("paper", "robust")
+        assert resolved_defaults(model, "no-punctuation") == resolved_defaults(model)
+    assert PRESET_NAMES == ("paper", "no-punctuation")
     with pytest.raises(ModelError, match="unknown preset 'fast'"):
         resolved_defaults("diet-m", "fast")
 
 
 def test_robust_training_end_to_end_and_the_preset_recorded(tiny_data_dir, tmp_path):
     robust = train("diet-m", tiny_data_dir, tmp_path / "robust", epochs=1, progress=False,
-                   overrides=SMALL_DIET, preset="robust")
+                   overrides=SMALL_DIET, preset="no-punctuation")
     saved = json.loads((tmp_path / "robust" / "config.json").read_text())
-    assert saved["features"]["punctuation"] is False and saved["training"]["preset"] == "robust"
+    assert saved["features"]["punctuation"] is False
+    assert saved["training"]["preset"] == "no-punctuation"
     assert saved["training"]["augmented_texts"] > 0
     paper = train("diet-m", tiny_data_dir, tmp_path / "paper", epochs=1, progress=False,
                   overrides=SMALL_DIET, preset="paper")

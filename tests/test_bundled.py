@@ -34,15 +34,15 @@ def test_the_bundled_model_has_the_code_default_settings():
     assert stale_settings(_config()) == [], REBUILD
 
 
-def test_a_folder_of_the_robust_preset_is_stale_against_the_defaults():
+def test_a_folder_of_another_preset_is_stale_against_the_defaults():
     config = _config()
-    assert folder_preset(config) == "paper"  # trained before presets were recorded
-    robust = json.loads(json.dumps(config))
-    robust["training"]["preset"] = "robust"
-    robust["features"]["punctuation"] = False
-    robust["training"]["augment_text_share"] = 0.5
-    assert stale_settings(robust) == ["features.punctuation: False -> True",
-                                      "training.augment_text_share: 0.5 -> 0.0"]
+    paper = json.loads(json.dumps(config))
+    paper["training"]["preset"] = "paper"
+    paper["training"]["augment_text_share"] = 0.0
+    paper["features"]["punctuation"] = False
+    assert stale_settings(paper) == ["features.punctuation: False -> True",
+                                     "training.augment_text_share: 0.0 -> 0.5"]
+    assert folder_preset(paper) == "paper"
 
 
 def test_a_changed_default_makes_the_bundled_model_stale(monkeypatch):

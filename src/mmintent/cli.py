@@ -65,9 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="JSON file of settings that override the model's defaults")
     train.add_argument("--preset", choices=list(PRESET_NAMES), default=None,
                        help="named settings instead of the model's defaults: 'paper' is the "
-                            "paper's (what reproduce trains; today also the defaults), "
-                            "'robust' DIET-M's settings for speech-recogniser text "
-                            "(docs/robustness.md)")
+                            "paper's (no augmentation; what reproduce trains), "
+                            "'no-punctuation' DIET-M's defaults with punctuation marks "
+                            "dropped (docs/robustness.md)")
     train.add_argument("--quiet", action="store_true", help="no progress bar")
     train.add_argument("--force", action="store_true",
                        help="replace --out even if it is not empty (e.g. an earlier model)")

@@ -77,8 +77,8 @@ class ModelSpec:
 
 MODELS: dict[str, ModelSpec] = {}
 PAPER_PRESET = "paper"  # the paper's settings: what ``mmintent reproduce`` trains
-ROBUST_PRESET = "robust"  # made for speech-recogniser text (docs/robustness.md)
-PRESET_NAMES: tuple[str, ...] = (PAPER_PRESET, ROBUST_PRESET)
+NO_PUNCTUATION_PRESET = "no-punctuation"  # DIET-M's defaults, punctuation marks dropped
+PRESET_NAMES: tuple[str, ...] = (PAPER_PRESET, NO_PUNCTUATION_PRESET)
 
 
 def register(spec: ModelSpec) -> ModelSpec:
@@ -145,17 +145,21 @@ register(ModelSpec("diet", "DIET", "mmintent.models.diet:DIET", "mmintent.models
                    uses_scene=False, defaults={"scene": False, "embedding_dimension": 20,
                                                "transformer_size": 128},
                    training=_DIET_TRAINING, features={"dense": True}, paper=True))
-# DIET-M's "robust" preset is made for speech (docs/robustness.md): punctuation marks are
-# dropped (a speech recogniser writes none, so typed and recognised text read the same) and
-# half of the unique train texts are replaced by spoken variants with recogniser errors. It
-# is not the default yet: on a quarter of the data it costs about 3 points of typed accuracy,
-# and the full-data runs over 3 seeds are still to be made. The defaults are the paper's
-# settings, which ``mmintent reproduce`` trains (its "paper" preset).
-_ROBUST_AUGMENTATION = {"augment_text_share": 0.5, "augment_short": 0.5,
+# DIET-M's defaults are made for speech as well as typed text (docs/robustness.md): half of
+# the unique train texts are replaced by spoken variants of them (short spoken forms,
+# re-wordings, the recogniser form) with recogniser errors on 10 % of their words, and the
+# punctuation marks of typed text stay tokens. Its "paper" preset is the paper's settings (no
+# augmentation), which ``mmintent reproduce`` trains; "no-punctuation" drops the punctuation
+# marks as well, so typed and recognised text are the same tokens (on a quarter of the data it
+# scores 1.4 points lower on typed and 1.0 on recogniser text than the defaults).
+_SPOKEN_AUGMENTATION = {"augment_text_share": 0.5, "augment_short": 0.5,
                         "augment_paraphrase": 0.5, "augment_word_errors": 0.1}
+_NO_AUGMENTATION = {"augment_text_share": 0.0, "augment_short": 0.0, "augment_paraphrase": 0.0,
+                    "augment_word_errors": 0.0}
 register(ModelSpec("diet-m", "DIET-M", "mmintent.models.diet:DIET",
                    "mmintent.models.diet:DIETConfig", uses_scene=True,
                    defaults={"scene": True, "embedding_dimension": 40, "transformer_size": 128},
-                   training=_DIET_TRAINING, features={"dense": True}, paper=True,
-                   presets={ROBUST_PRESET: {"features": {"punctuation": False},
-                                            "training": _ROBUST_AUGMENTATION}}))
+                   training={**_DIET_TRAINING, **_SPOKEN_AUGMENTATION}, features={"dense": True},
+                   paper=True,
+                   presets={PAPER_PRESET: {"training": _NO_AUGMENTATION},
+                            NO_PUNCTUATION_PRESET: {"features": {"punctuation": False}}}))
