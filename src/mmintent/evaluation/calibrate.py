@@ -43,7 +43,8 @@ from mmintent.scope.calibration import (
     fit_temperature, fit_top_map, floor_for_budget, softmax, threshold_for_budget,
 )
 from mmintent.scope.decisions import Calibration, Thresholds
-from mmintent.scope.detector import DETECTOR_FILE, DETECTOR_WEIGHTS, DetectorConfig, fit_detector
+from mmintent.scope.detector import DETECTOR_FILE, DETECTOR_WEIGHTS, DetectorConfig
+from mmintent.scope.detector_training import fit_detector
 
 PLOT_FILE = "calibration.png"
 

@@ -16,7 +16,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import torch
 
 ECE_BINS = 15  # equal-width confidence bins of the expected calibration error [Guo et al.]
 
@@ -31,6 +30,8 @@ def softmax(scores: np.ndarray, temperature: float = 1.0) -> np.ndarray:
 
 def negative_log_likelihood(scores: np.ndarray, labels: np.ndarray, temperature: float) -> float:
     """Mean NLL of ``labels`` (N,) under ``softmax(scores / temperature)``."""
+    import torch
+
     tensor = torch.as_tensor(np.asarray(scores, dtype=np.float64)) / temperature
     return float(torch.nn.functional.cross_entropy(tensor, torch.as_tensor(labels)))
 
@@ -41,6 +42,8 @@ def fit_temperature(scores: np.ndarray, labels: np.ndarray) -> float:
     [1/100, 100] (deterministic, no learning rate to tune)."""
     if len(labels) == 0:
         raise ValueError("fitting a temperature needs at least one labelled row")
+    import torch
+
     tensor = torch.as_tensor(np.asarray(scores, dtype=np.float64))
     target = torch.as_tensor(np.asarray(labels, dtype=np.int64))
 

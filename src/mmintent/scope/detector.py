@@ -20,22 +20,24 @@ command out of scope, which the classifier's vocabulary (in-scope train only) ne
 
 Saved in the model folder as ``out_of_scope.json`` (settings and vocabulary) and
 ``out_of_scope.safetensors``; nothing pickled, checked on load like the classifier's files.
+The weights file holds the n-gram table (most of the detector: 17,284 x 64 for the bundled
+model) in float16, half the bytes of float32: ``fit_detector`` rounds the trained table to
+float16 before the decision thresholds are fitted on the detector's scores, so the stored
+detector is the one calibrated. Folders written before hold a float32 table and load as they
+are. Scoring is NumPy (no torch on the answer path); the network is trained with torch
+(``mmintent.scope.detector_training``).
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections import Counter
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
-from torch import nn
-from torch.nn import functional as F
 
 from mmintent.core.errors import ModelError
 from mmintent.core.jsonfiles import read_json
@@ -45,6 +47,10 @@ DETECTOR_FILE = "out_of_scope.json"
 DETECTOR_WEIGHTS = "out_of_scope.safetensors"
 DETECTOR_FORMAT = "mmintent-out-of-scope-detector"
 DETECTOR_VERSION = 1
+TABLE = "table"  # the n-gram table, stored in float16 (float32 in folders written before)
+# the tensors of the weights file besides the table, all float32 (dense.weight only with
+# dense features)
+OTHER_TENSORS = ("length", "bias", "out.weight", "out.bias")
 
 
 @dataclass(frozen=True)
@@ -62,51 +68,53 @@ class DetectorConfig:
     seed: int = 0  # initialisation and order of the texts
 
 
-class DetectorNet(nn.Module):
-    """Sentence bag (+ dense mean, + log length) -> hidden ReLU -> logit."""
-
-    def __init__(self, num_features: int, dense_dim: int, config: DetectorConfig) -> None:
-        super().__init__()
-        self.table = nn.Parameter(torch.randn(max(num_features, 1), config.hidden) * 0.05)
-        self.dense = nn.Linear(dense_dim, config.hidden, bias=False) if dense_dim else None
-        self.length = nn.Parameter(torch.zeros(config.hidden))
-        self.bias = nn.Parameter(torch.zeros(config.hidden))
-        self.dropout = nn.Dropout(config.dropout)
-        self.out = nn.Linear(config.hidden, 1)
-
-    def forward(self, ids: torch.Tensor, weights: torch.Tensor, offsets: torch.Tensor,
-                dense: torch.Tensor | None, log_length: torch.Tensor) -> torch.Tensor:
-        """ids, weights (I,), offsets (B,), dense (B, D) or None, log_length (B,) -> (B,)."""
-        hidden = F.embedding_bag(ids, self.table, offsets, mode="sum",
-                                 per_sample_weights=weights)  # (B, H)
-        if self.dense is not None and dense is not None:
-            hidden = hidden + self.dense(dense)
-        hidden = hidden + log_length[:, None] * self.length + self.bias
-        return self.out(self.dropout(F.relu(hidden)))[:, 0]  # (B,)
-
-
 @dataclass
 class DetectorInput:
     """B texts as the network reads them."""
 
-    ids: torch.Tensor  # (I,)
-    weights: torch.Tensor  # (I,) counts / tokens: the sentence's mean token features
-    offsets: torch.Tensor  # (B,)
-    dense: torch.Tensor | None  # (B, D)
-    log_length: torch.Tensor  # (B,)
+    ids: np.ndarray  # (I,) int64
+    weights: np.ndarray  # (I,) float32 counts / tokens: the sentence's mean token features
+    offsets: np.ndarray  # (B,) int64
+    dense: np.ndarray | None  # (B, D) float32
+    log_length: np.ndarray  # (B,) float32
+
+
+def expected_shapes(num_features: int, dense_dim: int, hidden: int) -> dict[str, tuple]:
+    """The weights file's tensors and their shapes (the network's parameters)."""
+    shapes = {TABLE: (max(num_features, 1), hidden), "length": (hidden,), "bias": (hidden,),
+              "out.weight": (1, hidden), "out.bias": (1,)}
+    if dense_dim:
+        shapes["dense.weight"] = (hidden, dense_dim)
+    return shapes
+
+
+def logits(params: dict[str, np.ndarray], batch: DetectorInput) -> np.ndarray:
+    """(B,) float32: the network (``DetectorNet``) on ``batch`` with ``params``, in NumPy."""
+    table = params[TABLE]
+    count = len(batch.offsets)
+    hidden = np.zeros((count, table.shape[1]), dtype=np.float32)  # (B, H)
+    if len(batch.ids):
+        sizes = np.diff(np.append(batch.offsets, len(batch.ids)))
+        rows = table[batch.ids] * batch.weights[:, None]  # (I, H)
+        filled = sizes > 0
+        hidden[filled] = np.add.reduceat(rows, batch.offsets[filled], axis=0)
+    if "dense.weight" in params and batch.dense is not None:
+        hidden += batch.dense @ params["dense.weight"].T
+    hidden += batch.log_length[:, None] * params["length"] + params["bias"]
+    return (np.maximum(hidden, 0) @ params["out.weight"].T + params["out.bias"])[:, 0]
 
 
 class OutOfScopeDetector:
     """``score(texts, dense_means)`` -> (N,) probabilities that each text is out of scope."""
 
     def __init__(self, config: DetectorConfig, featurizer: TextFeaturizer, bigrams: list[str],
-                 dense_dim: int, net: DetectorNet) -> None:
+                 dense_dim: int, params: dict[str, np.ndarray]) -> None:
         self.config = config
         self.featurizer = featurizer
         self.bigrams_ = bigrams
         self._bigram_index = {b: featurizer.num_features + i for i, b in enumerate(bigrams)}
         self.dense_dim = dense_dim
-        self.net = net.eval()
+        self.params = params  # the network's parameters, float32 (see ``logits``)
 
     @property
     def num_features(self) -> int:
@@ -134,22 +142,27 @@ class OutOfScopeDetector:
         if self.dense_dim and (dense is None or dense.shape != (len(texts), self.dense_dim)):
             raise ModelError(f"the out-of-scope detector reads {self.dense_dim}-d dense vectors "
                              "per text, which the classifier did not give")
-        batch = self.inputs(texts, dense)
-        with torch.inference_mode():
-            logits = self.net(batch.ids, batch.weights, batch.offsets, batch.dense,
-                              batch.log_length)
-        return torch.sigmoid(logits.double()).numpy()
+        values = logits(self.params, self.inputs(texts, dense)).astype(np.float64)
+        return 1.0 / (1.0 + np.exp(-values))
 
     # -- the files -----------------------------------------------------------------------------
     def save(self, folder: Path) -> None:
-        from safetensors.torch import save_file
+        """Write ``out_of_scope.json`` and the weights (the table in float16: it holds
+        float16 values since ``fit_detector``, so nothing is lost)."""
+        from safetensors.numpy import save_file
 
         content = {"format": DETECTOR_FORMAT, "format_version": DETECTOR_VERSION,
                    "config": asdict(self.config), "dense_dim": self.dense_dim,
                    "vocabulary": self.featurizer.state(), "bigrams": self.bigrams_}
         (folder / DETECTOR_FILE).write_text(json.dumps(content, ensure_ascii=False) + "\n",
                                             encoding="utf-8")
-        tensors = {k: v.detach().contiguous() for k, v in self.net.state_dict().items()}
+        tensors = {key: np.ascontiguousarray(value, dtype=np.float32)
+                   for key, value in self.params.items()}
+        table = tensors[TABLE].astype(np.float16)
+        if not np.array_equal(table.astype(np.float32), tensors[TABLE]):
+            raise ValueError("the detector's table holds values float16 cannot store "
+                             "(fit_detector rounds it)")
+        tensors[TABLE] = table
         save_file(tensors, str(folder / DETECTOR_WEIGHTS), metadata={"format": DETECTOR_FORMAT})
 
     @classmethod
@@ -174,9 +187,10 @@ class OutOfScopeDetector:
         if not isinstance(bigrams, list) or not all(isinstance(b, str) for b in bigrams) \
                 or len(set(bigrams)) != len(bigrams):
             raise ModelError(f"{path}: 'bigrams' must be a list of distinct strings")
-        net = DetectorNet(featurizer.num_features + len(bigrams), dense_dim, config)
-        _load_weights(net, folder / DETECTOR_WEIGHTS)
-        return cls(config, featurizer, bigrams, dense_dim, net)
+        shapes = expected_shapes(featurizer.num_features + len(bigrams), dense_dim,
+                                 config.hidden)
+        return cls(config, featurizer, bigrams, dense_dim,
+                   _load_weights(folder / DETECTOR_WEIGHTS, shapes))
 
 
 def word_bigrams(text: str) -> list[str]:
@@ -201,16 +215,15 @@ def _inputs(encoded: list[tuple[TextFeatures, np.ndarray]], dense: np.ndarray | 
     offsets = np.zeros(len(encoded), dtype=np.int64)
     np.cumsum(sizes[:-1], out=offsets[1:])
     lengths = np.array(lengths, dtype=np.float32)
-    return DetectorInput(
-        torch.from_numpy(ids), torch.from_numpy(weights.astype(np.float32)),
-        torch.from_numpy(offsets), None if dense is None
-        else torch.from_numpy(np.ascontiguousarray(dense, dtype=np.float32)),
-        torch.from_numpy(lengths))
+    return DetectorInput(ids, weights.astype(np.float32), offsets, None if dense is None
+                         else np.ascontiguousarray(dense, dtype=np.float32), lengths)
 
 
-def _load_weights(net: nn.Module, path: Path) -> None:
+def _load_weights(path: Path, shapes: dict[str, tuple]) -> dict[str, np.ndarray]:
+    """The weights file's tensors as float32 arrays, checked against ``shapes``: the table
+    float16 (or float32, as written before float16), the others float32."""
     from safetensors import SafetensorError
-    from safetensors.torch import load_file
+    from safetensors.numpy import load_file
 
     if not path.is_file():
         raise ModelError(f"{path}: missing (expected the out-of-scope detector's weights)")
@@ -218,77 +231,22 @@ def _load_weights(net: nn.Module, path: Path) -> None:
         tensors = load_file(str(path))
     except (SafetensorError, OSError, ValueError, RuntimeError) as error:
         raise ModelError(f"{path}: not a readable safetensors file ({error})") from None
-    expected = net.state_dict()
-    if set(tensors) != set(expected):
+    if set(tensors) != set(shapes):
         raise ModelError(f"{path}: tensors {sorted(tensors)} do not match the detector "
-                         f"({sorted(expected)})")
+                         f"({sorted(shapes)})")
+    params = {}
     for key, tensor in tensors.items():
-        if tensor.shape != expected[key].shape:
+        if tensor.shape != shapes[key]:
             raise ModelError(f"{path}: tensor {key!r} has shape {tuple(tensor.shape)}, "
-                             f"expected {tuple(expected[key].shape)}")
-        if not torch.isfinite(tensor).all():
+                             f"expected {shapes[key]}")
+        allowed = ("float16", "float32") if key == TABLE else ("float32",)
+        if tensor.dtype.name not in allowed:
+            raise ModelError(f"{path}: tensor {key!r} is {tensor.dtype.name}, expected "
+                             f"{' or '.join(allowed)}")
+        if not np.isfinite(tensor).all():
             raise ModelError(f"{path}: tensor {key!r} contains NaN or infinite values")
-    net.load_state_dict(tensors)
-
-
-def fit_detector(
-    texts: Sequence[str], labels: np.ndarray, weights: np.ndarray, dense: np.ndarray | None,
-    valid_texts: Sequence[str], valid_labels: np.ndarray, valid_groups: np.ndarray,
-    valid_dense: np.ndarray | None, config: DetectorConfig = DetectorConfig(),
-) -> tuple[OutOfScopeDetector, list[dict[str, float]]]:
-    """Train a detector on ``texts`` (N,) with ``labels`` (1 = out of scope), per-text loss
-    ``weights`` and the classifier's dense means ``dense`` (N, D) or None. After each epoch it
-    is scored on the valid texts: the mean over ``valid_groups`` (a group id per out-of-scope
-    valid text, e.g. its source; -1 for in-scope) of the AUROC of that group against the
-    in-scope texts; the best epoch is kept. Returns the detector and the per-epoch history."""
-    from mmintent.scope.calibration import auroc
-
-    torch.manual_seed(config.seed)
-    rng = np.random.default_rng(config.seed)
-    featurizer = TextFeaturizer(FeatureConfig(min_count=config.min_count)).fit(texts)
-    pair_counts: Counter[str] = Counter()
-    if config.word_bigrams:
-        for text in set(texts):
-            pair_counts.update(word_bigrams(text))
-    bigrams = sorted(b for b, n in pair_counts.items() if n >= config.min_count)
-    dense_dim = 0 if dense is None else int(dense.shape[1])
-    net = DetectorNet(featurizer.num_features + len(bigrams), dense_dim, config)
-    detector = OutOfScopeDetector(config, featurizer, bigrams, dense_dim, net)
-    encoded = detector.encode(texts)
-    optimizer = torch.optim.Adam(net.parameters(), lr=config.learning_rate,
-                                 weight_decay=config.weight_decay)
-    target = torch.as_tensor(labels, dtype=torch.float32)
-    weight = torch.as_tensor(weights / weights.mean(), dtype=torch.float32)
-    history, best, best_state = [], -math.inf, None
-    groups = sorted(set(valid_groups[valid_labels == 1].tolist()))
-    for epoch in range(config.epochs):
-        net.train()
-        order = rng.permutation(len(encoded))
-        total = 0.0
-        for start in range(0, len(order), config.batch_size):
-            chunk = order[start:start + config.batch_size]
-            batch = _inputs([encoded[i] for i in chunk], None if dense is None else dense[chunk])
-            logits = net(batch.ids, batch.weights, batch.offsets, batch.dense, batch.log_length)
-            loss = (F.binary_cross_entropy_with_logits(logits, target[chunk], reduction="none")
-                    * weight[chunk]).mean()
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            total += float(loss.detach()) * len(chunk)
-        net.eval()
-        scores = detector.score(valid_texts, valid_dense)
-        in_scope = scores[valid_labels == 0]
-        per_group = {int(g): auroc(scores[valid_groups == g], in_scope) for g in groups}
-        value = float(np.mean(list(per_group.values())))
-        history.append({"epoch": epoch + 1, "loss": total / len(order),
-                        "valid_mean_group_auroc": value})
-        if value > best:
-            best = value
-            best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
-    if best_state is not None:
-        net.load_state_dict(best_state)
-    net.eval()
-    return detector, history
+        params[key] = np.ascontiguousarray(tensor, dtype=np.float32)
+    return params
 
 
 def config_from(updates: dict[str, Any] | None) -> DetectorConfig:
