@@ -110,10 +110,12 @@ def test_compact_and_back_gives_the_same_masked_tables():
     state = {"layer.weight": weight, "layer.mask": mask, "bias": torch.ones(11)}
     tensors, metadata = compact_tensors(state, {"layer.weight": "layer.mask"})
     assert tensors["layer.mask"].shape == ((37 * 11 + 7) // 8,)
-    again, layout = dense_tensors(tensors, metadata, Path("w.safetensors"))
+    stored = {key: value.numpy() for key, value in tensors.items()}  # as the file reads
+    again, layout = dense_tensors(stored, metadata, Path("w.safetensors"))
     assert layout == "compact"
-    assert torch.equal(again["layer.mask"], mask) and torch.equal(again["bias"], state["bias"])
-    assert torch.equal(again["layer.weight"], weight * mask)
+    assert np.array_equal(again["layer.mask"], mask.numpy())
+    assert np.array_equal(again["bias"], state["bias"].numpy())
+    assert np.array_equal(again["layer.weight"], (weight * mask).numpy())
     with pytest.raises(ValueError, match="only 0 and 1"):
         compact_tensors({**state, "layer.mask": mask * 2}, {"layer.weight": "layer.mask"})
 

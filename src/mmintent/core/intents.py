@@ -51,3 +51,6 @@ def intent_actions(name: str) -> tuple[str, ...]:
 
 
 INTENTS: tuple[str, ...] = tuple(intent_name(actions) for actions in INTENT_ACTIONS)
+
+# The intent name of every out-of-scope row and of a refusal (none of the 16).
+OUT_OF_SCOPE = "out_of_scope"

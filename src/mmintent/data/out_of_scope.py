@@ -36,11 +36,12 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from mmintent.core import intents
 from mmintent.core.errors import DataError
 from mmintent.data.alfred import PLAN_SPLITS, find_trajectory_files, read_trajectory
 from mmintent.data.splits import SPLIT_FRACTIONS, SPLIT_NAMES
 
-OUT_OF_SCOPE = "out_of_scope"  # the intent name of every row, and of a refusal
+OUT_OF_SCOPE = intents.OUT_OF_SCOPE  # the intent name of every row, and of a refusal
 SKILL_STEPS = ("HeatObject", "CoolObject", "CleanObject", "SliceObject", "ToggleObject")
 UNEXPRESSIBLE_TASKS = ("pick_two_obj_and_place", "pick_and_place_with_movable_recep")
 WRITTEN_SETS = ("non_commands", "household", "unsafe", "noise")

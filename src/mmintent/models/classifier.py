@@ -9,24 +9,28 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 
 from mmintent.core.errors import DataError, ModelError
 from mmintent.core.outputs import partial_folder, replace_folder
 from mmintent.core.scene_features import check_feature_matrix
+from mmintent.models.answer import DIET_MODULE, AnswerPath, answer_path
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.folder import (
     COMPACT_SINCE, CONFIG_FILE, MODEL_FILES, SCENE_STATS_FILE, VOCABULARY_FILE, WEIGHTS_FILE,
-    check_config, check_vocabulary, load_weights, migrate_config, read_folder_json, write_json,
+    check_config, check_vocabulary, load_state, migrate_config, read_folder_json, write_json,
 )
 from mmintent.models.inputs import EncodedRows, collate, encode_rows
+from mmintent.models.numpy_diet import expected_shapes
 from mmintent.models.registry import get_model
 from mmintent.models.weights import COMPACT, DENSE, compact_tensors, masked_weights
 from mmintent.scope.decisions import ACT, Calibration, Thresholds, decide
 from mmintent.scope.detector import OutOfScopeDetector
+
+if TYPE_CHECKING:  # torch loads with the first batch: ``predict`` on the answer path needs none
+    import torch
 
 RANKING_LENGTH = 10  # intents listed in a prediction's ranking [Rasa ranking_length 10]
 # torch threads of ``load`` and ``predict``: one command is far too small to gain from more,
@@ -60,18 +64,52 @@ class IntentClassifier:
     """
 
     def __init__(self, name: str, config: dict[str, Any], featurizer: TextFeaturizer,
-                 scaler: SceneScaler, model: torch.nn.Module,
+                 scaler: SceneScaler, model: torch.nn.Module | None,
                  calibration: Calibration | None = None,
-                 detector: OutOfScopeDetector | None = None) -> None:
+                 detector: OutOfScopeDetector | None = None,
+                 state: dict[str, np.ndarray] | None = None,
+                 answer: AnswerPath | None = None) -> None:
+        """``model`` the torch module, or None to build it from the dense ``state`` dict when
+        first used; ``answer`` what ``predict`` runs without torch (``mmintent.models.answer``;
+        None: the torch model)."""
+        if model is None and state is None:
+            raise ValueError("give the torch model or its state dict")
         self.name = name
         self.calibration = calibration or Calibration()
         self.detector = detector
         self.config = config
         self.featurizer = featurizer
         self.scaler = scaler
-        self.model = model.eval()
+        self._model = None if model is None else model.eval()
+        self._state = state
+        self.answer = answer
         self.uses_scene = get_model(name).uses_scene
         self.intents: tuple[str, ...] = tuple(config["intents"])
+
+    @property
+    def model(self) -> torch.nn.Module:
+        """The torch module (built from the folder's weights at the first use)."""
+        if self._model is None:
+            self._model = torch_model(self.name, self.config["model_config"], self._state)
+        return self._model
+
+    @model.setter
+    def model(self, module: torch.nn.Module) -> None:
+        self._model = module
+
+    def load_batch_path(self) -> None:
+        """Build the torch model and load spaCy now (``predict_batch`` and ``scores`` use
+        them; a service calls this at start-up so that its first answer does not wait)."""
+        self.model  # noqa: B018 - built on access
+        self.featurizer.load_dense()
+
+    def clear_caches(self) -> None:
+        """Forget every featurised text and word (of both paths and of the detector)."""
+        self.featurizer.clear_caches()
+        if self.answer is not None:
+            self.answer.featurizer.clear_caches()
+        if self.detector is not None:
+            self.detector.featurizer.clear_caches()
 
     # -- prediction ----------------------------------------------------------------------------
     def encode(self, texts: Sequence[str], features: np.ndarray,
@@ -85,6 +123,8 @@ class IntentClassifier:
     def scores(self, rows: EncodedRows, batch_size: int = 512) -> np.ndarray:
         """(N, K) raw intent scores (before temperature and softmax), in batches of similar
         length."""
+        import torch
+
         order = np.argsort(rows.row_lengths(), kind="stable")
         result = np.empty((len(rows), len(self.intents)), dtype=np.float32)
         was_training = self.model.training
@@ -126,11 +166,26 @@ class IntentClassifier:
     def predict(self, text: str, features: Sequence[float], ask_threshold: float | None = None,
                 refuse_threshold: float | None = None) -> Prediction:
         """The prediction for one command ``text`` in the scene ``features`` (SCENE_DIM
-        values), with SINGLE_THREADS torch threads (the process's setting is restored after)."""
+        values): on the answer path (NumPy) where the model has one, else with the torch model
+        and SINGLE_THREADS torch threads (the process's setting is restored after)."""
         thresholds = self.calibration.thresholds.with_overrides(ask_threshold, refuse_threshold)
+        if self.answer is not None:
+            with self.answer.one_thread():
+                try:
+                    rows = encode_rows(self.answer.featurizer, self.scaler,
+                                       _check_texts([text]), _check_features([features], 1))
+                except ValueError as error:
+                    raise DataError(str(error)) from None
+                scores = self.answer.model.scores(rows.texts[0], rows.scene[0])[None, :]
+                oos = self.out_of_scope_scores([text], rows)
+            return self._prediction(text, self.calibration.probabilities(scores)[0],
+                                    None if oos is None else float(oos[0]), thresholds)
+        import torch
+
         rows = self.encode(_check_texts([text]), _check_features([features], 1))
+        model = self.model
         with torch.inference_mode(), torch_threads(SINGLE_THREADS):
-            scores, _ = self.model(collate(rows))
+            scores, _ = model(collate(rows))
             oos = self.out_of_scope_scores([text], rows)
         probabilities = self.calibration.probabilities(scores.numpy())[0]
         return self._prediction(text, probabilities, None if oos is None else float(oos[0]),
@@ -178,8 +233,11 @@ class IntentClassifier:
     @classmethod
     def load(cls, model_dir: str | Path | None = None) -> IntentClassifier:
         """Load a model folder written by ``save`` (None: the model bundled with the package,
-        ``mmintent.bundled``); ModelError if it is missing or damaged. The spaCy pipeline of
-        dense features loads here too, so that the first answer does not wait for it."""
+        ``mmintent.bundled``); ModelError if it is missing or damaged. The weights are read
+        and checked here; a model with an answer path (``mmintent.models.answer``) answers
+        ``predict`` without torch and spaCy, which load with the first batch
+        (``load_batch_path``); without one, the torch model and the spaCy pipeline of dense
+        features load here, so that the first answer does not wait for them."""
         from mmintent.bundled import BUNDLED_DIR
 
         folder = BUNDLED_DIR if model_dir is None else Path(model_dir)
@@ -196,22 +254,31 @@ class IntentClassifier:
         scaler = SceneScaler.from_state(read_folder_json(folder / SCENE_STATS_FILE),
                                         str(folder / SCENE_STATS_FILE))
         check_vocabulary(config["model_config"], featurizer, folder)
-        featurizer.load_dense()  # a missing spaCy package fails here, not per request
         layout = COMPACT if stored["format_version"] >= COMPACT_SINCE else DENSE
-        with torch_threads(SINGLE_THREADS):
-            model = build_model(name, config["model_config"])
-            load_weights(model, folder / WEIGHTS_FILE, featurizer, layout)
-        featurizer.load_dense()
+        spec = get_model(name)
+        shapes = None
+        if spec.module_path == DIET_MODULE:  # the settings imply the state, without torch
+            shapes = {key: (shape, "float32")
+                      for key, shape in expected_shapes(config["model_config"]).items()}
+        state = load_state(folder / WEIGHTS_FILE, layout, shapes or _torch_shapes(name, config))
+        answer = answer_path(spec.module_path, config["model_config"], featurizer, state)
+        model = None
+        if answer is None:
+            featurizer.load_dense()  # a missing spaCy package fails here, not per request
+            model = torch_model(name, config["model_config"], state)
         detector = OutOfScopeDetector.load(folder)
         if detector is not None and detector.dense_dim not in (0, featurizer.dense_dim):
             raise ModelError(f"{folder}: the out-of-scope detector reads {detector.dense_dim}-d "
                              f"dense vectors, the model's features are {featurizer.dense_dim}-d")
-        return cls(name, config, featurizer, scaler, model, Calibration.load(folder), detector)
+        return cls(name, config, featurizer, scaler, model, Calibration.load(folder), detector,
+                   state, answer)
 
 
 @contextmanager
 def torch_threads(count: int) -> Iterator[None]:
     """Run the block with ``count`` torch intra-op threads, then restore the setting."""
+    import torch
+
     previous = torch.get_num_threads()
     if previous == count:
         yield
@@ -226,6 +293,28 @@ def torch_threads(count: int) -> Iterator[None]:
 def build_model(name: str, model_config: dict[str, Any]) -> torch.nn.Module:
     """The untrained module of model ``name`` with settings ``model_config``."""
     return get_model(name).build(model_config)
+
+
+def torch_model(name: str, model_config: dict[str, Any],
+                state: dict[str, np.ndarray]) -> torch.nn.Module:
+    """The torch module of model ``name`` with the (checked) dense ``state`` dict."""
+    import torch
+
+    # never inference tensors, even when first used inside inference_mode: the masked layers
+    # cache their formed tables by the tensors' version counters
+    with torch_threads(SINGLE_THREADS), torch.inference_mode(False):
+        model = build_model(name, model_config)
+        model.load_state_dict({key: torch.from_numpy(np.array(value))
+                               for key, value in state.items()}, strict=True)
+    return model.eval()
+
+
+def _torch_shapes(name: str, config: dict[str, Any]) -> dict[str, tuple[tuple, str]]:
+    """The state dict's shapes and dtypes, from the torch module the settings build."""
+    with torch_threads(SINGLE_THREADS):
+        expected = build_model(name, config["model_config"]).state_dict()
+    return {key: (tuple(value.shape), str(value.dtype).removeprefix("torch."))
+            for key, value in expected.items()}
 
 
 def _mean_dense(features: Any) -> np.ndarray:

@@ -114,6 +114,7 @@ class TextFeaturizer:
         self._text_cache: OrderedDict[str, TextFeatures] = OrderedDict()
         self._text_cache_bytes = 0
         self._nlp: Any = None
+        self._tok2vec: Any = None  # a NumpyTok2Vec in place of spaCy (``with_tok2vec``)
 
     # -- fitting and state -------------------------------------------------------------------
     def tokens(self, text: str) -> list[str]:
@@ -183,6 +184,17 @@ class TextFeaturizer:
         featurizer = cls(config)
         featurizer._set_vocab(words, grams)
         return featurizer
+
+    def with_tok2vec(self, tok2vec: Any) -> TextFeaturizer:
+        """A featurizer with this one's vocabulary and settings whose dense vectors come from
+        ``tok2vec`` (``mmintent.models.tok2vec.NumpyTok2Vec``, the same numbers as spaCy's
+        up to float32 rounding) instead of the spaCy pipeline; its caches are its own."""
+        self._check_fitted()
+        twin = TextFeaturizer(self.config)
+        twin.words_, twin.char_ngrams_ = self.words_, self.char_ngrams_
+        twin._word_index, twin._gram_index = self._word_index, self._gram_index
+        twin._tok2vec = tok2vec
+        return twin
 
     def _check_fitted(self) -> None:
         if self.words_ is None:
@@ -258,7 +270,7 @@ class TextFeaturizer:
     def load_dense(self) -> None:
         """Load the spaCy pipeline of the dense vectors now, if the settings use them (it
         otherwise loads at the first text); ModelError when spaCy or the package is missing."""
-        if self.config.dense and self._nlp is None:
+        if self.config.dense and self._nlp is None and self._tok2vec is None:
             self._nlp = load_spacy(self.config.spacy_model)
 
     def _dense_vectors(self, tokens: list[list[str]]) -> list[np.ndarray]:
@@ -266,6 +278,8 @@ class TextFeaturizer:
         only, in batches of _DENSE_BATCH texts."""
         if not tokens:
             return []
+        if self._tok2vec is not None:
+            return [self._tok2vec.vectors(words) for words in tokens]
         self.load_dense()
         from contextlib import nullcontext
 

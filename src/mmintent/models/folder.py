@@ -32,7 +32,7 @@ from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any
 
-import torch
+import numpy as np
 
 from mmintent import __version__
 from mmintent.core.errors import ModelError
@@ -157,14 +157,17 @@ def _check_keys(section: Any, expected: Sequence[str], source: str, prefix: str,
         raise ModelError(f"{source}: unknown key(s) {', '.join(prefix + k for k in unknown)}")
 
 
-def load_weights(model: torch.nn.Module, path: Path, featurizer: TextFeaturizer,
-                  layout: str) -> None:
+def load_state(path: Path, layout: str, expected: dict[str, tuple[tuple, str]]
+               ) -> dict[str, np.ndarray]:
+    """The dense state dict of a weights file (NumPy), checked against ``expected`` (key ->
+    (shape, dtype name)): the keys, shapes, dtypes, finite values, 0/1 masks and no weight
+    where a mask has no connection; ModelError naming the file and the tensor."""
     from safetensors import SafetensorError, safe_open
 
     if not path.is_file():
         raise ModelError(f"{path}: missing (expected the weights of the model)")
     try:
-        with safe_open(str(path), framework="pt") as file:
+        with safe_open(str(path), framework="np") as file:
             metadata = file.metadata()
             stored = {key: file.get_tensor(key) for key in file.keys()}
     except (SafetensorError, OSError, ValueError, RuntimeError) as error:
@@ -173,18 +176,18 @@ def load_weights(model: torch.nn.Module, path: Path, featurizer: TextFeaturizer,
     if found != layout:
         raise ModelError(f"{path}: weights in the {found} layout, but config.json's format "
                          f"version implies the {layout} layout")
-    expected = model.state_dict()
     missing = sorted(set(expected) - set(tensors))
     unknown = sorted(set(tensors) - set(expected))
     if missing or unknown:
         raise ModelError(f"{path}: weights do not match config.json (missing: "
                          f"{', '.join(missing) or '-'}; unexpected: {', '.join(unknown) or '-'})")
     for key, tensor in tensors.items():
-        if tensor.shape != expected[key].shape or tensor.dtype != expected[key].dtype:
+        shape, dtype = expected[key]
+        if tuple(tensor.shape) != tuple(shape) or tensor.dtype.name != dtype:
             raise ModelError(f"{path}: tensor {key!r} has shape {tuple(tensor.shape)} "
-                             f"{tensor.dtype}, config.json implies {tuple(expected[key].shape)} "
-                             f"{expected[key].dtype}")
-        if not torch.isfinite(tensor).all():
+                             f"torch.{tensor.dtype.name}, config.json implies {tuple(shape)} "
+                             f"torch.{dtype}")
+        if tensor.dtype.kind == "f" and not np.isfinite(tensor).all():
             raise ModelError(f"{path}: tensor {key!r} contains NaN or infinite values")
     for key, tensor in tensors.items():
         if key.endswith("mask") and not ((tensor == 0) | (tensor == 1)).all():
@@ -195,7 +198,7 @@ def load_weights(model: torch.nn.Module, path: Path, featurizer: TextFeaturizer,
                 and bool((tensors[table][tensor == 0] != 0).any()):
             raise ModelError(f"{path}: tensor {table!r} has weights where its mask "
                              f"{key!r} has no connection")
-    model.load_state_dict(tensors, strict=True)
+    return tensors
 
 
 def check_vocabulary(model_config: dict[str, Any], featurizer: TextFeaturizer,

@@ -10,11 +10,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from mmintent.models.features import SceneScaler, TextFeatures, TextFeaturizer
+
+if TYPE_CHECKING:  # torch loads with the first batch (the answer path runs without it)
+    import torch
 
 
 @dataclass
@@ -84,6 +87,8 @@ def encode_rows(featurizer: TextFeaturizer, scaler: SceneScaler, texts: Sequence
 
 def collate(rows: EncodedRows, indices: np.ndarray | None = None) -> Batch:
     """The batch of ``rows`` at ``indices`` (all rows when None), texts deduplicated."""
+    import torch
+
     if indices is None:
         indices = np.arange(len(rows))
     row_texts = rows.text_index[indices]

@@ -141,9 +141,9 @@ register(ModelSpec("mlp", "MLP", "mmintent.models.mlp:MLP", "mmintent.models.mlp
 register(ModelSpec("mlp-m", "MLP-M", "mmintent.models.mlp:MLP", "mmintent.models.mlp:MLPConfig",
                    uses_scene=True, defaults={"scene": True}, training=_MLP_TRAINING,
                    paper=True))
-register(ModelSpec("diet", "DIET", "mmintent.models.diet:DIET", "mmintent.models.diet:DIETConfig",
-                   uses_scene=False, defaults={"scene": False, "embedding_dimension": 20,
-                                               "transformer_size": 128},
+register(ModelSpec("diet", "DIET", "mmintent.models.diet:DIET",
+                   "mmintent.models.diet_config:DIETConfig", uses_scene=False,
+                   defaults={"scene": False, "embedding_dimension": 20, "transformer_size": 128},
                    training=_DIET_TRAINING, features={"dense": True}, paper=True))
 # DIET-M's defaults are made for speech as well as typed text (docs/robustness.md): half of
 # the unique train texts are replaced by spoken variants of them (short spoken forms,
@@ -157,7 +157,7 @@ _SPOKEN_AUGMENTATION = {"augment_text_share": 0.5, "augment_short": 0.5,
 _NO_AUGMENTATION = {"augment_text_share": 0.0, "augment_short": 0.0, "augment_paraphrase": 0.0,
                     "augment_word_errors": 0.0}
 register(ModelSpec("diet-m", "DIET-M", "mmintent.models.diet:DIET",
-                   "mmintent.models.diet:DIETConfig", uses_scene=True,
+                   "mmintent.models.diet_config:DIETConfig", uses_scene=True,
                    defaults={"scene": True, "embedding_dimension": 40, "transformer_size": 128},
                    training={**_DIET_TRAINING, **_SPOKEN_AUGMENTATION}, features={"dense": True},
                    paper=True,

@@ -22,11 +22,14 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from mmintent.core.errors import ModelError
+
+if TYPE_CHECKING:
+    import torch
 
 DENSE, COMPACT = "dense", "compact"
 METADATA_KEY = "mmintent"  # the weights file's one metadata entry (format 3)
@@ -53,6 +56,8 @@ def compact_tensors(state: Mapping[str, torch.Tensor], masked: Mapping[str, str]
     in a random order, and the same model must give the same bytes). A mask must hold only 0
     and 1.
     """
+    import torch
+
     tensors = {key: value.detach().contiguous() for key, value in state.items()}
     described: dict[str, list] = {}
     for weight_key, mask_key in masked.items():
@@ -71,9 +76,10 @@ def compact_tensors(state: Mapping[str, torch.Tensor], masked: Mapping[str, str]
     return tensors, {METADATA_KEY: json.dumps(description, sort_keys=True)}
 
 
-def dense_tensors(tensors: Mapping[str, torch.Tensor], metadata: Mapping[str, str] | None,
-                  path: Path) -> tuple[dict[str, torch.Tensor], str]:
-    """The tensors of a weights file in either layout -> (dense state dict, layout).
+def dense_tensors(tensors: Mapping[str, np.ndarray], metadata: Mapping[str, str] | None,
+                  path: Path) -> tuple[dict[str, np.ndarray], str]:
+    """The tensors of a weights file in either layout (NumPy arrays, as
+    ``safetensors.numpy`` reads them) -> (dense state dict, layout).
 
     A file without METADATA_KEY is dense (formats 1 and 2 wrote none). Anything inconsistent raises
     ModelError naming ``path`` and the tensor.
@@ -104,23 +110,28 @@ def dense_tensors(tensors: Mapping[str, torch.Tensor], metadata: Mapping[str, st
             raise ModelError(f"{path}: masked weight {weight_key!r} or its mask {mask_key!r} "
                              "is missing")
         size = rows * cols
-        if rows < 0 or cols < 0 or bits.dtype != torch.uint8 \
+        if rows < 0 or cols < 0 or bits.dtype != np.uint8 \
                 or tuple(bits.shape) != ((size + 7) // 8,):
             raise ModelError(f"{path}: mask {mask_key!r} has shape {tuple(bits.shape)} "
-                             f"{bits.dtype}, expected ({(size + 7) // 8},) uint8 bits of a "
+                             f"{_dtype(bits)}, expected ({(size + 7) // 8},) uint8 bits of a "
                              f"{rows} x {cols} table")
-        packed = bits.numpy()
+        packed = bits
         padding = 8 * len(packed) - size
         if padding and packed[-1] & ((1 << padding) - 1):
             raise ModelError(f"{path}: mask {mask_key!r} has bits set past its {size} entries")
         keep = np.unpackbits(packed, count=size).view(bool)  # (rows * cols,)
         kept = int(keep.sum())
-        if values.dim() != 1 or values.shape[0] != kept or values.dtype != torch.float32:
+        if values.ndim != 1 or values.shape[0] != kept or values.dtype != np.float32:
             raise ModelError(f"{path}: masked weight {weight_key!r} has shape "
-                             f"{tuple(values.shape)} {values.dtype}, its mask keeps {kept} "
+                             f"{tuple(values.shape)} {_dtype(values)}, its mask keeps {kept} "
                              "float32 entries")
         weight = np.zeros(size, dtype=np.float32)
-        weight[keep] = values.numpy()
-        result[weight_key] = torch.from_numpy(weight.reshape(rows, cols))
-        result[mask_key] = torch.from_numpy(keep.reshape(rows, cols).astype(np.float32))
+        weight[keep] = values
+        result[weight_key] = weight.reshape(rows, cols)
+        result[mask_key] = keep.reshape(rows, cols).astype(np.float32)
     return result, layout
+
+
+def _dtype(array: np.ndarray) -> str:
+    """A dtype as the messages name it (torch's spelling, as before: torch.float32)."""
+    return f"torch.{array.dtype.name}"

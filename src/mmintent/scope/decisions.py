@@ -27,7 +27,7 @@ import numpy as np
 
 from mmintent.core.errors import DataError, ModelError
 from mmintent.core.jsonfiles import read_json
-from mmintent.data.out_of_scope import OUT_OF_SCOPE
+from mmintent.core.intents import OUT_OF_SCOPE
 from mmintent.scope.stop import StopRule, default_rule
 
 ACT, ASK, REFUSE, STOP = "act", "ask", "refuse", "stop"

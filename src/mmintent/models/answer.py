@@ -1,0 +1,53 @@
+"""The answer path: ``IntentClassifier.predict`` without torch and without spaCy.
+
+A new process answers its first command in a fraction of the time it takes to import torch
+(about 1.2 s) and spaCy (about 1 s more). For DIET and DIET-M, the classifier's ``predict``
+runs ``NumpyDIET`` (``mmintent.models.numpy_diet``) on features whose dense token vectors come
+from ``NumpyTok2Vec`` (``mmintent.models.tok2vec``), both computed as the torch model and the
+spaCy pipeline compute them, and the out-of-scope detector is NumPy too. Everything else --
+``predict_batch``, ``scores``, training, evaluation, calibration, the paper's reproduction --
+keeps the torch model and spaCy, so its numbers are those of before; the two paths agree on
+every intent and to 1e-5 on every confidence (tests on real model folders).
+
+There is no answer path (``answer_path`` gives None, and ``predict`` uses torch) for the MLPs
+and the majority baseline, and where the installed spaCy package is not the architecture
+``NumpyTok2Vec`` reproduces; ``MMINTENT_ANSWER_PATH=torch`` turns it off.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from mmintent.models.features import TextFeaturizer
+from mmintent.models.numpy_diet import NumpyDIET
+
+DIET_MODULE = "mmintent.models.diet:DIET"
+SWITCH = "MMINTENT_ANSWER_PATH"  # "torch": predict with the torch model and spaCy
+
+
+@dataclass
+class AnswerPath:
+    """What ``predict`` runs: the NumPy model and a featurizer with NumPy dense vectors."""
+
+    model: NumpyDIET
+    featurizer: TextFeaturizer
+
+
+def answer_path(module_path: str, model_config: dict[str, Any], featurizer: TextFeaturizer,
+                state: dict[str, np.ndarray]) -> AnswerPath | None:
+    """The answer path of a model (its registry ``module_path``, settings and dense state
+    dict), or None where it has none."""
+    if module_path != DIET_MODULE or os.environ.get(SWITCH, "").strip().lower() == "torch":
+        return None
+    if not featurizer.config.dense:
+        return AnswerPath(NumpyDIET(model_config, state), featurizer.with_tok2vec(None))
+    from mmintent.models.tok2vec import load
+
+    tok2vec = load(featurizer.config.spacy_model)
+    if tok2vec is None or tok2vec.width != featurizer.dense_dim:
+        return None
+    return AnswerPath(NumpyDIET(model_config, state), featurizer.with_tok2vec(tok2vec))

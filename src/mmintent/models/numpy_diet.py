@@ -1,0 +1,225 @@
+"""DIET and DIET-M in NumPy: the answer path of ``IntentClassifier.predict`` without torch.
+
+The same computation as ``mmintent.models.diet.DIET`` in inference (no dropout), from the same
+state dict, for one text at a time: the sparse layers (the masked tables' rows weighted by the
+counts, summed per token and per sentence), the dense token vectors and their mean, the
+sentence token after the last token, the input projection scaled by sqrt(C) plus sinusoidal
+positions, the pre-norm encoder layers (the last one only at the sentence token), the final
+LayerNorm, for DIET-M the scene features joined through the ReLU layers, and the dot products
+with the intent embeddings. Masked weights are multiplied by their masks once, at load.
+
+A text's scores do not depend on the other texts of a batch (keys past a text's sentence token
+are masked out), so one text alone gives what the torch model gives it in any batch, up to
+float32 rounding (a test holds every intent equal and the confidences within 1e-5 on real
+model folders). ``expected_shapes`` is the state dict the settings imply, checked on load
+without building the torch module.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from mmintent.core.scene_features import SCENE_DIM
+
+LAYER_NORM_EPS = 1e-6  # DIET's LayerNorms
+_LINEAR_PARTS = ("qkv", "attention_out", "ffn_in", "ffn_out")
+
+
+def expected_shapes(config: dict[str, Any]) -> dict[str, tuple[int, ...]]:
+    """The state dict of ``DIET(DIETConfig(**config))``: key -> shape (all float32)."""
+    width, size = config["dense_dimension"], config["transformer_size"]
+    rows = max(config["num_features"], 1)
+    shapes: dict[str, tuple[int, ...]] = {}
+    for name in ("token_sparse", "sentence_sparse"):
+        shapes |= {f"{name}.bias": (width,), f"{name}.mask": (rows, width),
+                   f"{name}.weight": (rows, width)}
+    shapes |= _masked_linear("input_projection", width + config["dense_dim"], size)
+    hidden = config["ffn_multiplier"] * size
+    for i in range(config["transformer_layers"]):
+        prefix = f"layers.{i}."
+        shapes |= {prefix + "norm_attention.weight": (size,),
+                   prefix + "norm_attention.bias": (size,)}
+        shapes |= _masked_linear(prefix + "qkv", size, 3 * size)
+        shapes |= _masked_linear(prefix + "attention_out", size, size)
+        shapes |= {prefix + "norm_ffn.weight": (size,), prefix + "norm_ffn.bias": (size,)}
+        shapes |= _masked_linear(prefix + "ffn_in", size, hidden)
+        shapes |= _masked_linear(prefix + "ffn_out", hidden, size)
+    shapes |= {"norm_out.weight": (size,), "norm_out.bias": (size,)}
+    sizes = [size + SCENE_DIM, *config["scene_hidden"]] if config["scene"] else [size]
+    sizes.append(config["embedding_dimension"])
+    for i, (n_in, n_out) in enumerate(zip(sizes, sizes[1:])):
+        shapes |= {f"text_embed.{2 * i}.weight": (n_out, n_in),
+                   f"text_embed.{2 * i}.bias": (n_out,)}
+    shapes["intent_embed.weight"] = (config["num_intents"], config["embedding_dimension"])
+    return shapes
+
+
+def _masked_linear(prefix: str, n_in: int, n_out: int) -> dict[str, tuple[int, ...]]:
+    return {f"{prefix}.mask": (n_out, n_in), f"{prefix}.linear.weight": (n_out, n_in),
+            f"{prefix}.linear.bias": (n_out,)}
+
+
+class NumpyDIET:
+    """``scores(features, scene)`` -> (K,) float32 intent similarities of one text."""
+
+    def __init__(self, config: dict[str, Any], state: dict[str, np.ndarray]) -> None:
+        self.config = config
+        f32 = {key: np.asarray(value, dtype=np.float32) for key, value in state.items()}
+        self.token_table = f32["token_sparse.weight"] * f32["token_sparse.mask"]
+        self.token_bias = f32["token_sparse.bias"]
+        self.sentence_table = f32["sentence_sparse.weight"] * f32["sentence_sparse.mask"]
+        self.sentence_bias = f32["sentence_sparse.bias"]
+        self.projection = _linear(f32, "input_projection")
+        self.size = config["transformer_size"]
+        self.heads = config["num_heads"]
+        self.layers = []
+        for i in range(config["transformer_layers"]):
+            prefix = f"layers.{i}."
+            layer = {part: _linear(f32, prefix + part) for part in _LINEAR_PARTS}
+            layer["norm_attention"] = (f32[prefix + "norm_attention.weight"],
+                                       f32[prefix + "norm_attention.bias"])
+            layer["norm_ffn"] = (f32[prefix + "norm_ffn.weight"], f32[prefix + "norm_ffn.bias"])
+            self.layers.append(layer)
+        self.norm_out = (f32["norm_out.weight"], f32["norm_out.bias"])
+        count = len(config["scene_hidden"]) + 1 if config["scene"] else 1
+        self.head = [(f32[f"text_embed.{2 * i}.weight"].T.copy(), f32[f"text_embed.{2 * i}.bias"])
+                     for i in range(count)]
+        self.intents = f32["intent_embed.weight"].T.copy()  # (E, K)
+        self._positions = np.zeros((0, self.size), dtype=np.float32)
+
+    def positions(self, length: int) -> np.ndarray:
+        """(length, C) sinusoidal positions (as ``diet.sinusoidal_positions``), cached."""
+        if len(self._positions) < length:
+            self._positions = sinusoidal_positions(max(length, 2 * len(self._positions)),
+                                                   self.size)
+        return self._positions[:length]
+
+    def encode(self, features: Any) -> np.ndarray:
+        """The text's representation (C,): the encoder's output at its sentence token."""
+        ids, counts, offsets = features.ids, features.counts, features.offsets
+        length = len(offsets) - 1
+        width = self.token_table.shape[1]
+        weighted = self.token_table[ids] * counts[:, None]  # (I, W)
+        tokens = np.zeros((length, width), dtype=np.float32)
+        filled = offsets[:-1] < offsets[1:]
+        if len(ids):
+            tokens[filled] = np.add.reduceat(weighted, offsets[:-1][filled], axis=0)
+        tokens += self.token_bias
+        sentence = (self.sentence_table[ids] * counts[:, None]).sum(axis=0, dtype=np.float32)
+        sentence = sentence + self.sentence_bias
+        if self.config["dense_dim"]:
+            dense = features.dense  # (T, D)
+            mean = dense.sum(axis=0, dtype=np.float32) / np.float32(max(length, 1))
+            tokens = np.concatenate([tokens, dense], axis=1)
+            sentence = np.concatenate([sentence, mean])
+        sequence = np.concatenate([tokens, sentence[None, :]])  # (L, F), L = T + 1
+        weight, bias = self.projection
+        x = (sequence @ weight + bias) * np.float32(math.sqrt(self.size))
+        x = x + self.positions(length + 1)
+        if not self.layers:
+            return _layer_norm(x[-1], *self.norm_out)
+        for layer in self.layers[:-1]:
+            x = self._layer(layer, x, last=False)
+        return _layer_norm(self._layer(self.layers[-1], x, last=True)[0], *self.norm_out)
+
+    def _layer(self, layer: dict, x: np.ndarray, last: bool) -> np.ndarray:
+        """One pre-norm encoder layer on x (L, C); with ``last`` only the sentence token's
+        output (1, C)."""
+        size, heads = self.size, self.heads
+        head_size = size // heads
+        normed = _layer_norm(x, *layer["norm_attention"])
+        weight, bias = layer["qkv"]
+        if last:
+            q = normed[-1:] @ weight[:, :size] + bias[:size]  # (1, C)
+            kv = normed @ weight[:, size:] + bias[size:]
+            k, v = kv[:, :size], kv[:, size:]
+            x = x[-1:]
+        else:
+            q, k, v = np.split(normed @ weight + bias, 3, axis=1)
+        q = q.reshape(len(q), heads, head_size).transpose(1, 0, 2)  # (h, Lq, d)
+        k = k.reshape(len(k), heads, head_size).transpose(1, 2, 0)  # (h, d, L)
+        v = v.reshape(len(v), heads, head_size).transpose(1, 0, 2)  # (h, L, d)
+        logits = (q @ k) * np.float32(1.0 / math.sqrt(head_size))  # (h, Lq, L)
+        logits -= logits.max(axis=-1, keepdims=True)
+        attention = np.exp(logits)
+        attention /= attention.sum(axis=-1, keepdims=True)
+        attended = (attention @ v).transpose(1, 0, 2).reshape(len(x), size)  # (Lq, C)
+        weight, bias = layer["attention_out"]
+        x = x + (attended @ weight + bias)
+        weight, bias = layer["ffn_in"]
+        hidden = gelu(_layer_norm(x, *layer["norm_ffn"]) @ weight + bias)
+        weight, bias = layer["ffn_out"]
+        return x + (hidden @ weight + bias)
+
+    def scores(self, features: Any, scene: np.ndarray) -> np.ndarray:
+        """(K,) float32 similarities of one text (``TextFeatures``) in one standardised
+        ``scene`` (SCENE_DIM,)."""
+        text = self.encode(features)
+        if self.config["scene"]:
+            text = np.concatenate([text, np.asarray(scene, dtype=np.float32)])
+        for i, (weight, bias) in enumerate(self.head):
+            text = text @ weight + bias
+            if i < len(self.head) - 1:
+                text = np.maximum(text, 0)
+        return text @ self.intents
+
+
+def _linear(state: dict[str, np.ndarray], prefix: str) -> tuple[np.ndarray, np.ndarray]:
+    """A randomly connected layer's (masked weight transposed (in, out), bias)."""
+    weight = state[f"{prefix}.linear.weight"] * state[f"{prefix}.mask"]
+    return np.ascontiguousarray(weight.T), state[f"{prefix}.linear.bias"]
+
+
+def _layer_norm(x: np.ndarray, weight: np.ndarray, bias: np.ndarray) -> np.ndarray:
+    mean = x.mean(axis=-1, keepdims=True)
+    centred = x - mean
+    var = (centred * centred).mean(axis=-1, keepdims=True)
+    return centred / np.sqrt(var + np.float32(LAYER_NORM_EPS)) * weight + bias
+
+
+def sinusoidal_positions(length: int, size: int) -> np.ndarray:
+    """(L, C) sine on even, cosine on odd channels, computed as ``diet.sinusoidal_positions``
+    (float32 throughout)."""
+    position = np.arange(length, dtype=np.float32)[:, None]
+    exponent = (2 * (np.arange(size) // 2)).astype(np.float32) / np.float32(size)
+    rates = np.float32(1.0) / np.power(np.float32(10000.0), exponent)
+    angles = position * rates
+    encoding = np.zeros((length, size), dtype=np.float32)
+    encoding[:, 0::2] = np.sin(angles[:, 0::2])
+    encoding[:, 1::2] = np.cos(angles[:, 1::2])
+    return encoding
+
+
+def gelu(x: np.ndarray) -> np.ndarray:
+    """The exact GELU, x * Phi(x), as torch's default: erf in float64, the result float32."""
+    return (0.5 * x * (1.0 + erf(x.astype(np.float64) / math.sqrt(2.0)))).astype(np.float32)
+
+
+def erf(x: np.ndarray) -> np.ndarray:
+    """erf in float64 to about 1e-15: the Taylor series below |x| 2.5 (its terms grow to a
+    few hundred at most there), the continued fraction of erfc above."""
+    x = np.asarray(x, dtype=np.float64)
+    result = np.empty_like(x)
+    small = np.abs(x) < 2.5
+    if small.any():
+        z = x[small]
+        z2 = z * z
+        term = z.copy()
+        total = z.copy()
+        for n in range(1, 60):
+            term = term * (-z2) / n
+            total += term / (2 * n + 1)
+        result[small] = total * (2.0 / math.sqrt(math.pi))
+    large = ~small
+    if large.any():
+        z = np.abs(x[large])
+        # erfc(z) = exp(-z^2)/sqrt(pi) * 1/(z + 1/2/(z + 1/(z + 3/2/(z + 2/(z + ...)))))
+        fraction = np.zeros_like(z)
+        for k in range(60, 0, -1):
+            fraction = (k / 2.0) / (z + fraction)
+        erfc = np.exp(-z * z) / math.sqrt(math.pi) / (z + fraction)
+        result[large] = np.sign(x[large]) * (1.0 - erfc)
+    return result
