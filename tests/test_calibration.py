@@ -73,9 +73,12 @@ def test_thresholds_respect_the_budget():
     scores = np.random.default_rng(3).random(1000)
     threshold = threshold_for_budget(scores, 0.01)
     assert (scores >= threshold).sum() == 10
-    assert (scores >= np.nextafter(threshold, -np.inf)).sum() == 11  # the lowest such
+    ranked = np.sort(scores)  # halfway between the last row left and the first flagged
+    assert threshold == pytest.approx((ranked[-11] + ranked[-10]) / 2)
     floor = floor_for_budget(scores, 0.01)
     assert (scores < floor).sum() == 10
+    assert floor == pytest.approx((ranked[9] + ranked[10]) / 2)
+    assert not np.isin([threshold, floor], scores).any()  # no row on a threshold
     assert threshold_for_budget(scores, 0.0) > scores.max()
     assert floor_for_budget(scores, 0.0) == scores.min()
 

@@ -126,9 +126,11 @@ def fpr_at_tpr(positive: np.ndarray, negative: np.ndarray, tpr: float = 0.95) ->
 
 
 def threshold_for_budget(scores: np.ndarray, budget: float) -> float:
-    """The lowest threshold t with at most ``budget`` (a share) of ``scores`` at or above t,
-    over the candidates {scores} and just above the highest: the rule "flag when score >= t"
-    then flags as much as the budget allows on these rows."""
+    """A threshold t with at most ``budget`` (a share) of ``scores`` at or above t, as low as
+    that allows: halfway between the highest score left below it and the next higher score
+    (just above the highest score when nothing may be flagged). The rule "flag when score >=
+    t" then flags as much as the budget allows on these rows, and no row's score lies on the
+    threshold, where float rounding (the NumPy answer path against torch) would decide."""
     values = np.sort(np.asarray(scores, dtype=np.float64))
     if len(values) == 0:
         raise ValueError("choosing a threshold needs at least one score")
@@ -136,19 +138,29 @@ def threshold_for_budget(scores: np.ndarray, budget: float) -> float:
     if allowed >= len(values):
         return 0.0
     # flagging "score >= t" flags at most `allowed` rows when t is above values[-allowed-1]
-    return float(min(np.nextafter(values[len(values) - allowed - 1], np.inf), 1.0))
+    below = values[len(values) - allowed - 1]
+    higher = values[values > below]
+    if len(higher) == 0:
+        return float(min(np.nextafter(below, np.inf), 1.0))
+    return float(below + (higher[0] - below) / 2)
 
 
 def floor_for_budget(scores: np.ndarray, budget: float) -> float:
-    """The highest threshold t with at most ``budget`` (a share) of ``scores`` below t: the
-    rule "flag when score < t" then flags as much as the budget allows on these rows."""
+    """A threshold t with at most ``budget`` (a share) of ``scores`` below t, as high as that
+    allows: halfway between the lowest score left at or above it and the next lower score
+    (that lowest score itself when none is lower). The rule "flag when score < t" then flags
+    as much as the budget allows on these rows, and no row's score lies on the threshold."""
     values = np.sort(np.asarray(scores, dtype=np.float64))
     if len(values) == 0:
         raise ValueError("choosing a threshold needs at least one score")
     allowed = int(math.floor(budget * len(values) + 1e-9))
     if allowed >= len(values):
         return 1.0
-    return float(values[allowed])
+    kept = values[allowed]
+    lower = values[values < kept]
+    if len(lower) == 0:
+        return float(kept)
+    return float(lower[-1] + (kept - lower[-1]) / 2)
 
 
 def fit_top_map(confidence: np.ndarray, correct: np.ndarray, min_rows: int = 50
