@@ -80,7 +80,8 @@ def test_thresholds_respect_the_budget():
     assert floor == pytest.approx((ranked[9] + ranked[10]) / 2)
     assert not np.isin([threshold, floor], scores).any()  # no row on a threshold
     assert threshold_for_budget(scores, 0.0) > scores.max()
-    assert floor_for_budget(scores, 0.0) == scores.min()
+    assert floor_for_budget(scores, 0.0) == pytest.approx(scores.min() - 1e-6)
+    assert threshold_for_budget(scores, 0.0) == pytest.approx(scores.max() + 1e-6)
 
 
 def test_top_map_fixes_underconfidence_and_keeps_rankings():

@@ -125,10 +125,15 @@ def fpr_at_tpr(positive: np.ndarray, negative: np.ndarray, tpr: float = 0.95) ->
     return float((negative >= threshold).mean())
 
 
+# How far a threshold stays from a score beyond which no other lies: well above the float32
+# rounding of a score (about 1e-7), far below any difference that matters.
+ROUNDING_MARGIN = 1e-6
+
+
 def threshold_for_budget(scores: np.ndarray, budget: float) -> float:
     """A threshold t with at most ``budget`` (a share) of ``scores`` at or above t, as low as
     that allows: halfway between the highest score left below it and the next higher score
-    (just above the highest score when nothing may be flagged). The rule "flag when score >=
+    (ROUNDING_MARGIN above the highest score when nothing may be flagged). The rule "flag when score >=
     t" then flags as much as the budget allows on these rows, and no row's score lies on the
     threshold, where float rounding (the NumPy answer path against torch) would decide."""
     values = np.sort(np.asarray(scores, dtype=np.float64))
@@ -141,14 +146,14 @@ def threshold_for_budget(scores: np.ndarray, budget: float) -> float:
     below = values[len(values) - allowed - 1]
     higher = values[values > below]
     if len(higher) == 0:
-        return float(min(np.nextafter(below, np.inf), 1.0))
+        return float(min(below + ROUNDING_MARGIN, 1.0))
     return float(below + (higher[0] - below) / 2)
 
 
 def floor_for_budget(scores: np.ndarray, budget: float) -> float:
     """A threshold t with at most ``budget`` (a share) of ``scores`` below t, as high as that
     allows: halfway between the lowest score left at or above it and the next lower score
-    (that lowest score itself when none is lower). The rule "flag when score < t" then flags
+    (ROUNDING_MARGIN below that lowest score when none is lower). The rule "flag when score < t" then flags
     as much as the budget allows on these rows, and no row's score lies on the threshold."""
     values = np.sort(np.asarray(scores, dtype=np.float64))
     if len(values) == 0:
@@ -159,7 +164,7 @@ def floor_for_budget(scores: np.ndarray, budget: float) -> float:
     kept = values[allowed]
     lower = values[values < kept]
     if len(lower) == 0:
-        return float(kept)
+        return float(max(kept - ROUNDING_MARGIN, 0.0))
     return float(lower[-1] + (kept - lower[-1]) / 2)
 
 
