@@ -99,17 +99,17 @@ def test_the_symbols_file_is_spacys():
 
 def test_predict_on_the_answer_path_gives_the_torch_predictions(calibrated_diet_m):
     model_dir, data = calibrated_diet_m
-    fast = IntentClassifier.load(model_dir)
+    fast, slow = IntentClassifier.load(model_dir), IntentClassifier.load(model_dir)
     assert fast.answer is not None and fast.detector is not None
+    slow.answer = None  # predict with the torch model and spaCy
     frames = [pd.read_parquet(data / f"{split}.parquet") for split in ("valid", "test")]
     texts = [t for frame in frames for t in frame["text"]]
     features = np.concatenate([np.stack(frame["features"].to_numpy()) for frame in frames])
     oos = load_out_of_scope(data / split_file("test"))
     texts += list(oos.texts)
     features = np.concatenate([features, oos.features])
-    batch = fast.predict_batch(texts, features)  # the torch model and spaCy
-    for text, row, reference in zip(texts, features, batch):
-        answer = fast.predict(text, row)
+    for text, row in zip(texts, features):
+        answer, reference = fast.predict(text, row), slow.predict(text, row)
         assert (answer.intent, answer.decision) == (reference.intent, reference.decision)
         assert [n for n, _ in answer.ranking] == [n for n, _ in reference.ranking]
         np.testing.assert_allclose([c for _, c in answer.ranking],
@@ -126,7 +126,7 @@ def test_the_torch_answer_when_switched_off(calibrated_diet_m, monkeypatch):
     monkeypatch.delenv(SWITCH)
     fast = IntentClassifier.load(model_dir)
     for text in ("pick up the book", "go to the shelf", "make me a sandwich"):
-        a, b = slow.predict(text, [0.3, 2.5, 2.7, 100.0]), fast.predict(text, [0.3, 2.5, 2.7, 100.0])
+        a, b = (model.predict(text, [0.3, 2.5, 2.7, 100.0]) for model in (slow, fast))
         assert a.intent == b.intent and a.confidence == pytest.approx(b.confidence, abs=1e-5)
 
 
@@ -153,13 +153,14 @@ def test_a_new_process_answers_without_torch_or_spacy(calibrated_diet_m):
 
 
 def test_the_bundled_model_answers_alike_on_both_paths(tiny_frames):
-    classifier = IntentClassifier.load()
-    assert classifier.answer is not None
+    fast, slow = IntentClassifier.load(), IntentClassifier.load()
+    assert fast.answer is not None
+    slow.answer = None
     texts = list(tiny_frames["test"]["text"])[:60] + ["stop", "thanks a lot", "pick up two pens"]
     features = np.concatenate([np.stack(tiny_frames["test"]["features"].to_numpy())[:60],
                                np.tile([[0.3, 2.5, 2.7, 100.0]], (3, 1))])
-    for text, row, reference in zip(texts, features, classifier.predict_batch(texts, features)):
-        answer = classifier.predict(text, row)
+    for text, row in zip(texts, features):
+        answer, reference = fast.predict(text, row), slow.predict(text, row)
         assert (answer.intent, answer.decision) == (reference.intent, reference.decision)
         assert answer.confidence == pytest.approx(reference.confidence, abs=1e-5)
 
