@@ -7,7 +7,9 @@ Each call is ``IntentClassifier.predict(text, features)`` on a row of the file, 
 order (so most texts are new to the featurisation cache, as for live commands); also the
 throughput of ``predict_batch`` on the whole file. A calibrated folder (``mmintent
 calibrate``) is timed with its decisions (the stop rule, the out-of-scope detector, the
-thresholds), and again without its detector, to show what the decisions cost.
+thresholds), and again without its detector, to show what the decisions cost. A model with
+an answer path (``mmintent.models.answer``: DIET and DIET-M in NumPy) is timed on it and again
+on the torch path it replaces.
 """
 
 from __future__ import annotations
@@ -41,14 +43,16 @@ def main() -> None:
     detector = classifier.detector
     print(f"calibrated: {classifier.calibration.details is not None}, out-of-scope detector: "
           f"{detector is not None}")
-    runs = [("with its decisions", detector)]
+    answer = classifier.answer
+    path = "answer path (NumPy)" if answer is not None else "torch"
+    runs = [(f"with its decisions, {path}", detector, answer)]
     if detector is not None:
-        runs.append(("without the detector", None))
-    for label, used in runs:
-        classifier.detector = used
-        classifier.featurizer.clear_caches()
-        if detector is not None:
-            detector.featurizer.clear_caches()
+        runs.append((f"without the detector, {path}", None, answer))
+    if answer is not None:
+        runs.append(("with its decisions, torch path", detector, None))
+    for label, used, answer_path in runs:
+        classifier.detector, classifier.answer = used, answer_path
+        classifier.clear_caches()
         for i in range(20):  # warm-up, not timed
             classifier.predict(texts[-1 - i], features[-1 - i])
         times, cpu_times = [], []
@@ -65,8 +69,8 @@ def main() -> None:
         print(f"  CPU time of the calling thread: p50 {np.percentile(cpu_ms, 50):.2f} ms, "
               f"p90 {np.percentile(cpu_ms, 90):.2f} ms (load average "
               f"{' '.join(f'{v:.1f}' for v in os.getloadavg())})")
-    classifier.detector = detector
-    classifier.featurizer.clear_caches()
+    classifier.detector, classifier.answer = detector, answer
+    classifier.clear_caches()
     start = time.perf_counter()
     classifier.predict_batch(texts, features)
     seconds = time.perf_counter() - start

@@ -17,7 +17,9 @@ and the majority baseline, and where the installed spaCy package is not the arch
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -35,6 +37,35 @@ class AnswerPath:
 
     model: NumpyDIET
     featurizer: TextFeaturizer
+    _blas: list[Any] | None = field(default=None, repr=False)
+
+    @contextmanager
+    def one_thread(self) -> Iterator[None]:
+        """Run the block with one BLAS thread, then restore the setting (as the torch path
+        runs with one torch thread: one command is far too small to gain from more, and on a
+        busy machine the threads' spinning costs several times the work)."""
+        if self._blas is None:
+            self._blas = _blas_libraries()
+        previous = [lib.get_num_threads() for lib in self._blas]
+        if all(count == 1 for count in previous):
+            yield
+            return
+        for lib in self._blas:
+            lib.set_num_threads(1)
+        try:
+            yield
+        finally:
+            for lib, count in zip(self._blas, previous):
+                lib.set_num_threads(count)
+
+
+def _blas_libraries() -> list[Any]:
+    """The BLAS libraries NumPy has loaded (threadpoolctl), whose thread count can be set."""
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:
+        return []
+    return [lib for lib in ThreadpoolController().lib_controllers if lib.user_api == "blas"]
 
 
 def answer_path(module_path: str, model_config: dict[str, Any], featurizer: TextFeaturizer,

@@ -194,32 +194,21 @@ def sinusoidal_positions(length: int, size: int) -> np.ndarray:
 
 
 def gelu(x: np.ndarray) -> np.ndarray:
-    """The exact GELU, x * Phi(x), as torch's default: erf in float64, the result float32."""
-    return (0.5 * x * (1.0 + erf(x.astype(np.float64) / math.sqrt(2.0)))).astype(np.float32)
+    """The exact GELU, x * Phi(x) (torch's default, not its tanh approximation), as
+    x * (1 - erfc(x / sqrt 2) / 2) in float64 with ``erfc`` to float32's precision; the
+    result float32."""
+    x64 = x.astype(np.float64)
+    tail = erfc(np.abs(x64) * (1.0 / math.sqrt(2.0)))  # erfc(|x| / sqrt 2)
+    # x >= 0: Phi(x) = 1 - tail / 2; x < 0: Phi(x) = tail / 2 (no cancellation for x << 0)
+    return (x64 * np.where(x64 >= 0, 1.0 - 0.5 * tail, 0.5 * tail)).astype(np.float32)
 
 
-def erf(x: np.ndarray) -> np.ndarray:
-    """erf in float64 to about 1e-15: the Taylor series below |x| 2.5 (its terms grow to a
-    few hundred at most there), the continued fraction of erfc above."""
-    x = np.asarray(x, dtype=np.float64)
-    result = np.empty_like(x)
-    small = np.abs(x) < 2.5
-    if small.any():
-        z = x[small]
-        z2 = z * z
-        term = z.copy()
-        total = z.copy()
-        for n in range(1, 60):
-            term = term * (-z2) / n
-            total += term / (2 * n + 1)
-        result[small] = total * (2.0 / math.sqrt(math.pi))
-    large = ~small
-    if large.any():
-        z = np.abs(x[large])
-        # erfc(z) = exp(-z^2)/sqrt(pi) * 1/(z + 1/2/(z + 1/(z + 3/2/(z + 2/(z + ...)))))
-        fraction = np.zeros_like(z)
-        for k in range(60, 0, -1):
-            fraction = (k / 2.0) / (z + fraction)
-        erfc = np.exp(-z * z) / math.sqrt(math.pi) / (z + fraction)
-        result[large] = np.sign(x[large]) * (1.0 - erfc)
-    return result
+def erfc(z: np.ndarray) -> np.ndarray:
+    """erfc(z) for z >= 0 with a relative error below 1.2e-7 (float32's precision): the
+    Chebyshev fit of Numerical Recipes (``erfcc``), ten coefficients and one exp."""
+    t = 1.0 / (1.0 + 0.5 * z)
+    poly = 0.17087277
+    for c in (-0.82215223, 1.48851587, -1.13520398, 0.27886807, -0.18628806, 0.09678418,
+              0.37409196, 1.00002368, -1.26551223):
+        poly = c + t * poly
+    return t * np.exp(poly - z * z)

@@ -105,6 +105,7 @@ def create_app(
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         model = classifier if classifier is not None else IntentClassifier.load(model_dir)
+        model.load_batch_path()  # requests are answered in batches: torch and spaCy load now
 
         def answer(items: list[Any]) -> list[dict[str, Any]]:
             answers = interpret_batch(
@@ -337,6 +338,7 @@ def serve(
     if not (isinstance(max_audio_seconds, (int, float)) and 0 < max_audio_seconds <= 600):
         raise MmintentError(f"--max-audio-seconds must be in (0, 600], got {max_audio_seconds!r}")
     classifier = IntentClassifier.load(model_dir)
+    classifier.load_batch_path()  # a missing spaCy package stops serve here, not per request
     recognizer, speech_note = load_recognizer(model_dir, language_model)
     check_listen(host, port)
     # 16-bit mono at 16 kHz, plus room for the WAV's header and metadata chunks
