@@ -208,3 +208,35 @@ def test_the_msgpack_reader_reads_what_srsly_writes():
     for broken in (data[:-3], data + b"\x00", b"\xc1"):
         with pytest.raises(ValueError):
             unpack(broken)
+
+
+def test_the_detector_table_is_stored_in_float16_and_older_float32_folders_load(
+        calibrated_diet_m, tmp_path):
+    from safetensors.numpy import load_file, save_file
+
+    from mmintent.scope.detector import DETECTOR_WEIGHTS, OutOfScopeDetector
+
+    model_dir, _ = calibrated_diet_m
+    stored = load_file(str(model_dir / DETECTOR_WEIGHTS))
+    assert stored["table"].dtype == np.float16
+    assert {v.dtype for k, v in stored.items() if k != "table"} == {np.dtype(np.float32)}
+    texts = ["pick up the book", "make me a sandwich", "put two pens in the mug"]
+    classifier = IntentClassifier.load(model_dir)
+    dense = np.stack([f.dense.mean(axis=0) for f in classifier.featurizer.transform_many(texts)])
+    scores = classifier.detector.score(texts, dense)
+    # a folder from before float16: the same network with a float32 table not float16-exact
+    old = tmp_path / "old"
+    old.mkdir()
+    for name in ("out_of_scope.json",):
+        (old / name).write_bytes((model_dir / name).read_bytes())
+    table = stored["table"].astype(np.float32)
+    table[0, 0] += np.float32(1e-5)
+    save_file({**stored, "table": table}, str(old / DETECTOR_WEIGHTS))
+    loaded = OutOfScopeDetector.load(old)
+    assert loaded.params["table"].dtype == np.float32
+    np.testing.assert_allclose(loaded.score(texts, dense), scores, atol=1e-4)
+    loaded.save(old)  # saved again as it was: nothing rounded
+    assert load_file(str(old / DETECTOR_WEIGHTS))["table"].dtype == np.float32
+    save_file({**stored, "table": table.astype(np.float64)}, str(old / DETECTOR_WEIGHTS))
+    with pytest.raises(Exception, match="float64, expected float16 or float32"):
+        OutOfScopeDetector.load(old)

@@ -147,8 +147,9 @@ class OutOfScopeDetector:
 
     # -- the files -----------------------------------------------------------------------------
     def save(self, folder: Path) -> None:
-        """Write ``out_of_scope.json`` and the weights (the table in float16: it holds
-        float16 values since ``fit_detector``, so nothing is lost)."""
+        """Write ``out_of_scope.json`` and the weights: the table in float16 when it holds
+        float16 values (every table ``fit_detector`` trains), else in float32 (a detector
+        loaded from a folder calibrated before), so nothing is ever rounded here."""
         from safetensors.numpy import save_file
 
         content = {"format": DETECTOR_FORMAT, "format_version": DETECTOR_VERSION,
@@ -159,10 +160,8 @@ class OutOfScopeDetector:
         tensors = {key: np.ascontiguousarray(value, dtype=np.float32)
                    for key, value in self.params.items()}
         table = tensors[TABLE].astype(np.float16)
-        if not np.array_equal(table.astype(np.float32), tensors[TABLE]):
-            raise ValueError("the detector's table holds values float16 cannot store "
-                             "(fit_detector rounds it)")
-        tensors[TABLE] = table
+        if np.array_equal(table.astype(np.float32), tensors[TABLE]):
+            tensors[TABLE] = table  # else a table from before float16: kept as it is
         save_file(tensors, str(folder / DETECTOR_WEIGHTS), metadata={"format": DETECTOR_FORMAT})
 
     @classmethod
