@@ -5,8 +5,8 @@
 
 The steps are the README's quickstart with the code's defaults: ``prepare`` (seed 0, 100 %
 augmentation) into WORK/data, ``train`` DIET-M (its default settings, seed 0) into
-WORK/model, ``calibrate`` it there (temperature, out-of-scope detector, ask / refuse
-thresholds, with the default budgets), ``evaluate`` it on the test split into WORK/eval, then
+WORK/model, ``calibrate`` it there (temperature, out-of-scope detector with its n-gram table
+rounded to float16 before the ask / refuse thresholds are fitted, with the default budgets), ``evaluate`` it on the test split into WORK/eval, then
 the model folder in the compact format with ``bundle.json`` (training data, seed, scores,
 code version) into OUT.
 Nothing in OUT depends on the time or the paths, so the same code on the same machine writes
