@@ -104,8 +104,10 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        model = classifier if classifier is not None else IntentClassifier.load(model_dir)
-        model.load_batch_path()  # requests are answered in batches: torch and spaCy load now
+        model = classifier
+        if model is None:
+            model = IntentClassifier.load(model_dir)
+            model.load_batch_path()  # requests are answered in batches: torch, spaCy load now
 
         def answer(items: list[Any]) -> list[dict[str, Any]]:
             answers = interpret_batch(
