@@ -20,6 +20,11 @@ scene statistics those of WORK/data's train split: training is deterministic, so
 holds the weights this script would train; it is copied to WORK/model and calibrated there,
 never changed in place. ``--epochs N`` trains fewer epochs, for trying the
 script; the result is not the default model and is refused for the package's folder.
+
+Beside OUT, in ``speech-lm/`` (``src/mmintent/bundled/speech-lm`` for the package), it writes
+the domain language model of WORK/data's train split, as ``mmintent build-lm`` does: the
+language model ``listen`` and ``/parse/audio`` use by default. ``--speech-lm-only`` prepares
+the data and writes only that (seconds, no training).
 """
 
 from __future__ import annotations
@@ -36,7 +41,7 @@ REPOSITORY = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPOSITORY / "src"))  # this repository's code, whatever is installed
 
 from mmintent import __version__  # noqa: E402
-from mmintent.bundled import BUNDLE_FILE, BUNDLED_DIR, MODEL, SEED  # noqa: E402
+from mmintent.bundled import BUNDLE_FILE, BUNDLED_DIR, MODEL, SEED, SPEECH_LM_DIR  # noqa: E402
 from mmintent.bundled.info import stale_settings  # noqa: E402
 from mmintent.core.errors import MmintentError  # noqa: E402
 
@@ -55,6 +60,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="a DIET-M already trained on WORK/data with the defaults, seed 0")
     parser.add_argument("--epochs", type=int, default=None,
                         help="fewer epochs, to try the script (not for the package's folder)")
+    parser.add_argument("--speech-lm-only", action="store_true",
+                        help="prepare the data and write only the speech language model")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
     try:
@@ -79,6 +86,9 @@ def build(args: argparse.Namespace) -> None:
     card = prepare(args.alfred, data_dir, seed=SEED, augment_pct=100.0, out_of_scope=True,
                    progress=not args.quiet)
     _stage("prepare", started, f"{card.written_instances} instances in {data_dir}")
+    build_speech_lm(data_dir, args.out.with_name(SPEECH_LM_DIR.name))
+    if args.speech_lm_only:
+        return
 
     started, model_dir = time.perf_counter(), args.work / "model"
     if args.trained is not None:
@@ -118,6 +128,23 @@ def build(args: argparse.Namespace) -> None:
     sizes = {p.name: p.stat().st_size for p in sorted(args.out.iterdir())}
     print(f"wrote {args.out}: {sum(sizes.values()) / 1e6:.2f} MB "
           f"({', '.join(f'{name} {size / 1e6:.2f} MB' for name, size in sizes.items())})")
+
+
+def build_speech_lm(data_dir: Path, out: Path) -> None:
+    """The domain language model of ``data_dir``'s train split into ``out`` (replaced whole,
+    through a staging folder), as ``mmintent build-lm --data data_dir --out out`` builds it."""
+    from mmintent.speech.lm import build_language_model
+
+    started = time.perf_counter()
+    staging = out.with_name(out.name + ".partial")
+    shutil.rmtree(staging, ignore_errors=True)
+    report = build_language_model(data_dir, staging)
+    if out.exists():
+        shutil.rmtree(out)
+    staging.rename(out)
+    size = sum(p.stat().st_size for p in out.iterdir())
+    _stage("speech-lm", started, f"{report.meta['vocabulary_size']} words, n-grams "
+                                 f"{report.meta['ngrams']}, {size / 1e6:.2f} MB in {out}")
 
 
 def check_trained(model_dir: Path, data_dir: Path) -> None:

@@ -4,6 +4,7 @@ and the script that rebuilds it."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from dataclasses import replace
@@ -12,7 +13,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from mmintent.bundled import BUNDLE_FILE, BUNDLED_DIR
+from mmintent.bundled import BUNDLE_FILE, BUNDLED_DIR, SPEECH_LM_DIR
 from mmintent.bundled.info import folder_preset, model_info, stale_settings
 from mmintent.cli import main
 from mmintent.models.classifier import IntentClassifier
@@ -79,6 +80,33 @@ def test_the_bundled_folder_is_small_compact_and_described():
     assert bundle["code"].startswith("0.") and "git" in bundle["code"]
     assert "uncommitted" not in bundle["code"]
     assert str(REPOSITORY) not in json.dumps(bundle)  # no path of the machine that built it
+
+
+def test_the_bundled_speech_lm_is_built_from_the_bundled_models_train_split():
+    from mmintent.speech.lm import LanguageModel
+
+    lm = LanguageModel.load(SPEECH_LM_DIR)
+    assert {p.name for p in SPEECH_LM_DIR.iterdir()} == {"domain.lm", "domain.dict", "lm.json"}
+    assert sum(p.stat().st_size for p in SPEECH_LM_DIR.iterdir()) <= 1_000_000
+    bundle = json.loads((BUNDLED_DIR / BUNDLE_FILE).read_text())
+    assert lm.meta["source"]["file"] == "train.parquet"
+    assert lm.meta["source"]["sha256"] == bundle["data"]["sha256"]["train.parquet"], REBUILD
+    assert lm.meta["vocabulary_size"] > 500 and "countertop" in lm.dict_path.read_text()
+
+
+def test_listen_and_serve_fall_back_to_the_bundled_speech_lm(tmp_path):
+    from mmintent.speech.listen import default_language_model
+
+    assert default_language_model(BUNDLED_DIR, None) == SPEECH_LM_DIR
+    assert default_language_model(tmp_path, None) == SPEECH_LM_DIR  # a folder without its own
+    (tmp_path / "speech-lm").mkdir()
+    assert default_language_model(tmp_path, None) == tmp_path / "speech-lm"
+    assert default_language_model(tmp_path, "general") == "general"
+    from mmintent.serving.speech_api import load_recognizer
+
+    recognizer, note = load_recognizer(BUNDLED_DIR, None)  # serve without --model or --lm
+    assert note == "" and recognizer.language_model.lm_path.parent == SPEECH_LM_DIR
+    assert load_recognizer(BUNDLED_DIR, "none")[0] is None
 
 
 def test_load_without_a_folder_gives_the_bundled_model():
@@ -158,6 +186,10 @@ def test_the_build_script_prepares_trains_evaluates_and_writes_a_compact_folder(
     classifier = IntentClassifier.load(out)
     assert classifier.name == "diet-m" and classifier.detector is not None  # calibrated
     assert "wrote" in done.stdout
+    from mmintent.speech.lm import LanguageModel
+
+    lm = LanguageModel.load(tmp_path / "a" / "speech-lm")  # beside the model folder
+    assert lm.meta["source"]["sha256"] == bundle["data"]["sha256"]["train.parquet"]
     # a folder trained with other settings is not taken for the default model
     again = _build(tmp_path, "b", "--trained", str(tmp_path / "a" / "model"))
     assert again.returncode == 2
@@ -173,3 +205,27 @@ def test_the_build_script_gives_the_same_bytes_twice(tmp_path):
     assert sorted(p.name for p in first.iterdir()) == sorted(p.name for p in second.iterdir())
     for path in first.iterdir():
         assert path.read_bytes() == (second / path.name).read_bytes(), path.name
+
+
+def test_the_build_script_writes_the_speech_lm_alone(tmp_path):
+    done = _build(tmp_path, "a", "--speech-lm-only")
+    assert done.returncode == 0, done.stderr
+    assert not (tmp_path / "a" / "model").exists()  # nothing trained
+    lm = tmp_path / "a" / "speech-lm"
+    assert "speech-lm" in done.stdout and (lm / "domain.lm").is_file()
+    again = _build(tmp_path, "b", "--speech-lm-only")
+    assert again.returncode == 0, again.stderr
+    for name in ("domain.lm", "domain.dict", "lm.json"):
+        assert (lm / name).read_bytes() == (tmp_path / "b" / "speech-lm" / name).read_bytes()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.environ.get("MMINTENT_ALFRED"), reason="needs $MMINTENT_ALFRED")
+def test_the_bundled_speech_lm_is_what_the_script_builds(tmp_path):
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), "--alfred", os.environ["MMINTENT_ALFRED"], "--work",
+         str(tmp_path / "work"), "--out", str(tmp_path / "diet-m"), "--quiet",
+         "--speech-lm-only"], capture_output=True, text=True, timeout=1200)
+    assert done.returncode == 0, done.stderr
+    for path in SPEECH_LM_DIR.iterdir():
+        assert path.read_bytes() == (tmp_path / "speech-lm" / path.name).read_bytes(), REBUILD

@@ -6,6 +6,7 @@ import json
 import struct
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from service_model import ANGLED, FAR
@@ -141,3 +142,15 @@ def test_mic_without_a_capture_device_says_so(model_dir, capsys):
                           "--features", "0.3,2,2,10")
     assert code == 2 and err.count("\n") == 1
     assert "no microphone can be recorded from" in err and "--wav" in err
+
+
+def test_listen_without_model_uses_the_bundled_model_and_language_model(book_wav, capsys):
+    """Out of the box: the bundled DIET-M, and the bundled domain language model (not the
+    general one, which writes several times more errors on these commands)."""
+    scene = str(Path(__file__).resolve().parent.parent / "docs" / "examples" / "scene.json")
+    code, out, err = listen(capsys, "--wav", str(book_wav), "--scene", scene, "--json")
+    assert code == 0, err
+    answer = json.loads(out)
+    assert answer["transcript"] == "pick up the book"
+    assert answer["speech"]["language_model"] == "domain"
+    assert answer["intent"]["name"] == "RotateAgent+PickUpObject"

@@ -170,7 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--lm", default=None, metavar="DIR|general|none",
                        help="language model of POST /parse/audio: a folder from build-lm, "
                             "'general', or 'none' (default: MODEL/speech-lm if present, "
-                            "else no speech)")
+                            "else the bundled domain language model)")
     serve.add_argument("--max-audio-seconds", type=float, default=60.0, metavar="S",
                        help="longest recording accepted by /parse/audio (default 60)")
 
@@ -197,7 +197,8 @@ def build_parser() -> argparse.ArgumentParser:
                                             f"{','.join(FEATURE_NAMES)}")
     listen.add_argument("--lm", default=None, metavar="DIR|general",
                         help="language model: a folder from build-lm or 'general' (default: "
-                             "MODEL/speech-lm if present, else general)")
+                             "MODEL/speech-lm if present, else the bundled domain language "
+                             "model)")
     listen.add_argument("--json", action="store_true", help="print the JSON of /parse/audio")
 
     info = add("info", commands.run_info, "Describe a model folder: its training data, settings, "

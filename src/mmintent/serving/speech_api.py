@@ -186,14 +186,16 @@ async def _multipart(request: Any, body_limit: int):
 
 
 def load_recognizer(model_dir: str | Path, language_model: str | Path | None):
-    """(recognizer or None, why there is none) for ``mmintent serve``: speech is on when
-    the model folder has its ``speech-lm/`` or ``--lm`` names a language model."""
-    from mmintent.speech.listen import DEFAULT_LM_FOLDER
+    """(recognizer or None, why there is none) for ``mmintent serve``: speech is on with
+    ``--lm``'s language model, else the model folder's ``speech-lm/``, else the domain
+    language model bundled with the package; off with ``--lm none``."""
+    from mmintent.speech.listen import DEFAULT_LM_FOLDER, default_language_model
 
     if language_model is not None and str(language_model) == "none":
         return None, "this service was started with --lm none: no speech recognition"
-    own = Path(model_dir) / DEFAULT_LM_FOLDER
-    if language_model is None and not own.is_dir():
+    chosen = default_language_model(model_dir, language_model)
+    if language_model is None and str(chosen) == "general":
+        own = Path(model_dir) / DEFAULT_LM_FOLDER
         return None, (f"this service has no language model for speech: build one with "
                       f"`mmintent build-lm --data DATA_DIR --out {own}`, or start it with "
                       f"--lm general")
@@ -207,4 +209,4 @@ def load_recognizer(model_dir: str | Path, language_model: str | Path | None):
         return None, "speech recognition is not installed (pip install 'mmintent[speech]')"
     from mmintent.speech.recognizer import Recognizer, resolve_language_model
 
-    return Recognizer(resolve_language_model(language_model or own)), ""
+    return Recognizer(resolve_language_model(chosen)), ""

@@ -22,11 +22,16 @@ DEFAULT_LM_FOLDER = "speech-lm"  # a model folder's own language model, when it 
 def default_language_model(model_dir: str | Path, spec: str | Path | None) -> str | Path:
     """The language model to use: ``spec`` when given, else the model folder's
     ``speech-lm/`` (written there by ``mmintent build-lm --out MODEL_DIR/speech-lm``), else
-    pocketsphinx's general model."""
+    the domain language model bundled with the package (built from the ALFRED train split),
+    else pocketsphinx's general model (a package built without the bundled one)."""
     if spec is not None:
         return spec
     own = Path(model_dir) / DEFAULT_LM_FOLDER
-    return own if own.is_dir() else "general"
+    if own.is_dir():
+        return own
+    from mmintent.bundled import SPEECH_LM_DIR
+
+    return SPEECH_LM_DIR if SPEECH_LM_DIR.is_dir() else "general"
 
 
 def hear(recognizer: Recognizer, audio: Audio, source: str) -> Transcript:
