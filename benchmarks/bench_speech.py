@@ -3,7 +3,13 @@ audio against the same commands as text, and the recogniser's real-time factor o
 
     python benchmarks/bench_speech.py --data data/full --model models/diet-m \\
         [--testset runs/speech-testset] [--commands 500] [--variants 60] [--jobs 2] \\
-        [--general-limit N] [--out runs/speech-bench.json]
+        [--general-limit N | --no-general] [--out runs/speech-bench.json] \\
+        [--split valid --skip N] [--decoder NAME=VALUE ...]
+
+``--split valid`` speaks the valid split's commands instead (into another ``--testset``
+folder): the set the recogniser's settings are chosen on, never the test split;
+``--decoder`` tries other settings and ``--skip N`` leaves out the first N commands (those
+settings were chosen on), so what a setting buys is measured on commands it was not tuned on.
 
 1. The audio test set (``mmintent.speech.testset``): ``--commands`` distinct commands of
    ``DATA/test.parquet`` spoken by espeak-ng in 5 US English voices at 130/155/180 words a
@@ -39,11 +45,11 @@ from mmintent.speech.text import NO_ERRORS, WordErrors, word_errors
 _RECOGNIZER = None
 
 
-def _start_worker(lm_spec: str) -> None:
+def _start_worker(lm_spec: str, settings) -> None:
     global _RECOGNIZER
     from mmintent.speech.recognizer import Recognizer, resolve_language_model
 
-    _RECOGNIZER = Recognizer(resolve_language_model(lm_spec))
+    _RECOGNIZER = Recognizer(resolve_language_model(lm_spec), settings)
 
 
 def _decode(path: str) -> tuple[str, float, float]:
@@ -53,9 +59,10 @@ def _decode(path: str) -> tuple[str, float, float]:
     return transcript.text, transcript.decode_seconds, transcript.audio_seconds
 
 
-def decode_all(lm_spec: str, paths: list[str], jobs: int, label: str) -> list[tuple]:
+def decode_all(lm_spec: str, paths: list[str], jobs: int, label: str, settings) -> list[tuple]:
     started = time.perf_counter()
-    with ProcessPoolExecutor(jobs, initializer=_start_worker, initargs=(lm_spec,)) as pool:
+    with ProcessPoolExecutor(jobs, initializer=_start_worker,
+                             initargs=(lm_spec, settings)) as pool:
         results = list(pool.map(_decode, paths, chunksize=4))
     print(f"  decoded {len(paths)} recordings with the {label} model in "
           f"{time.perf_counter() - started:.0f} s of wall time ({jobs} processes)", flush=True)
@@ -91,6 +98,17 @@ def main() -> None:
     parser.add_argument("--general-limit", type=int, default=None,
                         help="decode only this many clean recordings with the general model")
     parser.add_argument("--out", type=Path, default=None, help="JSON file of the results")
+    parser.add_argument("--split", default="test", choices=("test", "valid"),
+                        help="the split whose commands are spoken (valid: for choosing "
+                             "settings; build it into its own --testset folder)")
+    parser.add_argument("--skip", type=int, default=0, metavar="N",
+                        help="leave out the first N commands (and their variants), e.g. "
+                             "those settings were chosen on")
+    parser.add_argument("--decoder", action="append", default=[], metavar="NAME=VALUE",
+                        help="a decoder setting other than the default (a field of "
+                             "mmintent.speech.recognizer.DecoderSettings); repeatable")
+    parser.add_argument("--general", action=argparse.BooleanOptionalAction, default=True,
+                        help="also decode with the general language model (default: yes)")
     args = parser.parse_args()
 
     import torch
@@ -100,14 +118,28 @@ def main() -> None:
     from mmintent.speech.testset import build_audio_testset, read_manifest
     from mmintent.speech.text import spoken_form
 
+    from dataclasses import asdict, fields, replace
+
+    from mmintent.speech.recognizer import DecoderSettings
+
     torch.set_num_threads(1)
-    test_file = args.data / "test.parquet"
+    settings, kinds = DecoderSettings(), {f.name: f.type for f in fields(DecoderSettings)}
+    for item in args.decoder:
+        name, _, value = item.partition("=")
+        if name not in kinds:
+            parser.error(f"--decoder {item}: no setting {name!r} (one of {', '.join(kinds)})")
+        parse = {"int": int, "float": float}.get(kinds[name], lambda text: tuple(
+            float(part) for part in text.split(",")))  # warps=0.88,1.0,1.12
+        settings = replace(settings, **{name: parse(value)})
+    test_file = args.data / f"{args.split}.parquet"
     if args.rebuild or not (args.testset / "manifest.jsonl").is_file():
         started = time.perf_counter()
         build_audio_testset(test_file, args.testset, commands=args.commands,
                             variants=args.variants, progress=True)
         print(f"audio test set built in {time.perf_counter() - started:.0f} s")
     recordings = read_manifest(args.testset)
+    skipped = {r.text for r in [r for r in recordings if r.variant == "clean"][:args.skip]}
+    recordings = [r for r in recordings if r.text not in skipped]
     clean = [r for r in recordings if r.variant == "clean"]
     variants = [r for r in recordings if r.variant != "clean"]
     meta = json.loads((args.testset / "testset.json").read_text())
@@ -119,13 +151,16 @@ def main() -> None:
     lm_dir = args.testset / "domain-lm"
     report = build_language_model(args.data, lm_dir)
     print(report.summary())
+    print(f"decoder settings: {asdict(settings)}")
 
     paths = [str(args.testset / r.file) for r in recordings]
     domain = dict(zip((r.id for r in recordings),
-                      decode_all(str(lm_dir), paths, args.jobs, "domain")))
+                      decode_all(str(lm_dir), paths, args.jobs, "domain", settings)))
     general_set = clean[: args.general_limit] if args.general_limit else clean
+    general_set = general_set if args.general else []
     general = dict(zip((r.id for r in general_set), decode_all(
-        "general", [str(args.testset / r.file) for r in general_set], args.jobs, "general")))
+        "general", [str(args.testset / r.file) for r in general_set], args.jobs, "general",
+        settings))) if general_set else {}
 
     results: dict = {"testset": meta, "model": str(args.model)}
     print("\nword error rate (substitutions + deletions + insertions over reference words)")
@@ -153,7 +188,7 @@ def main() -> None:
     rows += [(f"domain LM, clean, {rate} wpm", wer((r.reference, domain[r.id][0]) for r in rs),
               len(rs)) for rate, rs in sorted(by_rate.items())]
     results["wer"] = {}
-    for name, errors, count in rows:
+    for name, errors, count in [row for row in rows if row[2]]:
         print(f"  {name:<44} {100 * errors.rate:6.2f} %  ({count} recordings, "
               f"{errors.reference_words} words: S {errors.substitutions} D {errors.deletions} "
               f"I {errors.insertions})")
@@ -162,10 +197,12 @@ def main() -> None:
 
     print("\nreal-time factor (decoder CPU time / audio time, one core)")
     print(f"  domain LM:  {rtf_line(list(domain.values()))}")
-    print(f"  general LM: {rtf_line(list(general.values()))}")
+    if general:
+        print(f"  general LM: {rtf_line(list(general.values()))}")
     results["rtf"] = {name: sum(r[1] for r in rs) / sum(r[2] for r in rs)
                       for name, rs in (("domain", list(domain.values())),
-                                       ("general", list(general.values())))}
+                                       ("general", list(general.values()))) if rs}
+    results["decoder"] = asdict(settings)
 
     # intent accuracy over the rows of each spoken command
     model_hash = hashlib.sha256((args.model / "model.safetensors").read_bytes()).hexdigest()
@@ -173,7 +210,7 @@ def main() -> None:
     frame = pd.read_parquet(test_file, columns=["id", "text", "features", "intent"])
     by_id = frame.set_index("id")
     print(f"\nintent accuracy of {classifier.name} ({args.model}, weights sha256 "
-          f"{model_hash[:12]}) over the test rows of the spoken commands")
+          f"{model_hash[:12]}) over the {args.split} rows of the spoken commands")
     results["intent_accuracy"] = {}
 
     def accuracy(recs, text_of) -> tuple[float, int]:

@@ -1,5 +1,5 @@
 """The audio test set: espeak-ng speech, the recording-like variants, the manifest; and the
-recogniser's seeded dither."""
+recogniser's seeded noise floor."""
 
 import hashlib
 
@@ -10,7 +10,7 @@ from speech_model import needs_speech
 
 from mmintent.core.errors import DataError
 from mmintent.speech.audio import read_wav
-from mmintent.speech.recognizer import dither
+from mmintent.speech.recognizer import raise_noise_floor
 from mmintent.speech.synthesis import VARIANTS, Voice, degrade, samples, speak
 from mmintent.speech.testset import build_audio_testset, read_manifest
 
@@ -46,12 +46,17 @@ def test_variants(spoken, kind):
         degrade(spoken, "underwater", seed=1)
 
 
-def test_dither_is_seeded_by_the_recording(spoken):
-    once = dither(spoken.pcm, 4.0)
-    assert once == dither(spoken.pcm, 4.0) and once != spoken.pcm
-    difference = np.frombuffer(once, "<i2").astype(int) - np.frombuffer(spoken.pcm, "<i2")
-    assert np.abs(difference).max() <= 4 and difference.std() > 0.5
-    assert dither(spoken.pcm, 0.0) == spoken.pcm
+def test_the_noise_floor_is_seeded_and_only_raised(spoken):
+    once = raise_noise_floor(spoken.pcm, 128.0)
+    assert once == raise_noise_floor(spoken.pcm, 128.0) and once != spoken.pcm
+    before = np.frombuffer(spoken.pcm, "<i2").astype(float)
+    after = np.frombuffer(once, "<i2").astype(float)
+    assert (after - before).std() == pytest.approx(52.0, rel=0.1)  # espeak-ng's floor is ~0
+    assert raise_noise_floor(spoken.pcm, 0.0) == spoken.pcm
+    # a recording already as noisy as the floor (a microphone's) is not changed
+    noisy = np.clip(before + np.random.default_rng(0).normal(0, 80, before.size), -32768, 32767)
+    noisy_pcm = np.round(noisy).astype("<i2").tobytes()
+    assert raise_noise_floor(noisy_pcm, 128.0) == noisy_pcm
 
 
 def test_build_a_small_test_set(tmp_path):

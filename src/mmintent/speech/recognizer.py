@@ -24,31 +24,63 @@ from mmintent.speech.lm import LanguageModel
 
 @dataclass(frozen=True)
 class DecoderSettings:
-    """The decoder's search settings (pocketsphinx's defaults unless measured better)."""
+    """The decoder's search settings: pocketsphinx's defaults except where the valid split's
+    audio measured better (``docs/speech.md``, "The recogniser")."""
 
-    language_weight: float = 6.5  # lw: how much the language model counts against acoustics
+    language_weight: float = 6.5  # lw: the language model against the acoustics, first pass
+    fwdflat_language_weight: float = 8.5  # fwdflatlw: the same in the second (flat) pass
+    bestpath_language_weight: float = 9.5  # bestpathlw: the same in the lattice's best path
     word_insertion_penalty: float = 0.65  # wip
     beam: float = 1e-48  # the HMM state beam (pocketsphinx default)
     word_beam: float = 7e-29  # wbeam (pocketsphinx default)
-    dither_lsb: float = 4.0  # seeded noise added to the samples, in 16-bit steps (0: none)
+    top_gaussians: int = 4  # topn: Gaussians scored per codebook and frame
+    # triangular noise of +-128 16-bit steps (RMS 52: -56 dBFS) for a recording quieter than
+    # that in its quietest moments (0: none): see ``raise_noise_floor``
+    noise_lsb: float = 128.0
+    # vocal tract length normalisation: the frequency warps (pocketsphinx's inverse_linear
+    # warp_params) each recording is decoded with; the best-scoring hypothesis is kept.
+    # (1.0,): no warping, one decoding. See ``Recognizer.transcribe``.
+    warps: tuple[float, ...] = (0.88, 1.0, 1.12)
+
+    def decoder_options(self) -> dict[str, float | int]:
+        """The settings as pocketsphinx's options."""
+        return {"lw": self.language_weight, "fwdflatlw": self.fwdflat_language_weight,
+                "bestpathlw": self.bestpath_language_weight,
+                "wip": self.word_insertion_penalty, "beam": self.beam,
+                "wbeam": self.word_beam, "topn": self.top_gaussians}
 
 
-def dither(pcm: bytes, amplitude_lsb: float) -> bytes:
-    """The samples plus triangular noise of +-``amplitude_lsb`` 16-bit steps, seeded by the
-    samples themselves (the same recording always gets the same noise).
+FRAME = 400  # 25 ms at 16 kHz: the recogniser's analysis window
+FLOOR_PERCENTILE = 5  # a recording's noise floor: the RMS of its quietest 5 % of frames
 
-    Digital silence, the exact zeros between words that synthetic speech, noise gates and
-    some capture drivers produce, has a log energy of minus infinity; the acoustic model never
-    saw it in training, and the normalisation of the features derails on it (espeak-ng's
-    male voices on 20 valid commands: 46 % WER without, 22 % at 1 step, 16 % at 4). Noise a
-    few steps high is far below any microphone's own noise, so real recordings are not
-    changed by it in any way that matters."""
-    if amplitude_lsb <= 0 or not pcm:
+
+def raise_noise_floor(pcm: bytes, noise_lsb: float) -> bytes:
+    """The samples, with seeded triangular noise of +-``noise_lsb`` 16-bit steps (RMS
+    ``noise_lsb / sqrt(6)``) added when the recording's own noise floor (the RMS of its
+    quietest 5 % of 25 ms frames) is below that RMS; a recording already that noisy is
+    returned unchanged. The noise is seeded by the
+    samples themselves: the same recording always gets the same.
+
+    The acoustic model was trained on recordings made with microphones, whose quietest
+    moments still hold the room's and the microphone's own noise. Digital silence (the exact
+    zeros between words that synthetic speech, noise gates and some capture drivers produce)
+    has a log energy of minus infinity, and near-silence far below any room's noise is as
+    foreign to the model. On 150 commands of the valid split's espeak-ng audio, the domain
+    model's WER was 10.9 % with noise of +-4 steps, 9.7 % with +-16, 8.5 % with +-64, 8.1 %
+    with +-128 (RMS 52, -56 dBFS: a quiet room) and 7.9 % with +-256. A recording whose
+    floor is already at RMS 52, as nearly every microphone recording is, is left as it was."""
+    if noise_lsb <= 0 or not pcm:
+        return pcm
+    values = np.frombuffer(pcm, dtype="<i2").astype(np.float64)
+    frames = values[: values.size // FRAME * FRAME].reshape(-1, FRAME)
+    if not len(frames):
+        frames = values.reshape(1, -1)
+    floor = float(np.percentile(np.sqrt((frames ** 2).mean(axis=1)), FLOOR_PERCENTILE))
+    if floor >= noise_lsb / np.sqrt(6.0):  # triangular noise on [-a, a] has RMS a / sqrt(6)
         return pcm
     seed = int.from_bytes(hashlib.sha256(pcm).digest()[:8], "little")
     rng = np.random.default_rng(seed)
-    values = np.frombuffer(pcm, dtype="<i2").astype(np.float64)
-    noise = (rng.random(values.size) - rng.random(values.size)) * amplitude_lsb
+    noise = (rng.random(values.size) - rng.random(values.size)) * noise_lsb
     return np.clip(np.round(values + noise), -32768, 32767).astype("<i2").tobytes()
 
 
@@ -59,6 +91,7 @@ class Transcript:
     text: str  # lower-case words separated by spaces; empty when it heard no word
     audio_seconds: float  # the recording's length
     decode_seconds: float  # CPU time of the decoding thread
+    warp: float = 1.0  # the frequency warp whose hypothesis was kept
 
     @property
     def real_time_factor(self) -> float:
@@ -83,14 +116,18 @@ class Recognizer:
         except ImportError:
             raise ModelError("speech recognition needs pocketsphinx: install "
                              "mmintent[speech] (pip install 'mmintent[speech]')") from None
+        if not settings.warps or not all(0.5 <= w <= 1.5 for w in settings.warps):
+            raise ModelError(f"warps must be one or more frequency warps in [0.5, 1.5], got "
+                             f"{settings.warps!r}")
         self.language_model = language_model
         self.settings = settings
         try:
-            self._decoder = Decoder(
+            self._decoders = [Decoder(
                 lm=str(language_model.lm_path), dict=str(language_model.dict_path),
-                samprate=SAMPLE_RATE, lw=settings.language_weight,
-                wip=settings.word_insertion_penalty, beam=settings.beam,
-                wbeam=settings.word_beam, loglevel="FATAL")
+                samprate=SAMPLE_RATE, loglevel="FATAL", **settings.decoder_options(),
+                **({} if warp == 1.0 else {"warp_type": "inverse_linear",
+                                           "warp_params": f"{warp}"}))
+                for warp in settings.warps]
         except (RuntimeError, ValueError) as fault:
             raise ModelError(f"the {language_model.name} language model "
                              f"({Path(language_model.lm_path).parent}) cannot be loaded by "
@@ -107,17 +144,25 @@ class Recognizer:
                 "language_model": self.language_model.name, "settings": asdict(self.settings)}
 
     def transcribe(self, audio: Audio) -> Transcript:
-        """Decode the whole recording as one utterance."""
+        """Decode the whole recording as one utterance, once per frequency warp, and keep
+        the hypothesis of the highest score (the acoustic and language model's joint log
+        likelihood): a maximum-likelihood choice of the speaker's vocal tract length, made
+        for each recording, so it needs no enrolment and no speaker's identity."""
         if audio.sample_rate != SAMPLE_RATE:
             raise ValueError(f"the recogniser takes {SAMPLE_RATE} Hz audio, got "
                              f"{audio.sample_rate} Hz")
         with self._lock:
             started = time.thread_time()
-            self._decoder.start_utt()
-            pcm = dither(audio.pcm, self.settings.dither_lsb)
-            self._decoder.process_raw(pcm, no_search=False, full_utt=True)
-            self._decoder.end_utt()
-            hypothesis = self._decoder.hyp()
+            pcm = raise_noise_floor(audio.pcm, self.settings.noise_lsb)
+            best, warp = None, 1.0
+            for decoder, candidate in zip(self._decoders, self.settings.warps):
+                decoder.start_utt()
+                decoder.process_raw(pcm, no_search=False, full_utt=True)
+                decoder.end_utt()
+                hypothesis = decoder.hyp()
+                if hypothesis is not None and (best is None or hypothesis.score > best.score):
+                    best, warp = hypothesis, candidate
             seconds = time.thread_time() - started
-        text = " ".join(hypothesis.hypstr.split()) if hypothesis is not None else ""
-        return Transcript(text=text, audio_seconds=audio.seconds, decode_seconds=seconds)
+        text = " ".join(best.hypstr.split()) if best is not None else ""
+        return Transcript(text=text, audio_seconds=audio.seconds, decode_seconds=seconds,
+                          warp=warp)
