@@ -1,5 +1,6 @@
 import asyncio
 import threading
+from collections.abc import Callable
 
 import pytest
 
@@ -9,6 +10,18 @@ from mmintent.serving.microbatching import MicroBatcher, Overloaded
 def run(coroutine):
     return asyncio.run(coroutine)
 
+
+
+def failing_on_negatives(calls: list) -> Callable[[list], list]:
+    """A model that records each call's items in ``calls``, answers 10 x each item and raises
+    when an item is negative."""
+    def checked(items):
+        calls.append(list(items))
+        if any(item < 0 for item in items):
+            raise ValueError("negative item")
+        return [10 * item for item in items]
+
+    return checked
 
 def test_concurrent_submissions_share_calls_and_keep_order():
     calls = []
@@ -110,12 +123,7 @@ def test_a_bad_submission_never_fails_its_neighbours():
     """A shared call that raises because of one submission's item is run again per
     submission: only that submission gets the error, every other one its answers."""
     calls = []
-
-    def checked(items):
-        calls.append(list(items))
-        if any(item < 0 for item in items):
-            raise ValueError("negative item")
-        return [10 * item for item in items]
+    checked = failing_on_negatives(calls)
 
     async def scenario():
         batcher = MicroBatcher(checked, max_items=64)
@@ -325,12 +333,7 @@ def test_retry_after_follows_the_measured_time_per_item():
 
 def test_a_failing_chunk_fails_only_its_batch_and_stops_it():
     calls = []
-
-    def checked(items):
-        calls.append(list(items))
-        if any(item < 0 for item in items):
-            raise ValueError("negative item")
-        return [10 * item for item in items]
+    checked = failing_on_negatives(calls)
 
     async def scenario():
         batcher = MicroBatcher(checked, max_items=2)
