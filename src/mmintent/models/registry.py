@@ -154,8 +154,7 @@ register(ModelSpec("diet", "DIET", "mmintent.models.diet:DIET",
 # scores 1.4 points lower on typed and 1.0 on recogniser text than the defaults).
 _SPOKEN_AUGMENTATION = {"augment_text_share": 0.5, "augment_short": 0.5,
                         "augment_paraphrase": 0.5, "augment_word_errors": 0.1}
-_NO_AUGMENTATION = {"augment_text_share": 0.0, "augment_short": 0.0, "augment_paraphrase": 0.0,
-                    "augment_word_errors": 0.0}
+_NO_AUGMENTATION = dict.fromkeys(_SPOKEN_AUGMENTATION, 0.0)  # the paper's: every one off
 register(ModelSpec("diet-m", "DIET-M", "mmintent.models.diet:DIET",
                    "mmintent.models.diet_config:DIETConfig", uses_scene=True,
                    defaults={"scene": True, "embedding_dimension": 40, "transformer_size": 128},
