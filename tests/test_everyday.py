@@ -8,7 +8,8 @@ import pytest
 from mmintent.core import geometry
 from mmintent.core.errors import DataError
 from mmintent.data.everyday import (
-    HOLDING_CONDITIONS, NOT_HOLDING_CONDITIONS, everyday_frame, read_commands, write_everyday,
+    EVERYDAY_SETS, HOLDING_CONDITIONS, NOT_HOLDING_CONDITIONS, everyday_frame, read_commands,
+    resolve_set, write_everyday,
 )
 from mmintent.core.intents import intent_name
 from mmintent.data.perturbations import SceneRows
@@ -68,3 +69,32 @@ def test_a_malformed_commands_file_names_its_line(tmp_path):
         read_commands(bad)
     with pytest.raises(DataError, match="expected a file name ending in .parquet"):
         write_everyday(tmp_path / "everyday.csv")
+
+
+def test_the_development_set_is_its_own_writing():
+    dev, test = read_commands(set_name="dev"), read_commands(set_name="test")
+    assert len(dev) >= 200
+    for command_type in geometry.COMMANDS:
+        assert sum(c.command == command_type for c in dev) >= 15
+    assert not {c.text for c in dev} & {c.text for c in test}  # no line shared
+    assert not {c.target_type for c in dev} & {c.target_type for c in test}  # other objects
+    frame = everyday_frame(dev)
+    assert len(frame) >= 1000 and frame["intent"].nunique() == 16
+    assert read_commands() == test  # the test set stays the default
+
+
+def test_a_set_by_name_or_file(tmp_path):
+    commands, name = resolve_set("dev")
+    assert name == "everyday dev" and commands == read_commands(set_name="dev")
+    assert resolve_set("test")[1] == "everyday"
+    own = tmp_path / "mine.tsv"
+    own.write_text("command\ttarget_type\treceptacle_type\ttext\nP\tMug\tSink\tgrab the mug\n")
+    commands, name = resolve_set(str(own))
+    assert name == "everyday mine.tsv" and [c.text for c in commands] == ["grab the mug"]
+    with pytest.raises(DataError, match="unknown everyday set 'train'"):
+        read_commands(set_name="train")
+    with pytest.raises(DataError, match="everyday set 'valid': expected one of test, dev"):
+        resolve_set("valid")
+    assert set(EVERYDAY_SETS) == {"test", "dev"}
+    path = write_everyday(tmp_path / "dev.parquet", set_name="dev")
+    assert len(pd.read_parquet(path)) == len(everyday_frame(read_commands(set_name="dev")))

@@ -91,6 +91,22 @@ def test_the_command_line(test_file, model_dir, tmp_path, capsys):
     assert (out / "robustness.json").is_file() and (out / "robustness.png").is_file()
     assert main(["everyday", "--out", str(tmp_path / "everyday.parquet")]) == 0
     assert len(pd.read_parquet(tmp_path / "everyday.parquet")) >= 1000
+    assert main(["everyday", "--set", "dev", "--out", str(tmp_path / "dev.parquet")]) == 0
+    assert not set(pd.read_parquet(tmp_path / "dev.parquet")["text"]) & set(
+        pd.read_parquet(tmp_path / "everyday.parquet")["text"])
+
+
+def test_the_development_set_scored_instead_of_the_test_set(test_file, model_dir, tmp_path,
+                                                            capsys):
+    out = tmp_path / "dev"
+    assert main(["robustness", "--model", str(model_dir), "--data", str(test_file),
+                 "--out", str(out), "--quiet", "--everyday-set", "dev"]) == 0
+    data = {s["data"] for s in json.loads((out / "robustness.json").read_text())["scores"]}
+    assert data == {"train.parquet", "everyday dev"}
+    capsys.readouterr()
+    assert main(["robustness", "--model", str(model_dir), "--data", str(test_file),
+                 "--quiet", "--everyday-set", "holdout"]) == 2
+    assert "everyday set 'holdout'" in capsys.readouterr().err
 
 
 def test_bad_data_is_one_line_naming_the_file(test_file, model_dir, tmp_path, capsys):

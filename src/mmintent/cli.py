@@ -129,14 +129,20 @@ def build_parser() -> argparse.ArgumentParser:
     robust.add_argument("--seed", type=int, default=0, help="seed of the perturbations (default 0)")
     robust.add_argument("--no-everyday", action="store_true",
                         help="leave out the everyday-phrasing set")
+    robust.add_argument("--everyday-set", default="test", metavar="test|dev|FILE.tsv",
+                        help="the everyday set scored: 'test' (default, the one reported), "
+                             "'dev' (the one augmentation is tuned against) or a commands file")
     robust.add_argument("--quiet", action="store_true", help="no progress lines")
 
     everyday = add("everyday", commands.run_everyday,
                    "Write the everyday-phrasing set, placed in scenes, as a Parquet file.")
     everyday.add_argument("--out", type=Path, required=True, help="the .parquet file to write")
     everyday.add_argument("--seed", type=int, default=0, help="seed of the scenes (default 0)")
-    everyday.add_argument("--commands", type=Path, default=None,
-                          help="a commands file of the same format (default: the packaged set)")
+    which = everyday.add_mutually_exclusive_group()
+    which.add_argument("--set", choices=("test", "dev"), default="test", dest="set_name",
+                       help="the packaged set: 'test' (default) or 'dev'")
+    which.add_argument("--commands", type=Path, default=None,
+                       help="a commands file of the same format (default: the packaged set)")
 
     default_model = "model folder (default: the bundled DIET-M, see 'mmintent info')"
     predict = add("predict", commands.run_predict, "Predict the intent and plan for one command.")

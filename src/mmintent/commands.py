@@ -126,7 +126,8 @@ def run_robustness(args: argparse.Namespace) -> int:
     from mmintent.evaluation.robustness import robustness
 
     report = robustness(model_dirs=args.model, data_file=args.data, out_dir=args.out,
-                        seed=args.seed, everyday=not args.no_everyday, progress=not args.quiet)
+                        seed=args.seed, everyday=not args.no_everyday, progress=not args.quiet,
+                        everyday_set=args.everyday_set)
     print(report.summary())
     return 0
 
@@ -134,7 +135,8 @@ def run_robustness(args: argparse.Namespace) -> int:
 def run_everyday(args: argparse.Namespace) -> int:
     from mmintent.data.everyday import write_everyday
 
-    path = write_everyday(args.out, seed=args.seed, commands_file=args.commands)
+    path = write_everyday(args.out, seed=args.seed, commands_file=args.commands,
+                          set_name=args.set_name)
     print(f"everyday set written to {path}")
     return 0
 

@@ -3,8 +3,11 @@
 placed in scenes under every condition by the dataset's own rules (``conditions.place``,
 ``geometry.scene_features``, ``geometry.command_actions``), so every row's intent is exact.
 
-The commands are ``data/resources/everyday_commands.tsv`` (command type, target and receptacle
-object types, text), written for this project. ``everyday_frame`` gives the rows in the
+Two sets of commands (command type, target and receptacle object types, text) were written
+for this project, independently, with different objects and phrasings: the test set
+``data/resources/everyday_commands.tsv`` (the figure reported) and the development set
+``data/resources/everyday_dev.tsv`` (what the training-time augmentation is tuned against,
+so that the test set stays a held-out measurement). ``everyday_frame`` gives the rows in the
 dataset's row schema, ``write_everyday`` the Parquet file that ``mmintent evaluate`` and
 ``mmintent robustness`` read like the test split.
 """
@@ -29,6 +32,8 @@ from mmintent.data.rows import COLUMN_NAMES, build_row, rows_table
 from mmintent.data.sources.synthetic import random_real_scene
 
 COMMANDS_FILE = "everyday_commands.tsv"
+# The packaged sets by name: "test" is the one reported, "dev" the one tuned against.
+EVERYDAY_SETS = {"test": COMMANDS_FILE, "dev": "everyday_dev.tsv"}
 SPLIT = "everyday"
 _HEADER = ("command", "target_type", "receptacle_type", "text")
 # Every condition of the next object, and for a target not yet held, of the target against
@@ -48,12 +53,16 @@ class EverydayCommand:
     text: str  # what is said
 
 
-def read_commands(path: Path | None = None) -> list[EverydayCommand]:
-    """The commands of ``path`` (default: the packaged set); DataError naming the line at
-    fault for a malformed file."""
+def read_commands(path: Path | None = None, set_name: str = "test") -> list[EverydayCommand]:
+    """The commands of ``path`` (default: the packaged set ``set_name`` of ``EVERYDAY_SETS``);
+    DataError naming the line at fault for a malformed file."""
     if path is None:
-        source = resources.files("mmintent.data") / "resources" / COMMANDS_FILE
-        name, content = f"mmintent/data/resources/{COMMANDS_FILE}", source.read_text("utf-8")
+        if set_name not in EVERYDAY_SETS:
+            raise DataError(f"unknown everyday set {set_name!r}: expected one of "
+                            f"{', '.join(EVERYDAY_SETS)} or a commands file (.tsv)")
+        file_name = EVERYDAY_SETS[set_name]
+        source = resources.files("mmintent.data") / "resources" / file_name
+        name, content = f"mmintent/data/resources/{file_name}", source.read_text("utf-8")
     else:
         name = str(path)
         try:
@@ -88,6 +97,18 @@ def read_commands(path: Path | None = None) -> list[EverydayCommand]:
     return commands
 
 
+def resolve_set(spec: str) -> tuple[list[EverydayCommand], str]:
+    """The commands named by ``spec`` (a packaged set's name, "test" or "dev", or the path of
+    a commands file of the same format) and the name their scores go by: "everyday" for the
+    test set, "everyday dev" for the development set, "everyday FILE" for a file."""
+    if spec in EVERYDAY_SETS:
+        return read_commands(set_name=spec), "everyday" if spec == "test" else f"everyday {spec}"
+    if not spec.endswith(".tsv"):
+        raise DataError(f"everyday set {spec!r}: expected one of {', '.join(EVERYDAY_SETS)} "
+                        "or a commands file ending in .tsv")
+    return read_commands(Path(spec)), f"everyday {Path(spec).name}"
+
+
 def conditions_of(command: str) -> tuple[tuple[str, str], ...]:
     """The (next object, target vs receptacle) conditions a command is placed in."""
     return HOLDING_CONDITIONS if geometry.command_holding(command) else NOT_HOLDING_CONDITIONS
@@ -120,13 +141,15 @@ def everyday_frame(commands: list[EverydayCommand] | None = None, seed: int = 0)
     return rows_table(everyday_rows(commands, seed)).to_pandas()[list(COLUMN_NAMES)]
 
 
-def write_everyday(out_file: Path, seed: int = 0, commands_file: Path | None = None) -> Path:
-    """Write the everyday set as one Parquet file (the test split's schema); refuses to
-    overwrite a file that is not a Parquet file."""
+def write_everyday(out_file: Path, seed: int = 0, commands_file: Path | None = None,
+                   set_name: str = "test") -> Path:
+    """Write the everyday set (``commands_file``, else the packaged set ``set_name``) as one
+    Parquet file (the test split's schema); refuses to overwrite a file that is not a Parquet
+    file."""
     out_file = Path(out_file)
     if out_file.suffix != ".parquet":
         raise DataError(f"{out_file}: expected a file name ending in .parquet")
-    table = rows_table(everyday_rows(read_commands(commands_file), seed))
+    table = rows_table(everyday_rows(read_commands(commands_file, set_name), seed))
     try:
         out_file.parent.mkdir(parents=True, exist_ok=True)
         temporary = out_file.with_name(f".{out_file.name}.tmp")

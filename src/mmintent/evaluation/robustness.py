@@ -233,18 +233,21 @@ def score(classifier, model: str, data: RobustnessData, perturbation: Perturbati
 def robustness(model_dirs: Sequence[Path], data_file: Path, out_dir: Path | None = None,
                seed: int = 0, everyday: bool = True,
                perturbations: Sequence[Perturbation] = PERTURBATIONS,
-               progress: bool = False) -> RobustnessReport:
+               progress: bool = False, everyday_set: str = "test") -> RobustnessReport:
     """Score each model in ``model_dirs`` on ``data_file`` under ``perturbations`` (and on
-    the everyday set under ``EVERYDAY_PERTURBATIONS``); with ``out_dir``, write
-    robustness.json and robustness.png there."""
-    from mmintent.data.everyday import everyday_frame
+    the everyday set ``everyday_set`` under ``EVERYDAY_PERTURBATIONS``: "test", "dev" or a
+    commands file, ``everyday.resolve_set``); with ``out_dir``, write robustness.json and
+    robustness.png there."""
+    from mmintent.data.everyday import everyday_frame, resolve_set
     from mmintent.models.classifier import IntentClassifier
 
     started = time.perf_counter()
     sets = [(RobustnessData.from_file(Path(data_file)), tuple(perturbations))]
     if everyday:
-        sets.append((RobustnessData.from_frame(everyday_frame(seed=seed), "everyday set",
-                                               name="everyday"), EVERYDAY_PERTURBATIONS))
+        commands, name = resolve_set(everyday_set)
+        sets.append((RobustnessData.from_frame(everyday_frame(commands, seed=seed),
+                                               f"{name} set", name=name),
+                     EVERYDAY_PERTURBATIONS))
     classifiers = [IntentClassifier.load(d) for d in model_dirs]
     scores = []
     for data, chosen in sets:
