@@ -41,7 +41,6 @@ def test_short_forms_follow_the_command_type():
         short = short_variant(TEXT, context, np.random.default_rng(seed))
         assert short == recogniser_form(short)
         assert len(short.split()) < len(TEXT.split())
-        assert "shelf" in short or "put it down" in short
     assert object_words("CoffeeTable") == "coffee table"
     assert short_variant(TEXT, context, np.random.default_rng(1)).count(" the stove") <= 1
 

@@ -2,10 +2,11 @@
 would deliver them, so that the model learns to read them (docs/robustness.md).
 
 - Text: a seeded share of the unique train texts is replaced, for all its rows, by a variant:
-  re-worded as people speak (``spoken_variant``: instructions joined by "and" / "then"
-  instead of full stops, common verb alternatives, navigation preambles left out, a polite
-  opening), then in recogniser form with recogniser errors at a word rate
-  (``perturbations.recogniser_errors``). Replacing rather than adding keeps the number of
+  a short spoken form built from the command type and object words (``short_variant``) or
+  the text re-worded as people speak (``spoken_variant``: instructions joined by "and" /
+  "then" instead of full stops, the verbs people use, navigation preambles left out, an
+  opening), both drawing on the lexicon ``data/resources/spoken_forms.json``; then in
+  recogniser form with recogniser errors at a word rate (``perturbations.recogniser_errors``). Replacing rather than adding keeps the number of
   unique texts, and with it the training time, the same.
 - Scene: a seeded share of the train rows gets the features of its scene perceived with
   Gaussian position and heading noise (``perturbations.perceived_features``); its label stays
@@ -25,39 +26,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from mmintent.data.perturbations import SceneRows, content_rng, recogniser_errors, recogniser_form
+from mmintent.training.spoken_forms import spoken_forms
 
-# Alternatives people use for the verbs of ALFRED's instructions (whole words, lower case).
-# They are the verbs' common synonyms, not the phrasings of the everyday test set.
-_VERB_ALTERNATIVES: tuple[tuple[str, tuple[str, ...]], ...] = (
-    (r"pick up|pick", ("pick up", "grab", "take", "get")),
-    (r"walk over to|walk to|go to|head to|move to", ("go to", "walk to", "head to",
-                                                      "go over to", "walk over to")),
-    (r"put|place|set", ("put", "place", "set", "leave")),
-    (r"carry|bring", ("carry", "bring", "take")),
-)
+# What people say (verbs, short forms of each instruction, connectors, openings) is data:
+# data/resources/spoken_forms.json, read by mmintent.training.spoken_forms.
 _PREAMBLE = re.compile(r"^(?:turn (?:to the )?(?:left|right|around)|go (?:straight|forward)|"
                        r"walk (?:straight|forward))(?: \w+)?? and ")
-_CONNECTORS = ("", "and", "then", "and then", "")
-_OPENINGS = ("please", "could you", "can you", "would you")
 _SENTENCE_END = re.compile(r"(?<=[.!?;])\s+")
-
-
-# Short spoken forms of each instruction of a command, in the words of its object types:
-# "grab the kettle and take it to the shelf" for P then G2. {t}: target, {r}: receptacle,
-# {p}: the place the agent goes to first (the last noun phrase of ALFRED's G1 instruction).
-_SHORT_FORMS: dict[str, tuple[str, ...]] = {
-    "G1": ("go to the {p}", "walk to the {p}", "head to the {p}", "go over to the {p}",
-           "walk over to the {p}", "move to the {p}"),
-    "P": ("pick up the {t}", "grab the {t}", "take the {t}", "get the {t}", "pick the {t} up",
-          "pick it up", "grab it"),
-    "G2": ("go to the {r}", "carry it to the {r}", "take it to the {r}", "walk to the {r}",
-           "bring it to the {r}", "head over to the {r}"),
-    "U": ("put it on the {r}", "put it in the {r}", "place it on the {r}", "set it on the {r}",
-          "leave it in the {r}", "put the {t} on the {r}", "put it down"),
-    "H": ("put the {t} on the {r}", "put the {t} in the {r}", "move the {t} to the {r}",
-          "bring the {t} to the {r}", "take the {t} to the {r}", "place the {t} on the {r}"),
-}
 _LAST_PLACE = re.compile(r"\bthe ((?:[a-z]+ ){0,2}[a-z]+)$")
+
+
+def _pick(options: Sequence[str], rng: np.random.Generator) -> str:
+    return options[int(rng.integers(len(options)))]
 
 
 @dataclass(frozen=True)
@@ -75,27 +55,40 @@ def object_words(object_type: str) -> str:
 
 
 def short_variant(text: str, context: RowContext, rng: np.random.Generator) -> str:
-    """A short spoken form of a command: each instruction as a few words ("grab the mug"),
-    joined by "and" / "then"; in recogniser form."""
+    """A short spoken form of a command: each instruction as a few words ("grab the mug",
+    "toss it in the bin", "bring me the remote"), joined by "and" / "then" or nothing, a carry
+    between a pick-up and a put sometimes left unsaid, sometimes an opening ("could you") or a
+    closing ("please"); in recogniser form. The forms are the lexicon's
+    (``spoken_forms.spoken_forms``)."""
     from mmintent.core.geometry import command_segments
 
+    lexicon = spoken_forms()
     segments = command_segments(context.command)
     pieces = [recogniser_form(p) for p in _SENTENCE_END.split(text.strip())]
     place = None
     if segments[0] == "G1" and pieces:
         match = _LAST_PLACE.search(pieces[0])
         place = match.group(1) if match else None
-    words = {"t": context.target, "r": context.receptacle, "p": place or context.target}
+    words = {"t": context.target, "r": context.receptacle, "p": place or context.target,
+             "d": _pick(lexicon.target_determiners, rng)}
     out: list[str] = []
     for position, segment in enumerate(segments):
-        forms = _SHORT_FORMS[segment]
-        if position > 0:
-            connector = _CONNECTORS[int(rng.integers(len(_CONNECTORS)))]
+        if (segment == "G2" and 0 < position < len(segments) - 1
+                and segments[position - 1] == "P" and segments[position + 1] == "U"
+                and rng.random() < lexicon.unsaid_carry_share):
+            continue  # "grab the mug and put it in the sink": the carry goes unsaid
+        if out:
+            connector = _pick(lexicon.connectors, rng)
             if connector:
                 out.append(connector)
-        out.append(forms[int(rng.integers(len(forms)))].format(**words))
-    if rng.random() < 0.2:
-        out.insert(0, _OPENINGS[int(rng.integers(len(_OPENINGS)))])
+        form = _pick(lexicon.short_forms[segment], rng).replace("the {t}", "{d} {t}")
+        out.append(form.format(**words))
+    if len(segments) > 1 and rng.random() < lexicon.opening_share:
+        out.insert(0, _pick(lexicon.first_step_openings, rng))
+    if rng.random() < lexicon.opening_share:
+        out.insert(0, _pick(lexicon.openings, rng))
+    if rng.random() < lexicon.closing_share:
+        out.append(_pick(lexicon.closings, rng))
     return " ".join(out)
 
 
@@ -111,25 +104,26 @@ class AugmentedRows:
 
 def spoken_variant(text: str, rng: np.random.Generator) -> str:
     """``text`` re-worded as spoken: its instructions (sentences) joined by a connector,
-    verbs swapped for common alternatives, a leading "turn left and" left out, sometimes a
-    polite opening; in recogniser form."""
+    verbs swapped for the alternatives people use (the lexicon's ``verb_alternatives``), a
+    leading "turn left and" left out, sometimes an opening ("could you"); in recogniser
+    form."""
+    lexicon = spoken_forms()
     pieces = [recogniser_form(p) for p in _SENTENCE_END.split(text.strip())]
     pieces = [p for p in pieces if p] or [recogniser_form(text)]
     out: list[str] = []
     for position, piece in enumerate(pieces):
         if rng.random() < 0.5:
             piece = _PREAMBLE.sub("", piece)
-        for pattern, alternatives in _VERB_ALTERNATIVES:
+        for pattern, alternatives in lexicon.verb_alternatives:
             if rng.random() < 0.5:
-                choice = alternatives[int(rng.integers(len(alternatives)))]
-                piece = re.sub(rf"\b(?:{pattern})\b", choice, piece, count=1)
+                piece = re.sub(rf"\b(?:{pattern})\b", _pick(alternatives, rng), piece, count=1)
         if position > 0:
-            connector = _CONNECTORS[int(rng.integers(len(_CONNECTORS)))]
+            connector = _pick(lexicon.connectors, rng)
             if connector:
                 out.append(connector)
         out.append(piece)
-    if rng.random() < 0.2:
-        out.insert(0, _OPENINGS[int(rng.integers(len(_OPENINGS)))])
+    if rng.random() < lexicon.opening_share:
+        out.insert(0, _pick(lexicon.openings, rng))
     return " ".join(" ".join(out).split())
 
 
