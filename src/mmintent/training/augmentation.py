@@ -81,7 +81,8 @@ def short_variant(text: str, context: RowContext, rng: np.random.Generator) -> s
             connector = _pick(lexicon.connectors, rng)
             if connector:
                 out.append(connector)
-        form = _pick(lexicon.short_forms[segment], rng).replace("the {t}", "{d} {t}")
+        tier = lexicon.common_forms if rng.random() < lexicon.common_share else lexicon.more_forms
+        form = _pick(tier[segment], rng).replace("the {t}", "{d} {t}")
         out.append(form.format(**words))
     if len(segments) > 1 and rng.random() < lexicon.opening_share:
         out.insert(0, _pick(lexicon.first_step_openings, rng))

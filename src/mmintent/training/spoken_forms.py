@@ -26,7 +26,7 @@ SEGMENTS = ("G1", "P", "G2", "U", "H")
 # The object words each instruction's forms may name: {t} target, {r} receptacle, {p} the
 # place the agent goes to first.
 PLACEHOLDERS = {"G1": {"p"}, "P": {"t"}, "G2": {"t", "r"}, "U": {"t", "r"}, "H": {"t", "r"}}
-_FIELDS = ("about", "short_forms", "connectors", "first_step_openings", "openings",
+_FIELDS = ("about", "short_forms", "common_share", "connectors", "first_step_openings", "openings",
            "closings", "opening_share", "closing_share", "target_determiners",
            "unsaid_carry_share", "verb_alternatives")
 _SPOKEN = re.compile(r"^[a-z0-9]+(?:'[a-z]+)?(?: [a-z0-9]+(?:'[a-z]+)?)*$")  # recogniser form
@@ -36,7 +36,9 @@ _SPOKEN = re.compile(r"^[a-z0-9]+(?:'[a-z]+)?(?: [a-z0-9]+(?:'[a-z]+)?)*$")  # r
 class SpokenForms:
     """The lexicon's content (see the file's ``about``)."""
 
-    short_forms: dict[str, tuple[str, ...]]  # segment -> forms with {t} / {r} / {p}
+    common_forms: dict[str, tuple[str, ...]]  # segment -> the plain forms, with {t} / {r} / {p}
+    more_forms: dict[str, tuple[str, ...]]  # segment -> the other everyday forms
+    common_share: float  # how often a form is drawn from the common ones
     connectors: tuple[str, ...]  # "" joins two instructions with nothing
     first_step_openings: tuple[str, ...]
     openings: tuple[str, ...]
@@ -47,6 +49,11 @@ class SpokenForms:
     unsaid_carry_share: float
     # (regular expression of the verbs, alternatives), whole words
     verb_alternatives: tuple[tuple[str, tuple[str, ...]], ...]
+
+    @property
+    def short_forms(self) -> dict[str, tuple[str, ...]]:
+        """Every form of each segment, the common ones first."""
+        return {s: self.common_forms[s] + self.more_forms[s] for s in self.common_forms}
 
 
 def _phrases(value: Any, field: str, name: str, empty_ok: bool = False,
@@ -103,8 +110,19 @@ def parse_spoken_forms(content: Any, name: str) -> SpokenForms:
         got = sorted(forms) if isinstance(forms, dict) else type(forms).__name__
         raise DataError(f"{name}: short_forms: expected the instruction types "
                         f"{', '.join(SEGMENTS)} as keys, got {got}")
-    short_forms = {s: _phrases(forms[s], f"short_forms.{s}", name,
-                               placeholders=PLACEHOLDERS[s]) for s in SEGMENTS}
+    tiers: dict[str, dict[str, tuple[str, ...]]] = {"common": {}, "more": {}}
+    for segment in SEGMENTS:
+        entry = forms[segment]
+        if not isinstance(entry, dict) or set(entry) != set(tiers):
+            raise DataError(f"{name}: short_forms.{segment}: expected an object with the "
+                            "fields common and more (lists of forms)")
+        for tier in tiers:
+            tiers[tier][segment] = _phrases(entry[tier], f"short_forms.{segment}.{tier}", name,
+                                            placeholders=PLACEHOLDERS[segment])
+        both = set(tiers["common"][segment]) & set(tiers["more"][segment])
+        if both:
+            raise DataError(f"{name}: short_forms.{segment}: {sorted(both)[0]!r} is both a "
+                            "common and a more form")
     alternatives = content["verb_alternatives"]
     if not isinstance(alternatives, list) or not alternatives:
         raise DataError(f"{name}: verb_alternatives: expected a non-empty list of "
@@ -122,7 +140,8 @@ def parse_spoken_forms(content: Any, name: str) -> SpokenForms:
     if not any(connectors):
         raise DataError(f"{name}: connectors: expected at least one word besides ''")
     return SpokenForms(
-        short_forms, connectors,
+        tiers["common"], tiers["more"], _share(content["common_share"], "common_share", name),
+        connectors,
         _phrases(content["first_step_openings"], "first_step_openings", name),
         _phrases(content["openings"], "openings", name),
         _phrases(content["closings"], "closings", name),
