@@ -136,7 +136,7 @@ def test_the_instructions_in_order_and_the_carry_sometimes_unsaid():
                 assert "P" in segments and "U" in segments  # only between a pick-up and a put
                 unsaid += 1
         if "PG2U" in command:
-            assert 0.3 < unsaid / 300 < 0.5  # the share in the lexicon, 0.4
+            assert unsaid / 300 == pytest.approx(lexicon.unsaid_carry_share, abs=0.1)
         else:
             assert unsaid == 0, command
     first = [short_variant(TEXT, RowContext("PG2U", "mug", "sink"), np.random.default_rng(s))
