@@ -42,6 +42,7 @@ import numpy as np
 from mmintent.core.errors import ModelError
 from mmintent.core.jsonfiles import read_json
 from mmintent.models.features import FeatureConfig, TextFeatures, TextFeaturizer, tokenize
+from mmintent.scope.structure import STRUCTURE_TOKENS, structure_tokens
 
 DETECTOR_FILE = "out_of_scope.json"
 DETECTOR_WEIGHTS = "out_of_scope.safetensors"
@@ -65,6 +66,9 @@ class DetectorConfig:
     weight_decay: float = 1e-6  # L2 on every weight
     min_count: int = 2  # a word, bigram or n-gram needs this many train occurrences for an id
     word_bigrams: bool = True  # pairs of neighbouring words as features too
+    # the sentence-level tokens of ``mmintent.scope.structure`` (two objects, a carried
+    # receptacle, a count) as features too; folders calibrated before have none (False)
+    structure: bool = True
     seed: int = 0  # initialisation and order of the texts
 
 
@@ -113,19 +117,32 @@ class OutOfScopeDetector:
         self.featurizer = featurizer
         self.bigrams_ = bigrams
         self._bigram_index = {b: featurizer.num_features + i for i, b in enumerate(bigrams)}
+        first = featurizer.num_features + len(bigrams)
+        self._structure_index = ({t: first + i for i, t in enumerate(STRUCTURE_TOKENS)}
+                                 if config.structure else None)
         self.dense_dim = dense_dim
         self.params = params  # the network's parameters, float32 (see ``logits``)
 
     @property
     def num_features(self) -> int:
-        """Rows of the network's table: the featurizer's features, then the bigrams."""
-        return self.featurizer.num_features + len(self.bigrams_)
+        """Rows of the network's table: the featurizer's features, the bigrams, then the
+        structure tokens (with ``config.structure``)."""
+        return (self.featurizer.num_features + len(self.bigrams_)
+                + (len(STRUCTURE_TOKENS) if self.config.structure else 0))
 
     # -- input ---------------------------------------------------------------------------------
-    def encode(self, texts: Sequence[str]) -> list[tuple[TextFeatures, np.ndarray]]:
-        """Each text's sparse token features and its bigram ids."""
+    def encode(self, texts: Sequence[str]
+               ) -> list[tuple[TextFeatures, np.ndarray, np.ndarray]]:
+        """Each text's sparse token features, its bigram ids and its structure token ids."""
         encoded = self.featurizer.transform_many(list(texts))
-        return [(features, self._bigram_ids(text)) for features, text in zip(encoded, texts)]
+        return [(features, self._bigram_ids(text), self._structure_ids(text))
+                for features, text in zip(encoded, texts)]
+
+    def _structure_ids(self, text: str) -> np.ndarray:
+        if self._structure_index is None:
+            return np.zeros(0, dtype=np.int64)
+        return np.array([self._structure_index[t] for t in structure_tokens(text)],
+                        dtype=np.int64)
 
     def _bigram_ids(self, text: str) -> np.ndarray:
         ids = [self._bigram_index.get(pair) for pair in word_bigrams(text)]
@@ -177,7 +194,8 @@ class OutOfScopeDetector:
             raise ModelError(f"{path}: format_version {content.get('format_version')!r} is not "
                              f"supported (expected {DETECTOR_VERSION})")
         try:
-            config = DetectorConfig(**content["config"])
+            # a folder calibrated before the structure tokens has no "structure" setting
+            config = DetectorConfig(**{"structure": False, **content["config"]})
             dense_dim = int(content["dense_dim"])
             featurizer = TextFeaturizer.from_state(content["vocabulary"], str(path))
             bigrams = content["bigrams"]
@@ -186,8 +204,9 @@ class OutOfScopeDetector:
         if not isinstance(bigrams, list) or not all(isinstance(b, str) for b in bigrams) \
                 or len(set(bigrams)) != len(bigrams):
             raise ModelError(f"{path}: 'bigrams' must be a list of distinct strings")
-        shapes = expected_shapes(featurizer.num_features + len(bigrams), dense_dim,
-                                 config.hidden)
+        shapes = expected_shapes(featurizer.num_features + len(bigrams)
+                                 + (len(STRUCTURE_TOKENS) if config.structure else 0),
+                                 dense_dim, config.hidden)
         return cls(config, featurizer, bigrams, dense_dim,
                    _load_weights(folder / DETECTOR_WEIGHTS, shapes))
 
@@ -198,15 +217,17 @@ def word_bigrams(text: str) -> list[str]:
     return [f"{a} {b}" for a, b in zip(words, words[1:])]
 
 
-def _inputs(encoded: list[tuple[TextFeatures, np.ndarray]], dense: np.ndarray | None
-            ) -> DetectorInput:
-    """Each text's bag: its token features and bigrams, each weighted 1 / tokens."""
+def _inputs(encoded: list[tuple[TextFeatures, np.ndarray, np.ndarray]],
+            dense: np.ndarray | None) -> DetectorInput:
+    """Each text's bag: its token features and bigrams, each weighted 1 / tokens, and its
+    structure tokens, each weighted 1 (present or not, whatever the sentence's length)."""
     parts_ids, parts_weights, sizes, lengths = [], [], [], []
-    for features, bigrams in encoded:
+    for features, bigrams, structure in encoded:
         scale = 1.0 / max(features.num_tokens, 1)
-        parts_ids += [features.ids, bigrams]
-        parts_weights += [features.counts * scale, np.full(len(bigrams), scale, np.float32)]
-        sizes.append(len(features.ids) + len(bigrams))
+        parts_ids += [features.ids, bigrams, structure]
+        parts_weights += [features.counts * scale, np.full(len(bigrams), scale, np.float32),
+                          np.ones(len(structure), np.float32)]
+        sizes.append(len(features.ids) + len(bigrams) + len(structure))
         lengths.append(math.log1p(features.num_tokens))
     ids = np.concatenate(parts_ids) if parts_ids else np.zeros(0, np.int64)
     weights = np.concatenate(parts_weights) if parts_weights else np.zeros(0, np.float32)

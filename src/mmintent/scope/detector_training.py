@@ -19,6 +19,7 @@ from mmintent.models.features import FeatureConfig, TextFeaturizer
 from mmintent.scope.detector import (
     DetectorConfig, DetectorInput, OutOfScopeDetector, _inputs, word_bigrams,
 )
+from mmintent.scope.structure import STRUCTURE_TOKENS
 
 
 class DetectorNet(nn.Module):
@@ -66,7 +67,8 @@ def fit_detector(
             pair_counts.update(word_bigrams(text))
     bigrams = sorted(b for b, n in pair_counts.items() if n >= config.min_count)
     dense_dim = 0 if dense is None else int(dense.shape[1])
-    net = DetectorNet(featurizer.num_features + len(bigrams), dense_dim, config)
+    structure = len(STRUCTURE_TOKENS) if config.structure else 0
+    net = DetectorNet(featurizer.num_features + len(bigrams) + structure, dense_dim, config)
     detector = OutOfScopeDetector(config, featurizer, bigrams, dense_dim, net_params(net))
     encoded = detector.encode(texts)
     optimizer = torch.optim.Adam(net.parameters(), lr=config.learning_rate,

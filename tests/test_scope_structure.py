@@ -1,0 +1,77 @@
+"""The detector's structure tokens: two objects, a carried receptacle, a count; and detector
+folders written before them still load and score as they did."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from mmintent.scope.detector import DETECTOR_FILE, DetectorConfig, OutOfScopeDetector
+from mmintent.scope.detector_training import fit_detector
+from mmintent.scope.structure import STRUCTURE_TOKENS, structure_tokens
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("put a pencil in a mug and put the mug on the desk", ["objects:2", "carried-receptacle"]),
+    ("Place a bowl holding a knife on a kitchen counter.", ["objects:2", "carried-receptacle"]),
+    ("set the phone on a plate on the tv stand", ["objects:2", "carried-receptacle"]),
+    ("put two keys on the table", ["count-object"]),
+    ("Move both candles to the shelf.", ["count-object"]),
+    ("put the salt, pepper on the rack", ["objects:2", "objects-and"]),
+    ("Put the apple, the egg and the bread on the counter.", ["objects:3+", "objects-and"]),
+    # in scope: one object moved, a receptacle that stays where it is
+    ("Put a cup in the sink.", []),
+    ("pick up the mug and put the mug on the desk", []),  # one object, named twice
+    ("Take the knife out of the drawer and set it on the table.", []),
+    ("turn left and walk to the fridge", []),
+])
+def test_structure_tokens(text, expected):
+    assert structure_tokens(text) == expected
+
+
+def test_tokens_are_listed_once_in_order():
+    tokens = structure_tokens("put both apples and two mugs in a bowl, and the egg")
+    assert tokens == [t for t in STRUCTURE_TOKENS if t in tokens] and len(set(tokens)) == len(tokens)
+
+
+def _fit(structure: bool):
+    in_scope = ["put the book on the desk", "pick up the pen", "put the cd on the shelf",
+                "place the pencil on the desk", "put the mug in the sink", "take the watch",
+                "put the spoon in the drawer", "put the laptop on the bed"] * 3
+    out = ["put the pen in a mug and the mug on the desk", "put two books on the desk",
+           "put a spoon in a bowl on the shelf", "move both watches to the bed",
+           "place the cd in a box on the shelf", "put two pencils on the desk"] * 3
+    texts = in_scope + out
+    labels = np.r_[np.zeros(len(in_scope)), np.ones(len(out))]
+    weights = np.ones(len(texts))
+    groups = np.r_[np.full(len(in_scope), -1), np.zeros(len(out))]
+    config = DetectorConfig(hidden=8, epochs=3, min_count=1, structure=structure)
+    detector, _ = fit_detector(texts, labels, weights, None, texts, labels, groups, None, config)
+    return detector, texts
+
+
+def test_a_detector_with_structure_tokens_saves_and_loads(tmp_path):
+    detector, texts = _fit(structure=True)
+    assert detector.num_features == detector.params["table"].shape[0]
+    assert detector.featurizer.num_features + len(detector.bigrams_) + len(STRUCTURE_TOKENS) \
+        == detector.num_features
+    detector.save(tmp_path)
+    again = OutOfScopeDetector.load(tmp_path)
+    assert again.config.structure
+    np.testing.assert_array_equal(again.score(texts), detector.score(texts))
+
+
+def test_a_folder_from_before_the_structure_tokens_loads_without_them(tmp_path):
+    """Detector files written before the setting existed have no "structure" in their config:
+    they load with it off, with the table they hold, and score as they did."""
+    detector, texts = _fit(structure=False)
+    detector.save(tmp_path)
+    path = tmp_path / DETECTOR_FILE
+    content = json.loads(path.read_text())
+    del content["config"]["structure"]
+    path.write_text(json.dumps(content))
+    again = OutOfScopeDetector.load(tmp_path)
+    assert not again.config.structure
+    np.testing.assert_array_equal(again.score(texts), detector.score(texts))
