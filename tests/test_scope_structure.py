@@ -75,3 +75,32 @@ def test_a_folder_from_before_the_structure_tokens_loads_without_them(tmp_path):
     again = OutOfScopeDetector.load(tmp_path)
     assert not again.config.structure
     np.testing.assert_array_equal(again.score(texts), detector.score(texts))
+
+
+def test_object_substitution_renames_pickupable_objects_only():
+    from mmintent.data.object_names import default_names
+    from mmintent.scope.structure import MOVABLE_RECEPTACLES, PICKUPABLE
+    from mmintent.scope.substitution import substitute_objects
+
+    names = default_names()
+    text = "Put the pencil in the bowl and put the bowl on the desk."
+    copy = substitute_objects(text, seed=0)
+    assert copy == substitute_objects(text, seed=0)  # seeded by the text
+    assert substitute_objects("turn left and walk to the fridge") is None
+    mentions = names.find(copy)
+    kinds = [m.types for m in mentions]
+    assert len(mentions) == 4 and kinds[1] == kinds[2]  # one bowl, renamed the same twice
+    assert any(t in MOVABLE_RECEPTACLES for t in kinds[1])  # a receptacle stays a receptacle
+    assert any(t in PICKUPABLE and t not in MOVABLE_RECEPTACLES for t in kinds[0])
+    assert copy.endswith(" on the desk.")  # fixed places stay
+    copies = {substitute_objects(text, seed=s) for s in range(20)}
+    assert len(copies) > 10  # the draw varies with the seed
+    plural = substitute_objects("put two keys on the table", seed=3)
+    assert plural.startswith("put two ") and plural.endswith(" on the table")
+
+
+def test_detector_settings_are_checked():
+    from mmintent.core.errors import ModelError
+
+    with pytest.raises(ModelError, match="object_substitution must be a share"):
+        DetectorConfig(object_substitution=1.0)

@@ -45,6 +45,7 @@ from mmintent.scope.calibration import (
 from mmintent.scope.decisions import Calibration, Thresholds
 from mmintent.scope.detector import DETECTOR_FILE, DETECTOR_WEIGHTS, DetectorConfig
 from mmintent.scope.detector_training import fit_detector
+from mmintent.scope.substitution import substitute_objects
 
 PLOT_FILE = "calibration.png"
 
@@ -184,7 +185,10 @@ def _fit_detector(classifier: Any, data_dir: Path, valid: Any, oos_train: Any, o
                   config: DetectorConfig):
     """Unique texts of in-scope train (label 0) and out-of-scope train (label 1); the loss
     gives in-scope and out-of-scope equal weight, and within out-of-scope each source (ALFRED
-    steps, ALFRED tasks, written lines) a third, so the few written lines count."""
+    steps, ALFRED tasks, written lines) a third, so the few written lines count. With
+    ``config.object_substitution`` s > 0, each text that names a pickupable object also
+    appears with other objects named (``mmintent.scope.substitution``), with s of its weight
+    (the text keeps 1 - s)."""
     path = data_dir / "train.parquet"
     try:
         train_texts = list(dict.fromkeys(pd.read_parquet(path, columns=["text"])["text"]))
@@ -199,6 +203,8 @@ def _fit_detector(classifier: Any, data_dir: Path, valid: Any, oos_train: Any, o
     present = [s for s in SOURCES if source_counts[s]]
     weights = np.r_[np.full(len(train_texts), 0.5 / max(len(train_texts), 1)),
                     [0.5 / len(present) / source_counts[s] for _, s in oos_pairs]]
+    if config.object_substitution > 0:
+        texts, labels, weights = _with_substitutes(texts, labels, weights, config)
     valid_in = list(dict.fromkeys(valid.texts))
     valid_oos = list(dict.fromkeys(zip(oos_valid.texts, oos_valid.sources)))
     valid_texts = valid_in + [t for t, _ in valid_oos]
@@ -208,6 +214,26 @@ def _fit_detector(classifier: Any, data_dir: Path, valid: Any, oos_train: Any, o
     valid_dense = _dense_means(classifier, valid_texts)
     return fit_detector(texts, labels, weights, dense, valid_texts, valid_labels, valid_groups,
                         valid_dense, config)
+
+
+def _with_substitutes(texts: list[str], labels: np.ndarray, weights: np.ndarray,
+                      config: DetectorConfig) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """The texts, then each one's copy with other objects named (where it names one and the
+    copy is not a text already there), the copy taking ``object_substitution`` of its weight."""
+    seen = set(texts)
+    share = config.object_substitution
+    copies, labels_out, weights = [], list(labels), weights.copy()
+    extra_weights = []
+    for i, text in enumerate(texts):
+        copy = substitute_objects(text, config.seed)
+        if copy is None or copy in seen:
+            continue
+        seen.add(copy)
+        copies.append(copy)
+        labels_out.append(labels[i])
+        extra_weights.append(weights[i] * share)
+        weights[i] *= 1.0 - share
+    return texts + copies, np.asarray(labels_out), np.r_[weights, extra_weights]
 
 
 def _dense_means(classifier: Any, texts: list[str]) -> np.ndarray | None:

@@ -69,7 +69,17 @@ class DetectorConfig:
     # the sentence-level tokens of ``mmintent.scope.structure`` (two objects, a carried
     # receptacle, a count) as features too; folders calibrated before have none (False)
     structure: bool = True
+    # the share of each training text's weight given to its copy with other objects named
+    # (``mmintent.scope.substitution``); 0 trains on the texts as they are. Training only:
+    # folders calibrated before were trained without it (0)
+    object_substitution: float = 0.5
     seed: int = 0  # initialisation and order of the texts
+
+    def __post_init__(self) -> None:
+        share = self.object_substitution
+        if isinstance(share, bool) or not isinstance(share, (int, float)) \
+                or not 0.0 <= share < 1.0:
+            raise ModelError(f"object_substitution must be a share in [0, 1), got {share!r}")
 
 
 @dataclass
@@ -195,7 +205,8 @@ class OutOfScopeDetector:
                              f"supported (expected {DETECTOR_VERSION})")
         try:
             # a folder calibrated before the structure tokens has no "structure" setting
-            config = DetectorConfig(**{"structure": False, **content["config"]})
+            config = DetectorConfig(**{"structure": False, "object_substitution": 0.0,
+                                       **content["config"]})
             dense_dim = int(content["dense_dim"])
             featurizer = TextFeaturizer.from_state(content["vocabulary"], str(path))
             bigrams = content["bigrams"]
