@@ -104,3 +104,18 @@ def test_detector_settings_are_checked():
 
     with pytest.raises(ModelError, match="object_substitution must be a share"):
         DetectorConfig(object_substitution=1.0)
+
+
+def test_substitutes_keep_each_texts_weight_and_label():
+    from mmintent.evaluation.calibrate import _with_substitutes
+
+    texts = ["put the pencil on the desk", "turn left", "slice the tomato", "put two keys here"]
+    labels = np.array([0.0, 0.0, 1.0, 1.0])
+    weights = np.array([0.25, 0.25, 0.1, 0.4])
+    config = DetectorConfig(object_substitution=0.5)
+    out_texts, out_labels, out_weights = _with_substitutes(texts, labels, weights, config)
+    assert out_texts[:4] == texts and len(out_texts) == 7  # "turn left" names no object
+    np.testing.assert_allclose(out_weights.sum(), weights.sum())
+    np.testing.assert_array_equal(out_labels, [0, 0, 1, 1, 0, 1, 1])
+    np.testing.assert_allclose(out_weights, [0.125, 0.25, 0.05, 0.2, 0.125, 0.05, 0.2])
+    assert _with_substitutes(texts, labels, weights, config)[0] == out_texts  # by seed

@@ -4,11 +4,15 @@ A small network of its own beside the intent classifier, trained on the in-scope
 against the out-of-scope train rows (``mmintent.data.out_of_scope``), reading the text only:
 
     words, word bigrams and char 1-4-grams (its own vocabulary, so "microwave", "thanks" and
-    "two pens" have ids), the mean of the classifier's dense token vectors (when it has them),
-    log(1 + tokens) -> 64 ReLU (dropout) -> one logit; the score is its sigmoid.
+    "two pens" have ids), the structure tokens of ``mmintent.scope.structure`` (two objects, a
+    carried receptacle, a count), the mean of the classifier's dense token vectors (when it
+    has them), log(1 + tokens) -> 64 ReLU (dropout) -> one logit; the score is its sigmoid.
 
 Word bigrams carry what single words cannot: "two pens", "in a mug" (a second object, a
-carried receptacle) are out of scope where "pens" and "mug" are not.
+carried receptacle) are out of scope where "pens" and "mug" are not; the structure tokens carry
+the same whatever the objects are called. Trained also on each text with other objects named
+(``mmintent.scope.substitution``), so that the objects of ALFRED's other tasks (lettuce is
+mostly sliced there) are no reason to refuse.
 
 Why a separate detector and not a 17th class or the classifier's own confidence: the
 classifier's top confidence ranks out-of-scope commands *above* in-scope ones (AUROC below
