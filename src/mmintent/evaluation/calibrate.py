@@ -4,8 +4,8 @@ ask / refuse thresholds on a prepared dataset, and save them into the model fold
 A step of its own after ``train``, not the end of training: it reads the out-of-scope rows,
 which training never needs; it leaves ``train`` and the paper's reproduction (which trains
 with the paper's settings) exactly as they were; it applies to model folders trained before it
-existed, without retraining; and it runs in minutes (the detector's training), so the thresholds can be chosen
-again for another target.
+existed, without retraining; and it runs in minutes (the detector's training), so the
+thresholds can be chosen again for another target.
 
 The targets (``CalibrationTargets``), all on the valid split:
 - temperature: the T that minimises the NLL of the valid in-scope rows; then the isotonic map

@@ -24,6 +24,7 @@ costs about 65 microseconds a command.
 from __future__ import annotations
 
 from functools import lru_cache
+from itertools import pairwise
 
 from mmintent.data.object_names import ObjectNames, default_names, token_spans
 
@@ -60,7 +61,7 @@ def structure_tokens(text: str, names: ObjectNames | None = None) -> list[str]:
         found.add("objects:2")
     elif len(distinct) > 2:
         found.add("objects:3+")
-    for before, after in zip(mentions, mentions[1:]):
+    for before, after in pairwise(mentions):
         if before.types == after.types:
             continue
         if _receptacle(after.types) or (

@@ -33,7 +33,7 @@ def substitute_objects(text: str, seed: int = 0, names: ObjectNames | None = Non
     mentions = [m for m in names.find(text) if any(t in PICKUPABLE for t in m.types)]
     if not mentions:
         return None
-    digest = hashlib.sha256(f"{seed}:{text}".encode("utf-8")).digest()
+    digest = hashlib.sha256(f"{seed}:{text}".encode()).digest()
     rng = np.random.default_rng(int.from_bytes(digest[:8], "little"))
     receptacles, others = _pools(names)
     chosen: dict[tuple[str, ...], str] = {}  # one object named twice is renamed the same
