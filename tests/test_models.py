@@ -49,7 +49,7 @@ def test_output_shapes_and_loss_only_with_targets(name, tiny_frames):
 def test_diet_encodes_each_unique_text_once(tiny_frames):
     _, _, encoded, config, model = _setup(tiny_frames["train"], "diet-m", rows=30)
     batch = collate(encoded)
-    assert model.eval().encode_texts(batch).shape == (batch.num_texts, config.transformer_size)
+    assert model.eval().encode_texts(batch)[0].shape == (batch.num_texts, config.transformer_size)
     # the rows of one text differ only through the scene features
     first_text = torch.nonzero(batch.text_index == 0).flatten()
     assert len(first_text) > 1

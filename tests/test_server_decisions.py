@@ -92,3 +92,27 @@ def test_openapi_documents_the_decision(client):
     assert schema["ParseResponse"]["properties"]["decision"]["enum"] == [
         "act", "ask", "refuse", "stop"]
     assert "thresholds" in schema["ParseRequest"]["properties"]
+
+
+# ---- rooms: a decision other than act is answered whatever the room holds ------------------
+def _room():
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "docs" / "examples" / "room.json"
+    return json.loads(path.read_text())
+
+
+@pytest.mark.parametrize("text, decision", [("stop", "stop"), ("pick up the keys, no wait", "stop"),
+                                            (OUT_OF_SCOPE, "refuse")])
+def test_a_room_command_that_is_not_acted_on_gets_its_decision(client, text, decision):
+    response = client.post("/parse", json={"text": text, "scene": _room()})
+    assert response.status_code == 200, response.text
+    answer = response.json()
+    assert answer["decision"] == decision
+    assert answer["actions"] == [] and answer["plan"] == ""
+    batch = client.post("/parse/batch", json={"items": [
+        {"text": text, "scene": _room()}, {"text": IN_SCOPE, "scene": FACING}]})
+    assert batch.status_code == 200, batch.text
+    first, second = batch.json()["results"]
+    assert first["decision"] == decision and second["decision"] == "act"

@@ -53,10 +53,12 @@ def default_settings(model: str, preset: str | None = None) -> dict[str, dict[st
 
 
 def _added_later() -> dict[str, dict[str, Any]]:
+    from mmintent.models.diet_config import ADDED_MODEL_SETTINGS
     from mmintent.models.features import ADDED_FEATURE_SETTINGS
     from mmintent.training.config import ADDED_TRAIN_SETTINGS
 
-    return {"features": ADDED_FEATURE_SETTINGS, "training": ADDED_TRAIN_SETTINGS}
+    return {"features": ADDED_FEATURE_SETTINGS, "model_config": ADDED_MODEL_SETTINGS,
+            "training": ADDED_TRAIN_SETTINGS}
 
 
 def stale_settings(config: dict[str, Any], seed: int = SEED) -> list[str]:

@@ -29,7 +29,7 @@ import pandas as pd
 
 from mmintent.core.errors import DataError
 from mmintent.data.rooms import RealRoom, read_rooms, room_scene
-from mmintent.serving.grounding import find_entities, ground, grounded_features
+from mmintent.serving.grounding import find_entities, ground, grounded_features, typed_entities
 from mmintent.serving.scene import parse_scene
 
 ROLES = ("target", "receptacle", "origin")
@@ -75,17 +75,22 @@ def entity_spans(entities: Iterable[Mapping[str, Any]]) -> set[tuple[str, int, i
 
 
 def evaluate_grounding(rows: pd.DataFrame, rooms: Mapping[str, RealRoom],
-                       classifier: Any = None) -> dict[str, Any]:
+                       classifier: Any = None, model_entities: bool = True) -> dict[str, Any]:
     """The figures of the module docstring over ``rows`` (dataset rows with the entity and
-    room columns) in ``rooms``."""
+    room columns) in ``rooms``; the entities from the classifier's entity head where it has
+    one (and ``model_entities``), else by the names table's rules."""
+    tagged = None
+    if classifier is not None and model_entities and classifier.tag_set is not None:
+        tagged = classifier.extract_entities(list(rows["text"]))
     spans = {role: SpanCounts() for role in ROLES}
     counts = {role: GroundingCounts() for role in ("target", "receptacle")}
     texts, features, plan_truth = [], [], []
-    for row in rows.itertuples(index=False):
+    for k, row in enumerate(rows.itertuples(index=False)):
         room = rooms[row.trial_id]
         scene = parse_scene(room_scene(room, (row.agent_x, row.agent_z), row.agent_heading,
                                        bool(row.holding), (row.target_x, row.target_z)))
-        entities = find_entities(row.text, scene)
+        entities = find_entities(row.text, scene) if tagged is None \
+            else typed_entities(row.text, tagged[k], scene)
         predicted = {(e.entity, e.start, e.end) for e in entities}
         gold = entity_spans(row.entities)
         for role in ROLES:
@@ -127,7 +132,8 @@ def evaluate_grounding(rows: pd.DataFrame, rooms: Mapping[str, RealRoom],
         "rows": len(rows),
         "entities": {role: spans[role].scores() for role in ROLES},
         "grounding": {role: c.to_dict() for role, c in counts.items()},
-        "extractor": "NamesTable rules (mmintent.serving.grounding)",
+        "extractor": ("NamesTable rules (mmintent.serving.grounding)" if tagged is None
+                      else "DIETClassifier (the model's entity head)"),
     }
     if classifier is not None and texts:
         predictions = classifier.predict_batch(texts, np.asarray(features, dtype=np.float64))
@@ -178,6 +184,9 @@ def evaluate_in_rooms(classifier: Any, data_file: Path, rooms_file: Path,
                         f"({len(absent)} trial(s) missing): use the rooms.parquet of the same "
                         "build")
     figures = evaluate_grounding(rows, rooms, classifier)
+    if classifier is not None and classifier.tag_set is not None:  # the rules, for comparison
+        figures["names_table"] = evaluate_grounding(rows, rooms, classifier,
+                                                    model_entities=False)
     figures["data_file"], figures["rooms_file"] = str(data_file), str(rooms_file)
     if out_dir is not None:
         Path(out_dir).mkdir(parents=True, exist_ok=True)
@@ -187,7 +196,8 @@ def evaluate_in_rooms(classifier: Any, data_file: Path, rooms_file: Path,
 
 
 def grounding_summary(figures: dict[str, Any]) -> str:
-    """A few lines for the terminal."""
+    """A few lines for the terminal (and those of the names table's rules beside a model's
+    entity head)."""
     lines = [f"in real rooms ({figures['rows']:,} rows, entities by {figures['extractor']}):"]
     for role, scores in figures["entities"].items():
         lines.append(f"  entities {role:<11s}P {scores['precision']:.3f}  R "
@@ -205,4 +215,6 @@ def grounding_summary(figures: dict[str, Any]) -> str:
         end = figures["end_to_end"]
         lines.append(f"  end to end: intent {end['intent_accuracy']:.3f}, plan "
                      f"{end['plan_accuracy']:.3f}")
+    if "names_table" in figures:
+        lines.append(grounding_summary(figures["names_table"]))
     return "\n".join(lines)

@@ -92,3 +92,27 @@ def spans_from_tags(tags: Sequence[int], tag_set: TagSet) -> list[tuple[str, int
             close(i + 1)
     close(len(tags))
     return found
+
+
+@dataclass(frozen=True)
+class TaggedEntity:
+    """A mention the entity head found: its role, character span and confidence (the
+    smallest of its tokens' marginal probabilities of their tags: a mention is as sure as its
+    least sure token)."""
+
+    entity: str
+    start: int
+    end: int
+    value: str
+    confidence: float
+
+
+def entities_from_path(text: str, token_spans: Sequence[tuple[int, int]], path: Sequence[int],
+                       confidences: Sequence[float], tag_set: TagSet) -> list[TaggedEntity]:
+    """The mentions of a tag path over ``text``'s tokens (``token_spans``: their characters)."""
+    found = []
+    for role, first, after in spans_from_tags(path, tag_set):
+        start, end = token_spans[first][0], token_spans[after - 1][1]
+        found.append(TaggedEntity(role, start, end, text[start:end],
+                                  float(min(confidences[first:after]))))
+    return found

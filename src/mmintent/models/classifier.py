@@ -15,8 +15,9 @@ import numpy as np
 
 from mmintent.core.errors import DataError, ModelError
 from mmintent.core.outputs import partial_folder, replace_folder
-from mmintent.core.scene_features import check_feature_matrix
+from mmintent.core.scene_features import SCENE_DIM, check_feature_matrix
 from mmintent.models.answer import DIET_MODULE, AnswerPath, answer_path
+from mmintent.models.bilou import TagSet, TaggedEntity, entities_from_path
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.folder import (
     COMPACT_SINCE, CONFIG_FILE, MODEL_FILES, SCENE_STATS_FILE, VOCABULARY_FILE, WEIGHTS_FILE,
@@ -50,6 +51,7 @@ class Prediction:
     decision: str = ACT  # act | ask | refuse | stop (mmintent.scope.decisions)
     reason: str = ""  # why not act ('' for act)
     out_of_scope_score: float | None = None  # the detector's score; None without one
+    entities: tuple[TaggedEntity, ...] = ()  # what the entity head found (none without one)
 
     @property
     def top_intent(self) -> str:
@@ -85,6 +87,8 @@ class IntentClassifier:
         self.answer = answer
         self.uses_scene = get_model(name).uses_scene
         self.intents: tuple[str, ...] = tuple(config["intents"])
+        roles = config["model_config"].get("entity_roles") or []
+        self.tag_set = TagSet(tuple(roles)) if roles else None  # None: no entity head
 
     @property
     def model(self) -> torch.nn.Module:
@@ -123,19 +127,62 @@ class IntentClassifier:
     def scores(self, rows: EncodedRows, batch_size: int = 512) -> np.ndarray:
         """(N, K) raw intent scores (before temperature and softmax), in batches of similar
         length."""
+        return self.scores_and_tags(rows, batch_size, entities=False)[0]
+
+    def scores_and_tags(self, rows: EncodedRows, batch_size: int = 512, entities: bool = True
+                        ) -> tuple[np.ndarray, list[tuple[list[int], list[float]]] | None]:
+        """The raw intent scores (N, K) and, with an entity head (and ``entities``), each
+        unique text's best tag path and its tokens' confidences, from one pass."""
         import torch
 
         order = np.argsort(rows.row_lengths(), kind="stable")
         result = np.empty((len(rows), len(self.intents)), dtype=np.float32)
+        tagged = entities and self.tag_set is not None
+        paths: list = [None] * len(rows.texts) if tagged else None
         was_training = self.model.training
         self.model.eval()
         with torch.inference_mode():
             for start in range(0, len(order), batch_size):
                 chunk = order[start:start + batch_size]
-                scores, _ = self.model(collate(rows, chunk))
+                batch = collate(rows, chunk)
+                if not tagged:
+                    scores, _ = self.model(batch)
+                else:
+                    scores, emissions = self.model.outputs(batch)
+                    decoded = self.model.decode_entities(emissions, batch)
+                    for text, path in zip(np.unique(rows.text_index[chunk]), decoded):
+                        paths[text] = path
                 result[chunk] = scores.numpy()
         self.model.train(was_training)
-        return result
+        return result, paths
+
+    def entities_of(self, text: str, path: tuple[list[int], list[float]] | None
+                    ) -> tuple[TaggedEntity, ...]:
+        """The mentions a tag path (``scores_and_tags``) finds in ``text``."""
+        if path is None or self.tag_set is None:
+            return ()
+        return tuple(entities_from_path(text, self.featurizer.token_spans(text), path[0],
+                                        path[1], self.tag_set))
+
+    def extract_entities(self, texts: Sequence[str]) -> list[tuple[TaggedEntity, ...]]:
+        """The mentions the entity head finds in each of ``texts`` (() each without one):
+        the words alone decide them, so a room's objects can be grounded before the intent
+        is scored in the features they give. On the answer path the encoding is kept for the
+        ``predict`` of the same text that follows."""
+        if self.tag_set is None:
+            return [() for _ in texts]
+        _check_texts(texts)
+        if self.answer is not None:
+            found = []
+            with self.answer.one_thread():
+                for text in texts:
+                    features = self.answer.featurizer.transform_many([text])[0]
+                    found.append(self.entities_of(text, self.answer.model.tag_path(features)))
+            return found
+        rows = self.encode(texts, np.zeros((len(texts), SCENE_DIM)))
+        _, paths = self.scores_and_tags(rows)
+        return [self.entities_of(text, paths[rows.text_index[i]])
+                for i, text in enumerate(texts)]
 
     def probabilities(self, rows: EncodedRows, batch_size: int = 512) -> np.ndarray:
         """(N, K) calibrated confidences of every intent for every row."""
@@ -160,8 +207,12 @@ class IntentClassifier:
         thresholds = self.calibration.thresholds.with_overrides(ask_threshold, refuse_threshold)
         rows = self.encode(_check_texts(texts), _check_features(features, len(texts)))
         oos = self.out_of_scope_scores(texts, rows)
-        return [self._prediction(text, p, None if oos is None else float(oos[i]), thresholds)
-                for i, (text, p) in enumerate(zip(texts, self.probabilities(rows)))]
+        scores, paths = self.scores_and_tags(rows)
+        probabilities = self.calibration.probabilities(scores).astype(np.float32)
+        return [self._prediction(text, p, None if oos is None else float(oos[i]), thresholds,
+                                 self.entities_of(text, None if paths is None
+                                                  else paths[rows.text_index[i]]))
+                for i, (text, p) in enumerate(zip(texts, probabilities))]
 
     def predict(self, text: str, features: Sequence[float], ask_threshold: float | None = None,
                 refuse_threshold: float | None = None) -> Prediction:
@@ -176,23 +227,25 @@ class IntentClassifier:
                                        _check_texts([text]), _check_features([features], 1))
                 except ValueError as error:
                     raise DataError(str(error)) from None
-                scores = self.answer.model.scores(rows.texts[0], rows.scene[0])[None, :]
+                scores, path = self.answer.model.outputs(rows.texts[0], rows.scene[0])
                 oos = self.out_of_scope_scores([text], rows)
-            return self._prediction(text, self.calibration.probabilities(scores)[0],
-                                    None if oos is None else float(oos[0]), thresholds)
+            return self._prediction(text, self.calibration.probabilities(scores[None, :])[0],
+                                    None if oos is None else float(oos[0]), thresholds,
+                                    self.entities_of(text, path))
         import torch
 
         rows = self.encode(_check_texts([text]), _check_features([features], 1))
-        model = self.model
-        with torch.inference_mode(), torch_threads(SINGLE_THREADS):
-            scores, _ = model(collate(rows))
-            oos = self.out_of_scope_scores([text], rows)
-        probabilities = self.calibration.probabilities(scores.numpy())[0]
+        with torch_threads(SINGLE_THREADS):
+            scores, paths = self.scores_and_tags(rows)
+            with torch.inference_mode():
+                oos = self.out_of_scope_scores([text], rows)
+        probabilities = self.calibration.probabilities(scores)[0]
         return self._prediction(text, probabilities, None if oos is None else float(oos[0]),
-                                thresholds)
+                                thresholds, self.entities_of(text, paths and paths[0]))
 
     def _prediction(self, text: str, probabilities: np.ndarray, oos: float | None,
-                    thresholds: Thresholds) -> Prediction:
+                    thresholds: Thresholds, entities: tuple[TaggedEntity, ...] = ()
+                    ) -> Prediction:
         if not np.isfinite(probabilities).all():  # never a NaN confidence, whatever the input
             raise DataError(f"{text[:40]!r}: the model's confidences are not finite numbers "
                             "for this input (scene features far outside the trained range)")
@@ -201,7 +254,7 @@ class IntentClassifier:
         decision = decide(text, ranking[0][0], ranking[0][1],
                           ranking[1] if len(ranking) > 1 else None, oos, thresholds)
         return Prediction(decision.intent, decision.confidence, ranking, decision.decision,
-                          decision.reason, oos)
+                          decision.reason, oos, entities)
 
     # -- the model folder ----------------------------------------------------------------------
     def save(self, model_dir: str | Path) -> None:

@@ -13,6 +13,13 @@ score of an intent is the dot product, the loss the softmax cross-entropy over t
 and all others (with 16 intents, Rasa's 20 sampled negatives are all of them); confidences are
 the softmax over all intents. Defaults in brackets are Rasa 3.x ``DIETClassifier``'s.
 
+The entity half (``entity_roles`` set, as the defaults of DIET-M): the transformer's output at
+every token -> linear -> a score per BILOU tag of the roles (``mmintent.models.bilou``) -> a
+linear-chain CRF (``mmintent.models.crf``); the loss adds the CRF's negative log-likelihood of
+the true tags (per text, averaged over the batch's texts whose tags are known) to the intent
+loss, so that one forward pass gives the intent and the entities, as Rasa's DIET does. Without
+it the last encoder layer computes the sentence token only.
+
 The text encoder runs once per unique text in a batch; rows of the same text (several scenes)
 share its output, and so in training also its dropout masks. Of the sparse layers' masked
 tables only the kept entries are parameters.
@@ -30,6 +37,8 @@ from torch.nn import functional as F
 
 from mmintent.core.scene_features import SCENE_DIM
 from mmintent.models.base import IntentModel
+from mmintent.models.bilou import TagSet
+from mmintent.models.crf import CRF
 from mmintent.models.diet_config import DIETConfig
 from mmintent.models.inputs import Batch
 from mmintent.models.optim import make_optimizer
@@ -221,9 +230,14 @@ class DIET(IntentModel):
         else:
             self.text_embed = nn.Sequential(nn.Linear(size, config.embedding_dimension))
         self.intent_embed = nn.Embedding(config.num_intents, config.embedding_dimension)
+        self.tag_set = TagSet(tuple(config.entity_roles)) if config.entity_roles else None
+        if self.tag_set is not None:
+            self.entity_tags = nn.Linear(size, len(self.tag_set))
+            self.crf = CRF(len(self.tag_set))
 
-    def encode_texts(self, batch: Batch) -> torch.Tensor:
-        """The transformer output at each unique text's sentence token: (U, C)."""
+    def encode_texts(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The transformer output at each unique text's sentence token (U, C), and with an
+        entity head its output at every position (U, L, C), else None."""
         num_texts, lengths = batch.num_texts, batch.text_lengths
         counts = batch.counts
         if self.training and self.config.drop_rate > 0:  # sparse input dropout: drop entries
@@ -247,30 +261,74 @@ class DIET(IntentModel):
         size = self.config.transformer_size
         x = self.input_projection(sequence) * math.sqrt(size)  # (U, L, C)
         x = self.input_dropout(x + sinusoidal_positions(max_len, size))
-        if not self.layers:
-            return self.norm_out(x[torch.arange(num_texts), sentence_pos])  # (U, C)
-        for layer in self.layers[:-1]:
+        every = self.tag_set is not None  # the entity head reads every position
+        for i, layer in enumerate(self.layers):
+            if i == len(self.layers) - 1 and not every:
+                # only the sentence token's output is used: the last layer computes just it
+                x = layer(x, key_mask, query_pos=sentence_pos)  # (U, 1, C)
+                return self.norm_out(x[:, 0]), None  # (U, C)
             x = layer(x, key_mask)  # (U, L, C)
-        # only the sentence token's output is used: the last layer computes just that one
-        x = self.layers[-1](x, key_mask, query_pos=sentence_pos)  # (U, 1, C)
-        return self.norm_out(x[:, 0])  # (U, C)
+        x = self.norm_out(x)
+        return x[torch.arange(num_texts), sentence_pos], (x if every else None)
 
     def forward(self, batch: Batch, targets: torch.Tensor | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """similarities (B, K); the loss (softmax cross-entropy + L2) only with targets (B,)."""
-        text = self.encode_texts(batch)[batch.text_index]  # (B, C)
+        """similarities (B, K); the loss (softmax cross-entropy + L2, plus the entity loss
+        where the batch has tags) only with targets (B,)."""
+        scores, emissions = self.outputs(batch)
+        loss = None
+        if targets is not None:
+            loss = F.cross_entropy(scores, targets) + self.config.regularization_constant * \
+                self.l2_penalty()
+            if emissions is not None and batch.tags is not None:
+                loss = loss + self.config.entity_loss_weight * self.entity_loss(emissions,
+                                                                                batch)
+        return scores, loss
+
+    def outputs(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The intent similarities (B, K) and, with an entity head, each unique text's tag
+        scores at its tokens (U, L, tags), from one pass of the encoder."""
+        sentence, tokens = self.encode_texts(batch)
+        emissions = None if tokens is None else self.entity_tags(tokens)  # (U, L, tags)
+        return self.intent_scores(sentence, batch), emissions
+
+    def entity_loss(self, emissions: torch.Tensor, batch: Batch) -> torch.Tensor:
+        """The CRF's negative log-likelihood of the true tags, averaged over the texts whose
+        tags are known (0 when none is)."""
+        known = batch.tagged & (batch.text_lengths > 0)
+        if not bool(known.any()):
+            return emissions.new_zeros(())
+        lengths = batch.text_lengths[known]
+        width = batch.tags.shape[1]
+        mask = torch.arange(width)[None, :] < lengths[:, None]  # (U', T)
+        likelihood = self.crf.log_likelihood(emissions[known, :width], batch.tags[known], mask)
+        return -likelihood.mean()
+
+    def decode_entities(self, emissions: torch.Tensor, batch: Batch
+                        ) -> list[tuple[list[int], list[float]]]:
+        """Each unique text's best tag path (CRF Viterbi) and its tokens' marginal
+        confidences; an empty path for a text without tokens."""
+        lengths = batch.text_lengths
+        result: list[tuple[list[int], list[float]]] = [([], [])] * batch.num_texts
+        present = torch.nonzero(lengths > 0).flatten()
+        if len(present):
+            width = int(lengths.max())
+            mask = torch.arange(width)[None, :] < lengths[present][:, None]
+            paths, confidences = self.crf.decode(emissions[present, :width], mask)
+            for index, path, confidence in zip(present.tolist(), paths, confidences):
+                result[index] = (path, confidence)
+        return result
+
+    def intent_scores(self, sentence: torch.Tensor, batch: Batch) -> torch.Tensor:
+        """(B, K): each row's text representation (with its scene for DIET-M) against every
+        intent's embedding."""
+        text = sentence[batch.text_index]  # (B, C)
         if self.config.scene:
             if self.config.drop_scene_features:
                 text = self.joint_dropout(torch.cat([text, batch.scene], dim=1))  # (B, C + 4)
             else:
                 text = torch.cat([self.joint_dropout(text), batch.scene], dim=1)  # (B, C + 4)
-        text_embedding = self.text_embed(text)  # (B, E)
-        scores = text_embedding @ self.intent_embed.weight.T  # (B, K)
-        loss = None
-        if targets is not None:
-            loss = F.cross_entropy(scores, targets) + self.config.regularization_constant * \
-                self.l2_penalty()
-        return scores, loss
+        return self.text_embed(text) @ self.intent_embed.weight.T  # (B, K)
 
     def l2_penalty(self) -> torch.Tensor:
         """Sum of squared kernels of the layers Rasa regularises: the sparse layers (their kept
@@ -280,6 +338,8 @@ class DIET(IntentModel):
         kernels = [self.token_sparse.values, self.sentence_sparse.values,
                    self.input_projection.linear.weight * self.input_projection.mask,
                    self.text_embed[-1].weight, self.intent_embed.weight]
+        if self.tag_set is not None:
+            kernels.append(self.entity_tags.weight)
         return sum(k.pow(2).sum() for k in kernels)
 
     @classmethod

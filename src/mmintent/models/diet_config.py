@@ -4,6 +4,7 @@ a model folder's settings imports no torch."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 
 @dataclass
@@ -32,3 +33,12 @@ class DIETConfig:
     scene_hidden: list[int] = field(default_factory=lambda: [256, 128])  # DIET-M ReLU layers
     regularization_constant: float = 0.002  # L2 on input, embedding and head kernels [0.002]
     mask_seed: int = 0  # seed of the fixed connection masks (set from the training seed)
+    # DIET's entity half: BILOU tags of these roles over the tokens, by a linear layer on the
+    # transformer's token outputs and a CRF, trained jointly with the intent (empty: none)
+    entity_roles: list[str] = field(default_factory=list)
+    entity_loss_weight: float = 1.0  # the CRF's negative log-likelihood's weight in the loss
+
+
+# Settings added after model folders were first written, with the value that gives the
+# behaviour from before them: a folder without them has no entity head.
+ADDED_MODEL_SETTINGS: dict[str, Any] = {"entity_roles": [], "entity_loss_weight": 1.0}

@@ -124,6 +124,11 @@ class TextFeaturizer:
             tokens = [t for t in tokens if not _PUNCTUATION.match(t)]
         return tokens
 
+    def token_spans(self, text: str) -> list[tuple[int, int]]:
+        """The (start, end) characters of each of ``tokens(text)``, in order."""
+        return [(m.start(), m.end()) for m in _TOKEN.finditer(text)
+                if self.config.punctuation or not _PUNCTUATION.match(m.group())]
+
     def fit(self, texts: Iterable[str]) -> TextFeaturizer:
         """Learn the vocabularies from ``texts`` (the train split)."""
         word_counts: Counter[str] = Counter()

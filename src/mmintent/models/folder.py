@@ -39,6 +39,7 @@ from mmintent.core.errors import ModelError
 from mmintent.core.intents import INTENTS
 from mmintent.core.jsonfiles import read_json
 from mmintent.core.scene_features import FEATURE_NAMES
+from mmintent.models.diet_config import ADDED_MODEL_SETTINGS
 from mmintent.models.features import ADDED_FEATURE_SETTINGS, FeatureConfig, TextFeaturizer
 from mmintent.models.registry import MODELS
 from mmintent.models.settings import check_section
@@ -127,7 +128,7 @@ def check_config(config: Any, source: str) -> str:
     _check_keys(config["features"], [f.name for f in fields(FeatureConfig)], source,
                 "features.", optional=ADDED_FEATURE_SETTINGS)
     _check_keys(config["model_config"], [f.name for f in fields(MODELS[name].config_class)],
-                source, "model_config.")
+                source, "model_config.", optional=ADDED_MODEL_SETTINGS)
     check_section(config["features"], FeatureConfig, source, "features.")
     check_section(config["model_config"], MODELS[name].config_class, source, "model_config.")
     if config["model_config"]["num_intents"] != len(INTENTS):

@@ -8,7 +8,7 @@ gather the result per row with ``Batch.text_index``.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -28,6 +28,8 @@ class EncodedRows:
     text_index: np.ndarray  # (N,) int64
     scene: np.ndarray  # (N, 4) float32, standardised
     labels: np.ndarray | None  # (N,) int64 intent ids, or None at prediction
+    tags: list[np.ndarray | None] | None = None  # per unique text its tokens' BILOU tag ids
+    # (mmintent.models.bilou), None where not known; None: no entity labels at all
 
     def __len__(self) -> int:
         return len(self.text_index)
@@ -46,7 +48,8 @@ class Batch:
     token_offsets (T,): start of each token's entries in ids; text_offsets (U,): start of each
     text's entries; text_lengths (U,): tokens per text; token_text (T,), token_pos (T,): each
     token's text and position in it; dense (T, D) or None; text_index (B,): each row's text;
-    scene (B, 4) standardised scene features.
+    scene (B, 4) standardised scene features; with entity labels, tags (U, T') int64: each
+    text's tokens' tag ids padded with 0 to the longest, and tagged (U,) bool: whose are known.
     """
 
     ids: torch.Tensor
@@ -59,6 +62,8 @@ class Batch:
     dense: torch.Tensor | None
     text_index: torch.Tensor
     scene: torch.Tensor
+    tags: torch.Tensor | None = None
+    tagged: torch.Tensor | None = None
 
     @property
     def num_rows(self) -> int:
@@ -70,8 +75,12 @@ class Batch:
 
 
 def encode_rows(featurizer: TextFeaturizer, scaler: SceneScaler, texts: Sequence[str],
-                features: np.ndarray, labels: np.ndarray | None = None) -> EncodedRows:
-    """Featurise ``texts`` (N,) with scene ``features`` (N, 4) (and intent ids ``labels``)."""
+                features: np.ndarray, labels: np.ndarray | None = None,
+                entities: Sequence[Sequence[Mapping[str, object]] | None] | None = None,
+                roles: Sequence[str] = ()) -> EncodedRows:
+    """Featurise ``texts`` (N,) with scene ``features`` (N, 4) (and intent ids ``labels``;
+    and with ``entities``, each row's entity spans or None where unknown, the BILOU tags of
+    ``roles`` per unique text: those of its first row whose entities are known)."""
     scene = scaler.transform(features)
     if len(texts) != len(scene):
         raise ValueError(f"{len(texts)} texts but {len(scene)} scene feature rows")
@@ -82,7 +91,29 @@ def encode_rows(featurizer: TextFeaturizer, scaler: SceneScaler, texts: Sequence
     encoded = featurizer.transform_many(list(unique))
     if labels is not None:
         labels = np.array(labels, dtype=np.int64)  # an owned, writable copy
-    return EncodedRows(encoded, text_index, scene, labels)
+    tags = None
+    if entities is not None and roles:
+        tags = entity_tags(featurizer, list(unique), texts, text_index, entities, roles)
+    return EncodedRows(encoded, text_index, scene, labels, tags)
+
+
+def entity_tags(featurizer: TextFeaturizer, unique: Sequence[str], texts: Sequence[str],
+                text_index: np.ndarray, entities: Sequence[Sequence[Mapping[str, object]] | None],
+                roles: Sequence[str]) -> list[np.ndarray | None]:
+    """Per unique text, the tag ids of its tokens for the first known entities of its rows."""
+    from mmintent.models.bilou import TagSet, tags_from_spans
+
+    if len(entities) != len(texts):
+        raise ValueError(f"{len(texts)} texts but {len(entities)} entity lists")
+    tag_set = TagSet(tuple(roles))
+    tags: list[np.ndarray | None] = [None] * len(unique)
+    for row, spans in enumerate(entities):
+        index = int(text_index[row])
+        if spans is None or tags[index] is not None:
+            continue
+        tags[index] = np.asarray(tags_from_spans(featurizer.token_spans(unique[index]), spans,
+                                                 tag_set), dtype=np.int64)
+    return tags
 
 
 def collate(rows: EncodedRows, indices: np.ndarray | None = None) -> Batch:
@@ -110,6 +141,17 @@ def collate(rows: EncodedRows, indices: np.ndarray | None = None) -> Batch:
         dense_parts = [t.dense for t in texts] if texts[0].dense is not None else None
     token_text = np.repeat(np.arange(len(texts)), lengths)
     token_pos = np.arange(len(token_text)) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+    tags = tagged = None
+    if rows.tags is not None:
+        width = int(lengths.max()) if len(lengths) else 0
+        padded = np.zeros((len(texts), max(width, 1)), dtype=np.int64)
+        known = np.zeros(len(texts), dtype=bool)
+        for i, t in enumerate(unique_texts):
+            text_tags = rows.tags[t]
+            if text_tags is not None and len(text_tags) == lengths[i]:
+                padded[i, :len(text_tags)] = text_tags
+                known[i] = True
+        tags, tagged = torch.from_numpy(padded), torch.from_numpy(known)
     dense = None
     if dense_parts is not None:
         dense = torch.from_numpy(np.concatenate(dense_parts) if len(dense_parts) > 1
@@ -125,4 +167,6 @@ def collate(rows: EncodedRows, indices: np.ndarray | None = None) -> Batch:
         dense=dense,
         text_index=torch.from_numpy(text_index.astype(np.int64)),
         scene=torch.from_numpy(rows.scene[indices]),
+        tags=tags,
+        tagged=tagged,
     )

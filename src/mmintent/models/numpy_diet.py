@@ -54,6 +54,11 @@ def expected_shapes(config: dict[str, Any]) -> dict[str, tuple[int, ...]]:
         shapes |= {f"text_embed.{2 * i}.weight": (n_out, n_in),
                    f"text_embed.{2 * i}.bias": (n_out,)}
     shapes["intent_embed.weight"] = (config["num_intents"], config["embedding_dimension"])
+    roles = config.get("entity_roles") or []
+    if roles:
+        tags = 1 + 4 * len(roles)  # mmintent.models.bilou.TagSet
+        shapes |= {"entity_tags.weight": (tags, size), "entity_tags.bias": (tags,),
+                   "crf.transitions": (tags, tags)}
     return shapes
 
 
@@ -88,7 +93,12 @@ class NumpyDIET:
         self.head = [(f32[f"text_embed.{2 * i}.weight"].T.copy(), f32[f"text_embed.{2 * i}.bias"])
                      for i in range(count)]
         self.intents = f32["intent_embed.weight"].T.copy()  # (E, K)
+        self.entity_head = None  # (weight (C, tags), bias, transitions) with an entity head
+        if config.get("entity_roles"):
+            self.entity_head = (f32["entity_tags.weight"].T.copy(), f32["entity_tags.bias"],
+                                f32["crf.transitions"])
         self._positions = np.zeros((0, self.size), dtype=np.float32)
+        self._last: tuple[Any, np.ndarray] | None = None  # (features, their encoding)
 
     def positions(self, length: int) -> np.ndarray:
         """(length, C) sinusoidal positions (as ``diet.sinusoidal_positions``), cached."""
@@ -99,6 +109,11 @@ class NumpyDIET:
 
     def encode(self, features: Any) -> np.ndarray:
         """The text's representation (C,): the encoder's output at its sentence token."""
+        return self.encode_all(features, every=False)[-1]
+
+    def encode_all(self, features: Any, every: bool) -> np.ndarray:
+        """The encoder's output (T + 1, C) at every token and the sentence token (last), or
+        with ``every`` False at the sentence token only, (1, C)."""
         ids, counts, offsets = features.ids, features.counts, features.offsets
         length = len(offsets) - 1
         width = self.token_table.shape[1]
@@ -119,11 +134,9 @@ class NumpyDIET:
         weight, bias = self.projection
         x = (sequence @ weight + bias) * np.float32(math.sqrt(self.size))
         x = x + self.positions(length + 1)
-        if not self.layers:
-            return _layer_norm(x[-1], *self.norm_out)
-        for layer in self.layers[:-1]:
-            x = self._layer(layer, x, last=False)
-        return _layer_norm(self._layer(self.layers[-1], x, last=True)[0], *self.norm_out)
+        for i, layer in enumerate(self.layers):
+            x = self._layer(layer, x, last=not every and i == len(self.layers) - 1)
+        return _layer_norm(x if every or not self.layers else x[-1:], *self.norm_out)
 
     def _layer(self, layer: dict, x: np.ndarray, last: bool) -> np.ndarray:
         """One pre-norm encoder layer on x (L, C); with ``last`` only the sentence token's
@@ -157,7 +170,40 @@ class NumpyDIET:
     def scores(self, features: Any, scene: np.ndarray) -> np.ndarray:
         """(K,) float32 similarities of one text (``TextFeatures``) in one standardised
         ``scene`` (SCENE_DIM,)."""
-        text = self.encode(features)
+        return self.intent_scores(self.encode(features), scene)
+
+    def outputs(self, features: Any, scene: np.ndarray
+                ) -> tuple[np.ndarray, tuple[list[int], list[float]] | None]:
+        """The intent similarities (K,) and, with an entity head, the text's best tag path
+        and its tokens' confidences (``numpy_crf.decode``), from one pass of the encoder."""
+        if self.entity_head is None:
+            return self.scores(features, scene), None
+        encoded = self._encoded(features)
+        return self.intent_scores(encoded[-1], scene), self._decode(encoded)
+
+    def tag_path(self, features: Any) -> tuple[list[int], list[float]] | None:
+        """The text's best tag path and its tokens' confidences (None without an entity
+        head); its encoding is kept for an ``outputs`` call on the same features that
+        follows (a room's command: the entities first, the intent in the grounded scene)."""
+        return None if self.entity_head is None else self._decode(self._encoded(features))
+
+    def _encoded(self, features: Any) -> np.ndarray:
+        """``encode_all(features, every=True)``, kept for the last features object."""
+        last = self._last
+        if last is not None and last[0] is features:
+            return last[1]
+        encoded = self.encode_all(features, every=True)  # (T + 1, C)
+        self._last = (features, encoded)
+        return encoded
+
+    def _decode(self, encoded: np.ndarray) -> tuple[list[int], list[float]]:
+        from mmintent.models.numpy_crf import decode
+
+        weight, bias, transitions = self.entity_head
+        return decode(encoded[:-1] @ weight + bias, transitions)  # emissions (T, tags)
+
+    def intent_scores(self, text: np.ndarray, scene: np.ndarray) -> np.ndarray:
+        """(K,) from the text's representation (C,) and the standardised scene."""
         if self.config["scene"]:
             text = np.concatenate([text, np.asarray(scene, dtype=np.float32)])
         for i, (weight, bias) in enumerate(self.head):

@@ -153,12 +153,21 @@ register(ModelSpec("diet", "DIET", "mmintent.models.diet:DIET",
 # marks as well, so typed and recognised text are the same tokens (on a quarter of the data it
 # scores 1.4 points lower on typed and 1.0 on recogniser text than the defaults).
 _SPOKEN_AUGMENTATION = {"augment_text_share": 0.5, "augment_short": 0.5,
-                        "augment_paraphrase": 0.5, "augment_word_errors": 0.1}
+                        "augment_paraphrase": 0.5, "augment_word_errors": 0.1,
+                        "augment_unnamed_receptacle": 0.5}
 _NO_AUGMENTATION = dict.fromkeys(_SPOKEN_AUGMENTATION, 0.0)  # the paper's: every one off
+#
+# Its defaults also train DIET's entity half jointly (docs/grounding.md): BILOU tags of the
+# target, the receptacle and the origin over the tokens, with a CRF; and half of the rows whose
+# words name no receptacle see it placed as the grounding places an unnamed one. The paper's
+# preset is the intent-only model the paper describes, on the rows as they are.
+_ENTITY_ROLES = ["target", "receptacle", "origin"]  # mmintent.data.mentions.ROLES
 register(ModelSpec("diet-m", "DIET-M", "mmintent.models.diet:DIET",
                    "mmintent.models.diet_config:DIETConfig", uses_scene=True,
-                   defaults={"scene": True, "embedding_dimension": 40, "transformer_size": 128},
+                   defaults={"scene": True, "embedding_dimension": 40, "transformer_size": 128,
+                             "entity_roles": _ENTITY_ROLES},
                    training={**_DIET_TRAINING, **_SPOKEN_AUGMENTATION}, features={"dense": True},
                    paper=True,
-                   presets={PAPER_PRESET: {"training": _NO_AUGMENTATION},
+                   presets={PAPER_PRESET: {"model": {"entity_roles": []},
+                                           "training": _NO_AUGMENTATION},
                             NO_PUNCTUATION_PRESET: {"features": {"punctuation": False}}}))

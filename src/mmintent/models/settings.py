@@ -37,6 +37,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "transformer_layers": (0, 24), "transformer_size": (1, 4096), "num_heads": (1, 256),
     "ffn_multiplier": (1, 16), "embedding_dimension": (1, 4096), "scene_dropout": (0.0, 0.99),
     "regularization_constant": (0.0, 1.0), "mask_seed": (0, 2**63 - 1),
+    "entity_loss_weight": (0.0, 100.0),
     # training
     "epochs": (0, 100_000), "patience": (0, 100_000), "learning_rate": (0.0, 100.0),
     "final_learning_rate": (0.0, 100.0), "batch_size_start": (1, 10_000_000),
@@ -81,6 +82,9 @@ def check_value(value: Any, kind: Any, name: str, source: str, prefix: str = "")
         kind = next(a for a in args if a is not type(None))
     elif value is None:
         raise ModelError(f"{where} is null, expected {_kind_name(kind)}")
+    if kind == list[str]:
+        _check_roles(value, where)
+        return
     if typing.get_origin(kind) is list:
         if not isinstance(value, list) or len(value) > SCENE_HIDDEN_LAYERS:
             raise ModelError(f"{where} must be a list of at most {SCENE_HIDDEN_LAYERS} "
@@ -116,6 +120,19 @@ def check_value(value: Any, kind: Any, name: str, source: str, prefix: str = "")
             bracket = "(" if name in OPEN_LOW else "["
             raise ModelError(f"{where} is {_shown(value)}, expected a value in "
                              f"{bracket}{low:g}, {high:g}]")
+
+
+def _check_roles(value: Any, where: str) -> None:
+    """``entity_roles``: distinct roles of the dataset's entities (``mmintent.data.mentions``)."""
+    from mmintent.data.mentions import ROLES
+
+    if not isinstance(value, list) or not all(isinstance(role, str) for role in value):
+        raise ModelError(f"{where} must be a list of entity roles ({', '.join(ROLES)}), got "
+                         f"{_shown(value)}")
+    unknown = [role for role in value if role not in ROLES]
+    if unknown or len(set(value)) != len(value):
+        raise ModelError(f"{where} is {_shown(value)}, expected distinct roles of "
+                         f"{', '.join(ROLES)}")
 
 
 def check_spacy_package(name: str, where: str) -> None:

@@ -185,6 +185,7 @@ def code_defaults(model: str) -> dict[str, Any]:
     preset now, so a finished run is not reused after they have changed. Settings added
     since runs were first recorded are left out while they hold the value that gives the
     behaviour from before them, so those runs still count as made with the same settings."""
+    from mmintent.models.diet_config import ADDED_MODEL_SETTINGS
     from mmintent.models.features import ADDED_FEATURE_SETTINGS
     from mmintent.training.config import ADDED_TRAIN_SETTINGS
     from mmintent.training.training import PAPER, resolved_defaults
@@ -192,7 +193,8 @@ def code_defaults(model: str) -> dict[str, Any]:
     spec = get_model(model)
     features, model_updates, training = resolved_defaults(model, PAPER)
     defaults = {"features": _without(asdict(features), ADDED_FEATURE_SETTINGS),
-                "model": {**asdict(spec.config_class()), **model_updates},
+                "model": _without({**asdict(spec.config_class()), **model_updates},
+                                  ADDED_MODEL_SETTINGS),
                 "training": _without(asdict(training), ADDED_TRAIN_SETTINGS)}
     return json.loads(json.dumps(defaults, default=str))
 

@@ -9,9 +9,11 @@ Two steps, both documented rules:
    ``receptacle`` once the target is named (or while holding) in a command that places
    something ("put", "place", "set", "move", "bring", ...), and the ``origin`` in one that
    does not ("pick up the keys on the end table", "walk to the desk"); otherwise the first
-   mention is the ``target``, and a later one of the target's type is the target again. A name of several
-   types keeps those the room holds. These entities have Rasa's shape and
-   ``extractor: "NamesTable"``; a model's entity head can replace them.
+   mention is the ``target``, and a later one of the target's type is the target again. A
+   name of several types keeps those the room holds. These entities have Rasa's shape and
+   ``extractor: "NamesTable"``. A model with an entity head (DIET-M's defaults) finds them
+   instead (``typed_entities``: its mentions and roles, ``extractor: "DIETClassifier"``);
+   the names table then only says which types a mention's words name.
 2. **Objects** (``ground``):
    - the target: while the agent holds an object, the held object is the target unless the
      words name a target of another type ("it", "put it in the drawer", an unnamed target all
@@ -42,6 +44,7 @@ from mmintent.data.object_names import ObjectNames, default_names, token_spans
 from mmintent.serving.scene import RoomObject, Scene
 
 EXTRACTOR = "NamesTable"
+MODEL_EXTRACTOR = "DIETClassifier"  # the entity head of the model (Rasa's extractor name)
 ORIGIN_RADIUS_M = 1.5  # an object lies on or by an origin object at most this far (x, z)
 TIE_MARGIN_M = 0.1  # two candidates this close in distance to the agent are a tie
 _WINDOW = 3  # words before a mention that decide its role
@@ -73,7 +76,8 @@ class Entity:
     start: int
     end: int
     value: str
-    object_type: str  # the ALFRED type it names (the room's, where the name has several)
+    object_type: str | None  # the ALFRED type it names (the room's, where the name has
+    # several); None where the words are no name of the table (a misheard word)
     object_types: tuple[str, ...]  # every type it may name
     confidence_entity: float = 1.0
     extractor: str = EXTRACTOR
@@ -126,6 +130,28 @@ def find_entities(text: str, scene: Scene | None = None,
             placed_target = bool(_PLACING & set(sentence))
             picked = picked or bool(_PICKING & set(tokens[:mention.token_start]))
         entities.append(Entity(role, mention.start, mention.end, mention.value, types[0], types))
+    return entities
+
+
+def typed_entities(text: str, tagged: Sequence[Any], scene: Scene | None = None,
+                   names: ObjectNames | None = None) -> list[Entity]:
+    """The entity head's mentions (``TaggedEntity``: role, span, confidence) with the types
+    their words name: those of the names table's last mention inside the span (the head noun
+    of "the pen from the desk"), narrowed to the types the room holds where it holds some."""
+    if not tagged:
+        return []
+    names = names or default_names()
+    room_types = {o.type for o in scene.objects} if scene is not None and scene.is_room \
+        else set()
+    mentions = names.find(text)
+    entities = []
+    for found in tagged:
+        inside = [m for m in mentions if m.start < found.end and m.end > found.start]
+        types = inside[-1].types if inside else ()
+        types = tuple(t for t in types if t in room_types) or types
+        entities.append(Entity(found.entity, found.start, found.end, found.value,
+                               types[0] if types else None, types,
+                               round(float(found.confidence), 4), MODEL_EXTRACTOR))
     return entities
 
 
@@ -247,6 +273,10 @@ def _choose(role: str, entity: Entity, scene: Scene, words: set[str], origin_typ
     """One object of the types ``entity`` names, by the module's rules."""
     agent = scene.agent.position
     pool = [o for o in scene.objects if o.type in entity.object_types and o is not exclude]
+    if not entity.object_types:
+        reasons.append(f"which object is {entity.value!r}?")
+        candidates[role] = []
+        return None
     if not pool:
         reasons.append(f"no {entity.object_type} in the scene")
         candidates[role] = []

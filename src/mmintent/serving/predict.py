@@ -19,11 +19,14 @@ from mmintent.core.errors import DataError
 from mmintent.core.inputs import command_problem
 from mmintent.core.scene_features import SCENE_DIM, SceneFeatureValues
 from mmintent.scope.decisions import ACT, ASK
-from mmintent.serving.grounding import Entity, Grounding, find_entities, ground, grounded_features
+from mmintent.serving.grounding import (
+    Entity, Grounding, find_entities, ground, grounded_features, typed_entities,
+)
 from mmintent.serving.plans import Plan, build_plan, plan_for_room
 from mmintent.serving.scene import Scene, parse_features
 
 if TYPE_CHECKING:
+    from mmintent.models.bilou import TaggedEntity
     from mmintent.models.classifier import IntentClassifier, Prediction
 
 
@@ -99,17 +102,20 @@ class _Context:
     notes: tuple[str, ...] = ()
 
 
-def _context(text: str, scene: Scene | None, features: Sequence[float] | None) -> _Context:
+def _context(text: str, scene: Scene | None, features: Sequence[float] | None,
+             tagged: Sequence[TaggedEntity] | None = None) -> _Context:
     """The scene features of one item: computed from its scene (a room once its objects are
-    grounded), or its given features validated (features validated where they entered pass
-    through unchanged)."""
+    grounded: from the entities the model's entity head found, ``tagged``, or without one by
+    the names table's rules), or its given features validated (features validated where they
+    entered pass through unchanged)."""
     if (scene is None) == (features is None):
         raise DataError("give exactly one of a scene or the scene features")
     if scene is None:
         return _Context(parse_features(features))
     if not scene.is_room:
         return _Context(scene.features())
-    entities = tuple(find_entities(text, scene))
+    entities = tuple(find_entities(text, scene) if tagged is None
+                     else typed_entities(text, tagged, scene))
     grounding = ground(text, scene, entities)
     values, notes = grounded_features(scene, grounding)
     return _Context(values, entities, grounding, tuple(notes))
@@ -125,7 +131,12 @@ def _answer(text: str, scene: Scene | None, context: _Context,
             plan = build_plan(prediction.intent, scene=scene, features=context.features)
         else:
             plan = Plan(intent=prediction.intent, actions=(), grounded=scene is not None)
-        return Interpretation(text, context.features, prediction, plan)
+        return Interpretation(text, context.features, prediction, plan,
+                              tuple(typed_entities(text, prediction.entities)))
+    if prediction.decision != ACT:  # stop, refuse or ask: no plan, whatever the room holds
+        plan = Plan(intent=prediction.intent, actions=(), grounded=False)
+        return Interpretation(text, context.features, prediction, plan, context.entities,
+                              context.grounding, ACT, "", context.notes)
     plan, missing = plan_for_room(prediction.intent, scene, context.grounding)
     reasons = [context.grounding.reason] if context.grounding.reason else []
     reasons += [f"the command names no {role}: which object?" for role in missing]
@@ -153,7 +164,12 @@ def interpret_batch(
     thresholds = list(thresholds) if thresholds is not None else [(None, None)] * len(texts)
     if len(thresholds) != len(texts):
         raise ValueError("thresholds must have one entry per text")
-    contexts = [_context(t, s, f) for t, s, f in zip(texts, scenes, features)]
+    rooms = [i for i, s in enumerate(scenes) if s is not None and s.is_room]
+    tagged: list[Sequence[TaggedEntity] | None] = [None] * len(texts)
+    if rooms and classifier.tag_set is not None:
+        for i, found in zip(rooms, classifier.extract_entities([texts[i] for i in rooms])):
+            tagged[i] = found
+    contexts = [_context(t, s, f, e) for t, s, f, e in zip(texts, scenes, features, tagged)]
     matrix = np.asarray([c.features for c in contexts], dtype=np.float64).reshape(
         len(texts), SCENE_DIM)  # (N, D)
     groups: dict[tuple[float | None, float | None], list[int]] = {}
@@ -179,7 +195,10 @@ def interpret(
 ) -> Interpretation:
     """Interpret one command in a scene, or with its scene features (thresholds given
     here replace the model folder's)."""
-    context = _context(text, scene, features)
+    tagged = None
+    if scene is not None and scene.is_room and classifier.tag_set is not None:
+        tagged = classifier.extract_entities([text])[0]
+    context = _context(text, scene, features, tagged)
     prediction = classifier.predict(text, context.features, ask_threshold=ask_threshold,
                                     refuse_threshold=refuse_threshold)
     return _answer(text, scene, context, prediction)

@@ -101,6 +101,7 @@ class AugmentedRows:
     features: np.ndarray
     texts_changed: int  # unique texts replaced by a variant
     rows_jittered: int  # rows whose scene features were perceived with noise
+    short_texts: frozenset[str] = frozenset()  # the variants that are short spoken forms
 
 
 def spoken_variant(text: str, rng: np.random.Generator) -> str:
@@ -134,16 +135,33 @@ def text_variant(text: str, seed: int, paraphrase: float, word_errors: float,
     the row's ``context``), else a spoken re-wording with probability ``paraphrase``, else
     the recogniser form; then recogniser errors at ``word_errors`` of the words."""
     rng = content_rng("augment-text", seed, text)
-    draw = rng.random()
-    if context is not None and draw < short:
+    kind = _kind(rng.random(), paraphrase, short, context)
+    if kind == SHORT:
         variant = short_variant(text, context, rng)
-    elif draw < short + (1.0 - short) * paraphrase:
+    elif kind == SPOKEN:
         variant = spoken_variant(text, rng)
     else:
         variant = recogniser_form(text)
     if word_errors > 0 and variant:
         variant = recogniser_errors(variant, word_errors, seed=seed).text
     return variant or text
+
+
+SHORT, SPOKEN, RECOGNISED = "short", "spoken", "recognised"  # the kinds of text variant
+
+
+def variant_kind(text: str, seed: int, paraphrase: float, short: float,
+                 context: RowContext | None = None) -> str:
+    """Which kind of variant ``text_variant`` makes of ``text`` with these settings."""
+    return _kind(content_rng("augment-text", seed, text).random(), paraphrase, short, context)
+
+
+def _kind(draw: float, paraphrase: float, short: float, context: RowContext | None) -> str:
+    if context is not None and draw < short:
+        return SHORT
+    if draw < short + (1.0 - short) * paraphrase:
+        return SPOKEN
+    return RECOGNISED
 
 
 def augment_rows(texts: Sequence[str], features: np.ndarray, scenes: SceneRows | None,
@@ -154,7 +172,7 @@ def augment_rows(texts: Sequence[str], features: np.ndarray, scenes: SceneRows |
     ``contexts`` each row's command type and objects (needed for short forms)."""
     texts = list(texts)
     features = np.array(features, dtype=np.float64)
-    changed = 0
+    changed, short_texts = 0, set()
     if config.augment_text_share > 0:
         context_of: dict[str, RowContext] = {}
         if contexts is not None:
@@ -166,6 +184,9 @@ def augment_rows(texts: Sequence[str], features: np.ndarray, scenes: SceneRows |
                 replacement[text] = text_variant(
                     text, seed, config.augment_paraphrase, config.augment_word_errors,
                     config.augment_short, context_of.get(text))
+                if variant_kind(text, seed, config.augment_paraphrase, config.augment_short,
+                                context_of.get(text)) == SHORT:
+                    short_texts.add(replacement[text])
         changed = len(replacement)
         texts = [replacement.get(t, t) for t in texts]
     jittered = 0
@@ -182,4 +203,4 @@ def augment_rows(texts: Sequence[str], features: np.ndarray, scenes: SceneRows |
             features[chosen] = subset.jittered(config.augment_position_m,
                                                config.augment_heading_deg, seed).features()
         jittered = int(chosen.sum())
-    return AugmentedRows(texts, features, changed, jittered)
+    return AugmentedRows(texts, features, changed, jittered, frozenset(short_texts))

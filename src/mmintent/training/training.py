@@ -212,8 +212,8 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     train_data, valid_data = _read_split(Path(data_dir), "train"), _read_split(Path(data_dir), "valid")
     featurizer = TextFeaturizer(features_config).fit(train_data.texts)
     scaler = SceneScaler().fit(train_data.features)
-    train_texts, train_features, augmented = _augmented(train_data, Path(data_dir), train_config,
-                                                        seed)
+    train_texts, train_features, augmented, short_texts = _augmented(
+        train_data, Path(data_dir), train_config, seed)
     for key, value in spec.fixed.items():
         if model_updates[key] != value:
             raise ModelError(f"model.{key}: model {model!r} needs {key} = {value}")
@@ -223,8 +223,23 @@ def train(model: str, data_dir: Path, out_dir: Path, seed: int = 0, epochs: int 
     model_config = _updated(spec.config_class(), model_updates, "model")
     module = spec.module_class(model_config)
 
+    roles = list(getattr(model_config, "entity_roles", None) or [])
+    train_entities = None
+    train_path = Path(data_dir) / "train.parquet"
+    if roles or train_config.augment_unnamed_receptacle > 0:
+        train_entities, labelled = _entity_labels(train_path, train_data.texts, train_texts,
+                                                  short_texts)
+        if roles:
+            augmented["entity_labelled_texts"] = labelled
+    if train_config.augment_unnamed_receptacle > 0:
+        from mmintent.training.unnamed_objects import place_unnamed_receptacles
+
+        train_features, moved = place_unnamed_receptacles(
+            train_path, train_entities, train_features, train_config.augment_unnamed_receptacle,
+            seed)
+        augmented["unnamed_receptacle_rows"] = moved
     train_rows = encode_rows(featurizer, scaler, train_texts, train_features,
-                             _labels(train_data.intents))
+                             _labels(train_data.intents), train_entities, roles)
     valid_rows = encode_rows(featurizer, scaler, valid_data.texts, valid_data.features,
                              _labels(valid_data.intents))
     threads = torch.get_num_threads()
@@ -255,7 +270,7 @@ def _augmented(train_data, data_dir: Path, config: TrainConfig, seed: int
     """The train texts and features after ``config``'s augmentation, and what it changed
     (for config.json); the rows as they are when it is off."""
     if not any(getattr(config, key) for key in ADDED_TRAIN_SETTINGS):
-        return train_data.texts, train_data.features, {}
+        return train_data.texts, train_data.features, {}, frozenset()
     from mmintent.data.perturbations import SceneRows
     from mmintent.training.augmentation import augment_rows
 
@@ -278,12 +293,54 @@ def _augmented(train_data, data_dir: Path, config: TrainConfig, seed: int
     result = augment_rows(train_data.texts, train_data.features, scenes, config, seed,
                           contexts)
     return result.texts, result.features, {"augmented_texts": result.texts_changed,
-                                           "augmented_scene_rows": result.rows_jittered}
+                                           "augmented_scene_rows": result.rows_jittered}, \
+        result.short_texts
+
+
+def _entity_labels(path: Path, original: list[str], texts: list[str], short_texts: frozenset[str]
+                   ) -> tuple[list[list[dict[str, Any]] | None], int]:
+    """Each train row's entity spans in its (possibly augmented) text, None where they cannot
+    be told (``mmintent.training.entity_labels``), and how many unique texts have them."""
+    import pandas as pd
+
+    from mmintent.training.entity_labels import project_entities
+
+    columns = ("entities", "target_type", "receptacle_type", "origin_type")
+    try:
+        frame = pd.read_parquet(path, columns=list(columns))
+    except (KeyError, ValueError) as error:
+        raise DataError(f"{path}: the entity head (model.entity_roles) needs the columns "
+                        f"{', '.join(columns)} ({error}); prepare the data again with "
+                        "'mmintent prepare', or train without it: "
+                        '{"model": {"entity_roles": []}}') from None
+    if len(frame) != len(texts):
+        raise DataError(f"{path}: {len(frame)} rows, but {len(texts)} were read for training")
+    labels: list[list[dict[str, Any]] | None] = []
+    projected: dict[tuple, list[dict[str, Any]] | None] = {}
+    for i, (before, after) in enumerate(zip(original, texts)):
+        raw = frame["entities"].iat[i]
+        if raw is None:
+            labels.append(None)
+            continue
+        entities = [dict(entity) for entity in raw]
+        if after == before:
+            labels.append(entities)
+            continue
+        roles = {"target": frame["target_type"].iat[i],
+                 "receptacle": frame["receptacle_type"].iat[i],
+                 "origin": frame["origin_type"].iat[i]}
+        key = (before, after, tuple(roles.values()))
+        if key not in projected:
+            projected[key] = project_entities(before, entities, after, roles,
+                                              short=after in short_texts)
+        labels.append(projected[key])
+    known = {text for text, label in zip(texts, labels) if label is not None}
+    return labels, len(known)
 
 
 def _check_augmentation(config: TrainConfig) -> None:
     for key in ("augment_text_share", "augment_paraphrase", "augment_short",
-                "augment_word_errors", "augment_scene_share"):
+                "augment_word_errors", "augment_scene_share", "augment_unnamed_receptacle"):
         if not 0.0 <= getattr(config, key) <= 1.0:
             raise ModelError(f"training.{key}: must be in [0, 1], got {getattr(config, key)!r}")
     for key in ("augment_position_m", "augment_heading_deg"):

@@ -18,6 +18,7 @@ import numpy as np
 from mmintent.core import geometry
 from mmintent.data.conditions import PlacementSettings, RealScene, Room
 from mmintent.data.datacard import DataCard
+from mmintent.data.mentions import label_command
 from mmintent.data.dataset import build_dataset
 from mmintent.data.sources import DatasetSource, Skip, SourceAnnotation, SourceItem
 
@@ -69,6 +70,16 @@ def _command_texts(segments: dict[str, str]) -> dict[str, str]:
             for command in geometry.COMMANDS}
 
 
+def _command_entities(segments: dict[str, str], target: str, receptacle: str
+                      ) -> dict[str, list[dict]]:
+    """The entities of each command's text, labelled as ALFRED's are
+    (``mmintent.data.mentions``): the target's and the receptacle's names."""
+    roles = {"target": target, "receptacle": receptacle}
+    return {command: [e.to_dict() for e in label_command(
+        [(s, segments[s]) for s in geometry.command_segments(command)], roles)]
+        for command in geometry.COMMANDS}
+
+
 class SyntheticSource(DatasetSource):
     """``annotations`` made-up trajectories of one annotation each, every one in its own
     room (scene ``Synthetic<seed>_<n>``)."""
@@ -90,12 +101,14 @@ class SyntheticSource(DatasetSource):
         for ann in range(self.annotations):
             target = str(rng.choice(TARGETS))
             receptacle = str(rng.choice(RECEPTACLES))
-            texts = _command_texts(_segment_texts(rng, target, receptacle))
+            segments = _segment_texts(rng, target, receptacle)
+            texts = _command_texts(segments)
+            entities = _command_entities(segments, target, receptacle)
             yield SourceItem(
                 path=f"synthetic/{self.seed}/{ann}", scene=f"Synthetic{self.seed}_{ann}",
                 trial_id=f"synthetic_{self.seed}_{ann}", target_type=target,
                 receptacle_type=receptacle, real=random_real_scene(rng),
-                annotations=(SourceAnnotation(0, texts),))
+                annotations=(SourceAnnotation(0, texts, None, entities),))
 
 
 def write_synthetic_dataset(
