@@ -231,7 +231,7 @@ def test_changed_code_defaults_block_reuse(tmp_path, monkeypatch):
     defaults = rp.code_defaults("diet-m")
     assert defaults["model"]["embedding_dimension"] == 40 and "epochs" in defaults["training"]
     changed = {**defaults, "training": {**defaults["training"], "epochs": 999}}
-    monkeypatch.setattr(rp, "code_defaults", lambda model: changed)
+    monkeypatch.setattr(rp, "code_defaults", lambda model, preset=None: changed)
     with pytest.raises(MmintentError, match="differing: code_defaults"):
         rp.run_state(spec, folders[spec.augment_pct], tmp_path / "runs")
 
@@ -273,6 +273,35 @@ def test_sweep_on_fixture_end_to_end_and_resumes(tmp_path, monkeypatch):
     rp.run_sweep(FIXTURE, tmp_path, settings, progress=False)
     assert stamp == {p: os.path.getmtime(p) for p in (tmp_path / "runs").glob("*/train.json")}
     assert pd.read_csv(tmp_path / "results.csv").equals(results)
+
+
+def test_a_joint_sweep_compares_beside_the_tables_and_keeps_them(tmp_path):
+    tiny_diet = {"model": {"transformer_layers": 1, "transformer_size": 32, "num_heads": 2,
+                           "dense_dimension": 32}}
+    settings = rp.ReproduceSettings(seeds=1, quick=True, epochs=1, joint=True,
+                                    models=("majority", "diet-m"), augment_pcts=(100.0,),
+                                    overrides={"diet-m": tiny_diet})
+    specs = rp.plan_runs(settings)
+    assert [s.run_id for s in specs] == ["majority-aug100-seed0", "diet-m-aug100-seed0",
+                                         "diet-m-defaults-aug100-seed0"]
+    assert "preset" not in specs[1].to_json() and specs[2].to_json()["preset"] is None
+    report = rp.run_sweep(FIXTURE, tmp_path, settings, progress=False).read_text()
+    results = pd.read_csv(tmp_path / "results.csv")
+    assert list(results["preset"]) == ["paper", "paper", "defaults"]
+    joint = json.loads((tmp_path / "runs" / specs[2].run_id / "model" / "config.json")
+                       .read_text())
+    paper = json.loads((tmp_path / "runs" / specs[1].run_id / "model" / "config.json")
+                       .read_text())
+    assert joint["model_config"]["entity_roles"] and not paper["model_config"]["entity_roles"]
+    metrics = json.loads((tmp_path / "runs" / specs[2].run_id / "eval" / "metrics.json")
+                         .read_text())
+    assert set(metrics["entities"]["roles"]) == {"target", "receptacle", "origin"}
+    section = report[report.index("## The joint model against the intent-only one"):]
+    assert "| the defaults, entities jointly | 1 |" in section
+    assert "| the paper's settings, intent only | 1 |" in section
+    table3 = report[report.index("## Table 3"):report.index("## Table 4")]
+    assert "defaults" not in table3  # the tables hold the paper's settings only
+    assert "--joint" in next(l for l in report.splitlines() if "Command:" in l)
 
 
 @pytest.mark.skipif(not _real_pipeline_available(), reason="dataset/training or fixture missing")

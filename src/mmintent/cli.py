@@ -113,6 +113,10 @@ def build_parser() -> argparse.ArgumentParser:
                                 "thread (default 1)")
     reproduce.add_argument("--report-only", action="store_true",
                            help="train nothing: write the report from the runs finished so far")
+    reproduce.add_argument("--joint", action="store_true",
+                           help="also train DIET-M with its defaults (the entity head trained "
+                                "jointly with the intent) per seed, and compare it with the "
+                                "paper's intent-only DIET-M in the report")
     reproduce.add_argument("--quiet", action="store_true", help="no progress bars")
     reproduce.add_argument("--force", action="store_true",
                          help="write into --out even if it holds files this command did not write")

@@ -101,6 +101,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
         jobs=args.jobs,
         report_only=args.report_only,
         force=args.force,
+        joint=args.joint,
     )
     print(f"report written to {report_path}")
     return 0

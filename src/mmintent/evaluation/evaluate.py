@@ -96,6 +96,10 @@ class EvaluationReport:
                       + ("" if m["scope"]["calibrated"] else
                          " (the model folder has no calibration: run mmintent calibrate)")]
             lines += [f"  {line}" for line in summary_lines(m["scope"])]
+        if "entities" in m:
+            from mmintent.evaluation.entities import summary_lines as entity_lines
+
+            lines += ["", *entity_lines(m["entities"])]
         if self.out_dir is not None:
             lines.append(f"files written to {self.out_dir}: "
                          + ", ".join(path.name for path in self.files))
@@ -252,6 +256,11 @@ def evaluate_classifier(
         values["rows_per_second"] = None
     if scope_values is not None:
         values["scope"] = scope_values
+    from mmintent.evaluation.entities import entity_figures
+
+    entities = entity_figures(classifier, data.data_file)
+    if entities is not None:
+        values["entities"] = entities
     report = EvaluationReport(
         model_name=classifier.name, data_file=data.data_file, metrics=values,
         confusion=metrics.confusion_matrix(data.intents, predicted),

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import json
 from collections import Counter, defaultdict
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,23 +29,11 @@ import pandas as pd
 
 from mmintent.core.errors import DataError
 from mmintent.data.rooms import RealRoom, read_rooms, room_scene
+from mmintent.evaluation.entities import SpanCounts, entity_spans
 from mmintent.serving.grounding import find_entities, ground, grounded_features, typed_entities
 from mmintent.serving.scene import parse_scene
 
 ROLES = ("target", "receptacle", "origin")
-
-
-@dataclass
-class SpanCounts:
-    true_positive: int = 0
-    predicted: int = 0
-    gold: int = 0
-
-    def scores(self) -> dict[str, float]:
-        p = self.true_positive / self.predicted if self.predicted else 0.0
-        r = self.true_positive / self.gold if self.gold else 0.0
-        f = 2 * p * r / (p + r) if p + r else 0.0
-        return {"precision": p, "recall": r, "f1": f, "support": self.gold}
 
 
 @dataclass
@@ -68,10 +56,6 @@ class GroundingCounts:
                 "rows": n, "right": counts["right"], "wrong": counts["wrong"],
                 "ask": counts["ask"], "accuracy": counts["right"] / n if n else 0.0}
         return out
-
-
-def entity_spans(entities: Iterable[Mapping[str, Any]]) -> set[tuple[str, int, int]]:
-    return {(e["entity"], int(e["start"]), int(e["end"])) for e in entities}
 
 
 def evaluate_grounding(rows: pd.DataFrame, rooms: Mapping[str, RealRoom],

@@ -229,9 +229,11 @@ def _data_table(folders: dict[float, Path]) -> list[str]:
 def write_report(
     out_dir: Path, results: pd.DataFrame, specs: Sequence[RunSpec], folders: dict[float, Path],
     settings: ReproduceSettings, command: str, sweep_seconds: float, jobs: int = 1,
+    joint: Sequence[RunSpec] = (),
 ) -> Path:
     """Write report.md, diet-m_confusion.png and augmentation.png into ``out_dir``; ``jobs``
-    is how many runs this invocation trained at a time (0: none, the report only)."""
+    is how many runs this invocation trained at a time (0: none, the report only); ``joint``
+    the runs of DIET-M with its defaults, compared beside the tables."""
     quick = settings.quick
     ceiling = ceiling_of_test_split(folders)
     runs_dir = out_dir / "runs"
@@ -296,6 +298,9 @@ def write_report(
                   "", *_confusion_markdown(matrix), "",
                   "Per intent (mean over seeds):", "", *_per_intent(dietm_folders), "",
                   "## Remaining DIET-M errors", "", *_error_pairs(dietm_folders), ""]
+    from mmintent.reproduction.joint_report import joint_section
+
+    lines += joint_section(runs_dir, joint)
     robustness_file = out_dir / "robustness" / "robustness.json"
     if robustness_file.is_file():  # written by mmintent robustness --out OUT/robustness
         from mmintent.evaluation.robustness_report import robustness_markdown

@@ -20,7 +20,7 @@ import shutil
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -180,18 +180,19 @@ def _log(message: str, progress: bool) -> None:
         print(message, file=sys.stderr, flush=True)
 
 
-def code_defaults(model: str) -> dict[str, Any]:
-    """The feature, model and training settings the code gives ``model`` under the paper's
-    preset now, so a finished run is not reused after they have changed. Settings added
-    since runs were first recorded are left out while they hold the value that gives the
-    behaviour from before them, so those runs still count as made with the same settings."""
+def code_defaults(model: str, preset: str | None = PAPER_PRESET) -> dict[str, Any]:
+    """The feature, model and training settings the code gives ``model`` under ``preset``
+    (the paper's; None: the defaults) now, so a finished run is not reused after they have
+    changed. Settings added since runs were first recorded are left out while they hold the
+    value that gives the behaviour from before them, so those runs still count as made with
+    the same settings."""
     from mmintent.models.diet_config import ADDED_MODEL_SETTINGS
     from mmintent.models.features import ADDED_FEATURE_SETTINGS
     from mmintent.training.config import ADDED_TRAIN_SETTINGS
-    from mmintent.training.training import PAPER, resolved_defaults
+    from mmintent.training.training import resolved_defaults
 
     spec = get_model(model)
-    features, model_updates, training = resolved_defaults(model, PAPER)
+    features, model_updates, training = resolved_defaults(model, preset)
     defaults = {"features": _without(asdict(features), ADDED_FEATURE_SETTINGS),
                 "model": _without({**asdict(spec.config_class()), **model_updates},
                                   ADDED_MODEL_SETTINGS),
@@ -206,7 +207,7 @@ def _without(settings: dict[str, Any], added: dict[str, Any]) -> dict[str, Any]:
 
 def _run_settings(spec: RunSpec, data_dir: Path) -> dict[str, Any]:
     return {"spec": spec.to_json(), "data_dir": str(data_dir),
-            "code_defaults": code_defaults(spec.model)}
+            "code_defaults": code_defaults(spec.model, spec.preset)}
 
 
 def _same_run(key: str, saved: Any, wanted: Any) -> bool:
@@ -267,7 +268,7 @@ def run_one(spec: RunSpec, data_dir: Path, runs_dir: Path, progress: bool = True
         _log(f"{spec.run_id}: training", progress)
         result = train(spec.model, data_dir, folder / "model", seed=spec.seed,
                        epochs=spec.epochs, progress=progress,
-                       overrides=dict(spec.overrides) or None, preset=PAPER_PRESET,
+                       overrides=dict(spec.overrides) or None, preset=spec.preset,
                        force=True)
         trained = {
             "model": result.model, "seed": result.seed, "epochs_run": result.epochs_run,
@@ -290,7 +291,7 @@ def run_one(spec: RunSpec, data_dir: Path, runs_dir: Path, progress: bool = True
 # own_*: the intent the run predicts most often (ties: Table 5 order) with its own precision,
 # recall and F1; for Majority that is its constant class, what the paper's Majority row shows.
 RESULT_COLUMNS = (
-    "run_id", "model", "augment_pct", "seed", "accuracy", "precision", "recall", "f1",
+    "run_id", "model", "augment_pct", "seed", "preset", "accuracy", "precision", "recall", "f1",
     "multi_intent_accuracy", "multi_intent_precision", "multi_intent_recall", "multi_intent_f1",
     "own_intent", "own_precision", "own_recall", "own_f1", "n_test_rows",
     "n_errors", "epochs_run", "best_epoch", "best_valid_accuracy", "train_seconds",
@@ -312,7 +313,7 @@ def collect_results(specs: Sequence[RunSpec], runs_dir: Path) -> pd.DataFrame:
         own = m["per_intent"][own_intent]
         rows.append({
             "run_id": spec.run_id, "model": spec.model, "augment_pct": spec.augment_pct,
-            "seed": spec.seed,
+            "seed": spec.seed, "preset": spec.preset or "defaults",
             **{k: m[k] for k in ("accuracy", "precision", "recall", "f1",
                                  "multi_intent_accuracy", "multi_intent_precision",
                                  "multi_intent_recall", "multi_intent_f1")},
@@ -340,8 +341,9 @@ def command_line(alfred_dir: Path, out_dir: Path, settings: ReproduceSettings,
     quick = " --quick" if settings.quick else ""
     parallel = f" --jobs {jobs}" if jobs > 1 else ""
     only = " --report-only" if report_only else ""
+    joint = " --joint" if settings.joint else ""
     return (f"mmintent reproduce --alfred {shown_path(alfred_dir)} --out {shown_path(out_dir)} "
-            f"--seeds {settings.seeds}{quick}{parallel}{only}")
+            f"--seeds {settings.seeds}{quick}{joint}{parallel}{only}")
 
 
 def execution_order(specs: Sequence[RunSpec]) -> list[RunSpec]:
@@ -355,6 +357,8 @@ def execution_order(specs: Sequence[RunSpec]) -> list[RunSpec]:
             group = 1
         else:
             group = 2 if spec.model == "diet" else 3
+        if not spec.paper:
+            group = 4  # beside the tables
         return group, spec.seed, -spec.augment_pct
     return sorted(specs, key=rank)
 
@@ -395,22 +399,26 @@ def run_sweep(
     write_text_atomic(out_dir / "results.json", json.dumps(
         results.to_dict(orient="records"), indent=2, default=float) + "\n")
     sweep_seconds = time.perf_counter() - started
-    return write_report(out_dir, results, specs, folders, settings,
+    paper = results["preset"] == PAPER_PRESET  # the tables' runs; the others beside them
+    return write_report(out_dir, results[paper].reset_index(drop=True),
+                        [s for s in specs if s.paper], folders, settings,
                         command_line(alfred_dir, out_dir, settings, jobs, report_only),
-                        sweep_seconds,
-                        0 if report_only else jobs)
+                        sweep_seconds, 0 if report_only else jobs,
+                        joint=[s for s in specs if not s.paper])
 
 
 def reproduce(
     alfred_dir: Path, out_dir: Path, seeds: int | None = None, quick: bool = False,
     progress: bool = True, jobs: int = 1, report_only: bool = False, force: bool = False,
+    joint: bool = False,
 ) -> Path:
     """Reproduce Tables 3 and 4 over ``seeds`` seeds (default 3; 1 with ``quick``, the small
     version that runs in minutes) with ``jobs`` runs at a time (or, with ``report_only``,
-    from the runs finished so far); returns the path of report.md."""
+    from the runs finished so far); with ``joint`` also DIET-M with its defaults per seed,
+    compared with the paper's intent-only DIET-M; returns the path of report.md."""
     if quick:
-        settings = quick_settings(1 if seeds is None else seeds)
+        settings = replace(quick_settings(1 if seeds is None else seeds), joint=joint)
     else:
-        settings = ReproduceSettings(seeds=3 if seeds is None else seeds)
+        settings = ReproduceSettings(seeds=3 if seeds is None else seeds, joint=joint)
     return run_sweep(alfred_dir, out_dir, settings, progress, jobs, report_only, force)
 

@@ -30,6 +30,8 @@ class ReproduceSettings:
     eval_fraction: float = 1.0  # share of valid/test annotations kept (seeded)
     models: tuple[str, ...] = MODELS  # the models of Table 3 (registry names); the paper's
     augment_pcts: tuple[float, ...] = AUGMENT_PCTS  # ratios DIET-M trains at (Table 4)
+    joint: bool = False  # also DIET-M with its defaults (the entity head trained jointly),
+    # per seed at 100 %, beside the tables: how it compares with the intent-only model
 
 
 def quick_settings(seeds: int = 1) -> ReproduceSettings:
@@ -48,13 +50,23 @@ class RunSpec:
     seed: int  # training seed
     epochs: int | None = None  # maximum epochs; None: the model's default
     overrides: dict[str, Any] = field(default_factory=dict)  # settings passed to train()
+    preset: str | None = PAPER_PRESET  # the settings preset; None: the model's defaults
+
+    @property
+    def paper(self) -> bool:
+        """A run of the paper's tables (its settings), not one beside them."""
+        return self.preset == PAPER_PRESET
 
     @property
     def run_id(self) -> str:
-        return f"{self.model}-aug{self.augment_pct:g}-seed{self.seed}"
+        suffix = "" if self.paper else f"-{self.preset or 'defaults'}"
+        return f"{self.model}{suffix}-aug{self.augment_pct:g}-seed{self.seed}"
 
     def to_json(self) -> dict[str, Any]:
-        return {**asdict(self), "run_id": self.run_id}
+        spec = {**asdict(self), "run_id": self.run_id}
+        if self.paper:  # as the records of runs made before presets were recorded
+            del spec["preset"]
+        return spec
 
 
 def plan_runs(settings: ReproduceSettings) -> list[RunSpec]:
@@ -73,4 +85,7 @@ def plan_runs(settings: ReproduceSettings) -> list[RunSpec]:
         for model, pct in settings_of:
             epochs = None if get_model(model).fitted_by_counting else settings.epochs
             specs.append(RunSpec(model, pct, seed, epochs, dict(settings.overrides.get(model, {}))))
+        if settings.joint:
+            specs.append(RunSpec(ABLATED_MODEL, FULL_AUGMENT, seed, settings.epochs,
+                                 dict(settings.overrides.get(ABLATED_MODEL, {})), preset=None))
     return specs
