@@ -14,11 +14,16 @@ and all others (with 16 intents, Rasa's 20 sampled negatives are all of them); c
 the softmax over all intents. Defaults in brackets are Rasa 3.x ``DIETClassifier``'s.
 
 The entity half (``entity_roles`` set, as the defaults of DIET-M): the transformer's output at
-every token -> linear -> a score per BILOU tag of the roles (``mmintent.models.bilou``) -> a
-linear-chain CRF (``mmintent.models.crf``); the loss adds the CRF's negative log-likelihood of
-the true tags (per text, averaged over the batch's texts whose tags are known) to the intent
-loss, so that one forward pass gives the intent and the entities, as Rasa's DIET does. Without
-it the last encoder layer computes the sentence token only.
+every token -> ``entity_layers`` encoder layers of the head's own and a LayerNorm (none: the
+shared output's LayerNorm) -> linear -> a score per BILOU tag of the roles
+(``mmintent.models.bilou``) -> a linear-chain CRF (``mmintent.models.crf``); the loss adds the
+CRF's negative log-likelihood of the true tags (per text, averaged over the batch's texts whose
+tags are known), times ``entity_loss_weight``, to the intent loss, so that one forward pass
+gives the intent and the entities, as Rasa's DIET does. Adam scales each parameter's steps by
+its own gradient's size, so the weight hardly slows the head's own layers; what it sets is how
+much the entities pull on the encoder the intent shares (docs/grounding.md). The head's layers
+are not L2-penalised. Without an entity head the last encoder layer computes the sentence
+token only.
 
 The text encoder runs once per unique text in a batch; rows of the same text (several scenes)
 share its output, and so in training also its dropout masks. Of the sparse layers' masked
@@ -232,6 +237,10 @@ class DIET(IntentModel):
         self.intent_embed = nn.Embedding(config.num_intents, config.embedding_dimension)
         self.tag_set = TagSet(tuple(config.entity_roles)) if config.entity_roles else None
         if self.tag_set is not None:
+            self.entity_layers = nn.ModuleList(EncoderLayer(config, generator)
+                                               for _ in range(config.entity_layers))
+            if config.entity_layers:
+                self.entity_norm = nn.LayerNorm(size, eps=1e-6)
             self.entity_tags = nn.Linear(size, len(self.tag_set))
             self.crf = CRF(len(self.tag_set))
 
@@ -268,8 +277,15 @@ class DIET(IntentModel):
                 x = layer(x, key_mask, query_pos=sentence_pos)  # (U, 1, C)
                 return self.norm_out(x[:, 0]), None  # (U, C)
             x = layer(x, key_mask)  # (U, L, C)
-        x = self.norm_out(x)
-        return x[torch.arange(num_texts), sentence_pos], (x if every else None)
+        out = self.norm_out(x)
+        sentence = out[torch.arange(num_texts), sentence_pos]
+        if not every:
+            return sentence, None
+        if not self.config.entity_layers:
+            return sentence, out
+        for layer in self.entity_layers:
+            x = layer(x, key_mask)  # (U, L, C)
+        return sentence, self.entity_norm(x)
 
     def forward(self, batch: Batch, targets: torch.Tensor | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -338,8 +354,6 @@ class DIET(IntentModel):
         kernels = [self.token_sparse.values, self.sentence_sparse.values,
                    self.input_projection.linear.weight * self.input_projection.mask,
                    self.text_embed[-1].weight, self.intent_embed.weight]
-        if self.tag_set is not None:
-            kernels.append(self.entity_tags.weight)
         return sum(k.pow(2).sum() for k in kernels)
 
     @classmethod

@@ -37,8 +37,10 @@ class DIETConfig:
     # transformer's token outputs and a CRF, trained jointly with the intent (empty: none)
     entity_roles: list[str] = field(default_factory=list)
     entity_loss_weight: float = 1.0  # the CRF's negative log-likelihood's weight in the loss
+    entity_layers: int = 0  # encoder layers of the entity head's own on the shared output
 
 
 # Settings added after model folders were first written, with the value that gives the
 # behaviour from before them: a folder without them has no entity head.
-ADDED_MODEL_SETTINGS: dict[str, Any] = {"entity_roles": [], "entity_loss_weight": 1.0}
+ADDED_MODEL_SETTINGS: dict[str, Any] = {"entity_roles": [], "entity_loss_weight": 1.0,
+                                        "entity_layers": 0}

@@ -39,14 +39,7 @@ def expected_shapes(config: dict[str, Any]) -> dict[str, tuple[int, ...]]:
     shapes |= _masked_linear("input_projection", width + config["dense_dim"], size)
     hidden = config["ffn_multiplier"] * size
     for i in range(config["transformer_layers"]):
-        prefix = f"layers.{i}."
-        shapes |= {prefix + "norm_attention.weight": (size,),
-                   prefix + "norm_attention.bias": (size,)}
-        shapes |= _masked_linear(prefix + "qkv", size, 3 * size)
-        shapes |= _masked_linear(prefix + "attention_out", size, size)
-        shapes |= {prefix + "norm_ffn.weight": (size,), prefix + "norm_ffn.bias": (size,)}
-        shapes |= _masked_linear(prefix + "ffn_in", size, hidden)
-        shapes |= _masked_linear(prefix + "ffn_out", hidden, size)
+        shapes |= _encoder_layer(f"layers.{i}.", size, hidden)
     shapes |= {"norm_out.weight": (size,), "norm_out.bias": (size,)}
     sizes = [size + SCENE_DIM, *config["scene_hidden"]] if config["scene"] else [size]
     sizes.append(config["embedding_dimension"])
@@ -59,7 +52,20 @@ def expected_shapes(config: dict[str, Any]) -> dict[str, tuple[int, ...]]:
         tags = 1 + 4 * len(roles)  # mmintent.models.bilou.TagSet
         shapes |= {"entity_tags.weight": (tags, size), "entity_tags.bias": (tags,),
                    "crf.transitions": (tags, tags)}
+        for i in range(config.get("entity_layers", 0)):
+            shapes |= _encoder_layer(f"entity_layers.{i}.", size, hidden)
+        if config.get("entity_layers", 0):
+            shapes |= {"entity_norm.weight": (size,), "entity_norm.bias": (size,)}
     return shapes
+
+
+def _encoder_layer(prefix: str, size: int, hidden: int) -> dict[str, tuple[int, ...]]:
+    shapes = {prefix + "norm_attention.weight": (size,), prefix + "norm_attention.bias": (size,)}
+    shapes |= _masked_linear(prefix + "qkv", size, 3 * size)
+    shapes |= _masked_linear(prefix + "attention_out", size, size)
+    shapes |= {prefix + "norm_ffn.weight": (size,), prefix + "norm_ffn.bias": (size,)}
+    shapes |= _masked_linear(prefix + "ffn_in", size, hidden)
+    return shapes | _masked_linear(prefix + "ffn_out", hidden, size)
 
 
 def _masked_linear(prefix: str, n_in: int, n_out: int) -> dict[str, tuple[int, ...]]:
@@ -80,23 +86,21 @@ class NumpyDIET:
         self.projection = _linear(f32, "input_projection")
         self.size = config["transformer_size"]
         self.heads = config["num_heads"]
-        self.layers = []
-        for i in range(config["transformer_layers"]):
-            prefix = f"layers.{i}."
-            layer = {part: _linear(f32, prefix + part) for part in _LINEAR_PARTS}
-            layer["norm_attention"] = (f32[prefix + "norm_attention.weight"],
-                                       f32[prefix + "norm_attention.bias"])
-            layer["norm_ffn"] = (f32[prefix + "norm_ffn.weight"], f32[prefix + "norm_ffn.bias"])
-            self.layers.append(layer)
+        self.layers = [_encoder(f32, f"layers.{i}.")
+                       for i in range(config["transformer_layers"])]
         self.norm_out = (f32["norm_out.weight"], f32["norm_out.bias"])
         count = len(config["scene_hidden"]) + 1 if config["scene"] else 1
         self.head = [(f32[f"text_embed.{2 * i}.weight"].T.copy(), f32[f"text_embed.{2 * i}.bias"])
                      for i in range(count)]
         self.intents = f32["intent_embed.weight"].T.copy()  # (E, K)
         self.entity_head = None  # (weight (C, tags), bias, transitions) with an entity head
+        self.entity_layers = [_encoder(f32, f"entity_layers.{i}.")
+                              for i in range(config.get("entity_layers", 0))]
         if config.get("entity_roles"):
             self.entity_head = (f32["entity_tags.weight"].T.copy(), f32["entity_tags.bias"],
                                 f32["crf.transitions"])
+        if self.entity_layers:
+            self.entity_norm = (f32["entity_norm.weight"], f32["entity_norm.bias"])
         self._positions = np.zeros((0, self.size), dtype=np.float32)
         self._last: tuple[Any, np.ndarray] | None = None  # (features, their encoding)
 
@@ -109,11 +113,21 @@ class NumpyDIET:
 
     def encode(self, features: Any) -> np.ndarray:
         """The text's representation (C,): the encoder's output at its sentence token."""
-        return self.encode_all(features, every=False)[-1]
+        return _layer_norm(self.encode_all(features, every=False)[-1], *self.norm_out)
+
+    def encode_tokens(self, features: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The text's representation (C,) and the entity head's input at its tokens (T, C)."""
+        x = self.encode_all(features, every=True)  # (T + 1, C)
+        sentence = _layer_norm(x[-1], *self.norm_out)
+        if not self.entity_layers:
+            return sentence, _layer_norm(x[:-1], *self.norm_out)
+        for layer in self.entity_layers:
+            x = self._layer(layer, x, last=False)
+        return sentence, _layer_norm(x[:-1], *self.entity_norm)
 
     def encode_all(self, features: Any, every: bool) -> np.ndarray:
-        """The encoder's output (T + 1, C) at every token and the sentence token (last), or
-        with ``every`` False at the sentence token only, (1, C)."""
+        """The shared encoder's output before its LayerNorm (T + 1, C) at every token and the
+        sentence token (last), or with ``every`` False at the sentence token only, (1, C)."""
         ids, counts, offsets = features.ids, features.counts, features.offsets
         length = len(offsets) - 1
         width = self.token_table.shape[1]
@@ -136,7 +150,7 @@ class NumpyDIET:
         x = x + self.positions(length + 1)
         for i, layer in enumerate(self.layers):
             x = self._layer(layer, x, last=not every and i == len(self.layers) - 1)
-        return _layer_norm(x if every or not self.layers else x[-1:], *self.norm_out)
+        return x if every or not self.layers else x[-1:]
 
     def _layer(self, layer: dict, x: np.ndarray, last: bool) -> np.ndarray:
         """One pre-norm encoder layer on x (L, C); with ``last`` only the sentence token's
@@ -178,29 +192,29 @@ class NumpyDIET:
         and its tokens' confidences (``numpy_crf.decode``), from one pass of the encoder."""
         if self.entity_head is None:
             return self.scores(features, scene), None
-        encoded = self._encoded(features)
-        return self.intent_scores(encoded[-1], scene), self._decode(encoded)
+        sentence, tokens = self._encoded(features)
+        return self.intent_scores(sentence, scene), self._decode(tokens)
 
     def tag_path(self, features: Any) -> tuple[list[int], list[float]] | None:
         """The text's best tag path and its tokens' confidences (None without an entity
         head); its encoding is kept for an ``outputs`` call on the same features that
         follows (a room's command: the entities first, the intent in the grounded scene)."""
-        return None if self.entity_head is None else self._decode(self._encoded(features))
+        return None if self.entity_head is None else self._decode(self._encoded(features)[1])
 
-    def _encoded(self, features: Any) -> np.ndarray:
-        """``encode_all(features, every=True)``, kept for the last features object."""
+    def _encoded(self, features: Any) -> tuple[np.ndarray, np.ndarray]:
+        """``encode_tokens(features)``, kept for the last features object."""
         last = self._last
         if last is not None and last[0] is features:
             return last[1]
-        encoded = self.encode_all(features, every=True)  # (T + 1, C)
+        encoded = self.encode_tokens(features)
         self._last = (features, encoded)
         return encoded
 
-    def _decode(self, encoded: np.ndarray) -> tuple[list[int], list[float]]:
+    def _decode(self, tokens: np.ndarray) -> tuple[list[int], list[float]]:
         from mmintent.models.numpy_crf import decode
 
         weight, bias, transitions = self.entity_head
-        return decode(encoded[:-1] @ weight + bias, transitions)  # emissions (T, tags)
+        return decode(tokens @ weight + bias, transitions)  # emissions (T, tags)
 
     def intent_scores(self, text: np.ndarray, scene: np.ndarray) -> np.ndarray:
         """(K,) from the text's representation (C,) and the standardised scene."""
@@ -211,6 +225,15 @@ class NumpyDIET:
             if i < len(self.head) - 1:
                 text = np.maximum(text, 0)
         return text @ self.intents
+
+
+def _encoder(f32: dict[str, np.ndarray], prefix: str) -> dict[str, Any]:
+    """One encoder layer's weights (masked linear parts transposed, LayerNorms)."""
+    layer: dict[str, Any] = {part: _linear(f32, prefix + part) for part in _LINEAR_PARTS}
+    layer["norm_attention"] = (f32[prefix + "norm_attention.weight"],
+                               f32[prefix + "norm_attention.bias"])
+    layer["norm_ffn"] = (f32[prefix + "norm_ffn.weight"], f32[prefix + "norm_ffn.bias"])
+    return layer
 
 
 def _linear(state: dict[str, np.ndarray], prefix: str) -> tuple[np.ndarray, np.ndarray]:

@@ -158,16 +158,20 @@ _SPOKEN_AUGMENTATION = {"augment_text_share": 0.5, "augment_short": 0.5,
 _NO_AUGMENTATION = dict.fromkeys(_SPOKEN_AUGMENTATION, 0.0)  # the paper's: every one off
 #
 # Its defaults also train DIET's entity half jointly (docs/grounding.md): BILOU tags of the
-# target, the receptacle and the origin over the tokens, with a CRF; and half of the rows whose
+# target, the receptacle and the origin over the tokens, by an encoder layer of the head's own
+# and a CRF, its loss weighted 0.05 (on a quarter of the data, weight 1 costs 4.4 points of
+# intent accuracy, 0.2 costs 1.3, 0.05 0.1); and half of the rows whose
 # words name no receptacle see it placed as the grounding places an unnamed one. The paper's
 # preset is the intent-only model the paper describes, on the rows as they are.
 _ENTITY_ROLES = ["target", "receptacle", "origin"]  # mmintent.data.mentions.ROLES
 register(ModelSpec("diet-m", "DIET-M", "mmintent.models.diet:DIET",
                    "mmintent.models.diet_config:DIETConfig", uses_scene=True,
                    defaults={"scene": True, "embedding_dimension": 40, "transformer_size": 128,
-                             "entity_roles": _ENTITY_ROLES},
+                             "entity_roles": _ENTITY_ROLES, "entity_layers": 1,
+                             "entity_loss_weight": 0.05},
                    training={**_DIET_TRAINING, **_SPOKEN_AUGMENTATION}, features={"dense": True},
                    paper=True,
-                   presets={PAPER_PRESET: {"model": {"entity_roles": []},
+                   presets={PAPER_PRESET: {"model": {"entity_roles": [], "entity_layers": 0,
+                                                     "entity_loss_weight": 1.0},
                                            "training": _NO_AUGMENTATION},
                             NO_PUNCTUATION_PRESET: {"features": {"punctuation": False}}}))

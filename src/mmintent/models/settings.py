@@ -37,7 +37,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "transformer_layers": (0, 24), "transformer_size": (1, 4096), "num_heads": (1, 256),
     "ffn_multiplier": (1, 16), "embedding_dimension": (1, 4096), "scene_dropout": (0.0, 0.99),
     "regularization_constant": (0.0, 1.0), "mask_seed": (0, 2**63 - 1),
-    "entity_loss_weight": (0.0, 100.0),
+    "entity_loss_weight": (0.0, 100.0), "entity_layers": (0, 8),
     # training
     "epochs": (0, 100_000), "patience": (0, 100_000), "learning_rate": (0.0, 100.0),
     "final_learning_rate": (0.0, 100.0), "batch_size_start": (1, 10_000_000),

@@ -47,7 +47,10 @@ class ParseResponse(BaseModel):
     entities: list[dict[str, Any]] = Field(
         description="the objects the words name, shaped as Rasa's entities (entity: target, "
                     "receptacle or origin; value, start, end, confidence_entity, extractor) "
-                    "plus object_type; found for a room scene, else empty")
+                    "plus object_type (null where the words name no known type): by the "
+                    "model's entity head (extractor DIETClassifier) for every command where "
+                    "the model has one, else by the names table's rules (NamesTable) for a "
+                    "room scene and empty otherwise")
     actions: list[PlanStep] = Field(description="the plan, in order")
     plan: str = Field(description="the plan as text",
                       examples=["RotateAgent(toward=Book, degrees=95), PickUpObject(Book)"])
