@@ -16,7 +16,8 @@ from mmintent.core.jsonfiles import read_json
 # what training did
 NOT_SETTINGS = {"model_config": ("num_features", "dense_dim"),
                 "training": ("best_epoch", "best_valid_accuracy", "preset", "augmented_texts",
-                             "augmented_scene_rows")}
+                             "augmented_scene_rows", "entity_labelled_texts",
+                             "unnamed_receptacle_rows")}  # what training did, not settings
 
 
 def folder_preset(config: dict[str, Any]) -> str | None:
