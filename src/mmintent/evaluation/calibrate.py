@@ -191,7 +191,8 @@ def _fit_detector(classifier: Any, data_dir: Path, valid: Any, oos_train: Any, o
     (the text keeps 1 - s)."""
     path = data_dir / "train.parquet"
     try:
-        train_texts = list(dict.fromkeys(pd.read_parquet(path, columns=["text"])["text"]))
+        frame = pd.read_parquet(path)
+        train_texts = list(dict.fromkeys(frame["text"]))
     except Exception as error:  # pyarrow raises several types for damaged files
         raise DataError(f"{path}: cannot read its 'text' column ({error})") from None
     oos_texts = dict.fromkeys(zip(oos_train.texts, oos_train.sources))
@@ -203,6 +204,11 @@ def _fit_detector(classifier: Any, data_dir: Path, valid: Any, oos_train: Any, o
     present = [s for s in SOURCES if source_counts[s]]
     weights = np.r_[np.full(len(train_texts), 0.5 / max(len(train_texts), 1)),
                     [0.5 / len(present) / source_counts[s] for _, s in oos_pairs]]
+    if config.spoken_copies > 0:
+        from mmintent.scope.spoken_copies import with_spoken_copies
+
+        texts, labels, weights = with_spoken_copies(texts, labels, weights, frame,
+                                                    config.spoken_copies, config.seed)
     if config.object_substitution > 0:
         texts, labels, weights = _with_substitutes(texts, labels, weights, config)
     valid_in = list(dict.fromkeys(valid.texts))

@@ -77,13 +77,20 @@ class DetectorConfig:
     # (``mmintent.scope.substitution``); 0 trains on the texts as they are. Training only:
     # folders calibrated before were trained without it (0)
     object_substitution: float = 0.5
+    # the share of each training text's weight given to its spoken copy: an in-scope text as
+    # DIET-M's augmentation speaks it (short forms, re-wordings, the recogniser form, with
+    # recogniser errors), an out-of-scope one in recogniser form with the same errors; so that
+    # lower case, missing punctuation and short commands are no reason to refuse. Training
+    # only: folders calibrated before were trained without it (0)
+    spoken_copies: float = 0.5
     seed: int = 0  # initialisation and order of the texts
 
     def __post_init__(self) -> None:
-        share = self.object_substitution
-        if isinstance(share, bool) or not isinstance(share, (int, float)) \
-                or not 0.0 <= share < 1.0:
-            raise ModelError(f"object_substitution must be a share in [0, 1), got {share!r}")
+        for name in ("object_substitution", "spoken_copies"):
+            share = getattr(self, name)
+            if isinstance(share, bool) or not isinstance(share, (int, float)) \
+                    or not 0.0 <= share < 1.0:
+                raise ModelError(f"{name} must be a share in [0, 1), got {share!r}")
 
 
 @dataclass
@@ -210,7 +217,7 @@ class OutOfScopeDetector:
         try:
             # a folder calibrated before the structure tokens has no "structure" setting
             config = DetectorConfig(**{"structure": False, "object_substitution": 0.0,
-                                       **content["config"]})
+                                       "spoken_copies": 0.0, **content["config"]})
             dense_dim = int(content["dense_dim"])
             featurizer = TextFeaturizer.from_state(content["vocabulary"], str(path))
             bigrams = content["bigrams"]

@@ -1,0 +1,56 @@
+"""Spoken copies of the out-of-scope detector's training texts.
+
+The in-scope train texts are ALFRED's typed instructions: capitals, full stops, long
+sentences. Many out-of-scope lines (the written non-commands and noise) are lower case and
+unpunctuated, as a speech recogniser writes. Trained on those alone, a detector learns the
+form and refuses the recogniser's "grab the mug" or "pick up the keys" (before these copies,
+the bundled detector refused 41 % of the everyday set and 5.7 % of the test commands in
+recogniser form). So each in-scope text also appears as DIET-M's augmentation speaks it
+(``mmintent.training.augmentation.text_variant`` with DIET-M's settings: short spoken forms,
+re-wordings, the recogniser form, recogniser errors on 10 % of the words) and each
+out-of-scope text in recogniser form with the same errors: the form is then on both sides and
+says nothing, and short commands are in scope. A copy takes ``share`` of its text's weight.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from mmintent.data.perturbations import recogniser_errors, recogniser_form
+
+_WORD_ERRORS = 0.1  # as DIET-M's training (models.registry)
+_SHORT = _PARAPHRASE = 0.5
+
+
+def with_spoken_copies(texts: list[str], labels: np.ndarray, weights: np.ndarray,
+                       train: pd.DataFrame, share: float, seed: int
+                       ) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """The texts, then each one's spoken copy where it is a new text; ``train`` the in-scope
+    train rows (for the short forms' command types and objects)."""
+    from mmintent.training.augmentation import RowContext, object_words, text_variant
+
+    contexts: dict[str, RowContext] = {}
+    if {"command", "target_type", "receptacle_type"} <= set(train.columns):
+        for text, command, target, receptacle in zip(
+                train["text"], train["command"], train["target_type"], train["receptacle_type"]):
+            if text not in contexts and isinstance(target, str) and isinstance(receptacle, str):
+                contexts[text] = RowContext(command, object_words(target),
+                                            object_words(receptacle))
+    seen = set(texts)
+    copies, extra_labels, extra_weights = [], [], []
+    weights = weights.copy()
+    for i, text in enumerate(texts):
+        if labels[i] == 0:
+            copy = text_variant(text, seed, _PARAPHRASE, _WORD_ERRORS, _SHORT,
+                                contexts.get(text))
+        else:
+            copy = recogniser_errors(recogniser_form(text), _WORD_ERRORS, seed=seed).text
+        if not copy or copy in seen:
+            continue
+        seen.add(copy)
+        copies.append(copy)
+        extra_labels.append(labels[i])
+        extra_weights.append(weights[i] * share)
+        weights[i] *= 1.0 - share
+    return texts + copies, np.r_[labels, extra_labels], np.r_[weights, extra_weights]
