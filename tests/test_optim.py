@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import copy
 
+import numpy as np
 import pytest
 import torch
 
-from mmintent.models.inputs import collate
+from mmintent.models.inputs import collate, encode_rows
 from mmintent.models.optim import MaskedAdam
 from tests.test_models import _setup
 
@@ -26,12 +27,23 @@ def _train(model, optimizer, batch, targets, steps: int) -> None:
     torch.random.set_rng_state(generator_state)
 
 
+def encoded_features(frame) -> np.ndarray:
+    return np.stack(frame["features"].to_numpy())
+
+
 def test_masked_adam_equals_torch_adam_bit_for_bit(tiny_frames):
-    _, _, encoded, _, model = _setup(tiny_frames["train"], "diet-m", rows=30)
+    featurizer, scaler, encoded, _, model = _setup(tiny_frames["train"], "diet-m", rows=30)
+    frame = tiny_frames["train"].head(30)  # with entity tags, so that every parameter learns
+    encoded = encode_rows(featurizer, scaler, list(frame["text"]), encoded_features(frame),
+                          encoded.labels, [list(e) for e in frame["entities"]],
+                          model.config.entity_roles)
+    assert any(t is not None and t.any() for t in encoded.tags)
     batch, targets = collate(encoded), torch.from_numpy(encoded.labels)
     twin = copy.deepcopy(model)
     masks = model.connection_masks()
-    assert len(masks) == 1 + 4 * 2  # input projection, 4 per encoder layer
+    layers = model.config.transformer_layers + model.config.entity_layers
+    assert model.config.entity_layers == 1  # DIET-M's defaults: the entity head's own layer
+    assert len(masks) == 1 + 4 * layers  # input projection, 4 per encoder layer
     reference = torch.optim.Adam(model.parameters(), lr=0.003)
     masked = MaskedAdam(twin.parameters(), lr=0.003, masks=twin.connection_masks())
     _train(model, reference, batch, targets, steps=12)

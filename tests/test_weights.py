@@ -84,7 +84,10 @@ def test_the_compact_file_holds_kept_entries_and_bits(diet_m_dir):
     pairs = masked_weights(model)
     assert pairs["token_sparse.weight"] == "token_sparse.mask"
     assert pairs["layers.0.qkv.linear.weight"] == "layers.0.qkv.mask"
-    assert len(pairs) == 2 + 1 + 4 * 2  # two sparse layers, the input projection, 4 per layer
+    assert pairs["entity_layers.0.qkv.linear.weight"] == "entity_layers.0.qkv.mask"
+    layers = model.config.transformer_layers + model.config.entity_layers
+    assert len(pairs) == 2 + 1 + 4 * layers  # two sparse layers, the input projection, 4 per
+    # encoder layer (the entity head's own included)
     stored = load_file(str(diet_m_dir / "model.safetensors"))
     state = model.state_dict()
     for weight_key, mask_key in pairs.items():
