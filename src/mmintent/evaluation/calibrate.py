@@ -45,7 +45,7 @@ from mmintent.scope.calibration import (
 from mmintent.scope.decisions import Calibration, Thresholds
 from mmintent.scope.detector import DETECTOR_FILE, DETECTOR_WEIGHTS, DetectorConfig
 from mmintent.scope.detector_training import fit_detector
-from mmintent.scope.substitution import substitute_objects
+from mmintent.scope.substitution import substitute_objects, with_copies
 
 PLOT_FILE = "calibration.png"
 
@@ -226,20 +226,8 @@ def _with_substitutes(texts: list[str], labels: np.ndarray, weights: np.ndarray,
                       config: DetectorConfig) -> tuple[list[str], np.ndarray, np.ndarray]:
     """The texts, then each one's copy with other objects named (where it names one and the
     copy is not a text already there), the copy taking ``object_substitution`` of its weight."""
-    seen = set(texts)
-    share = config.object_substitution
-    copies, labels_out, weights = [], list(labels), weights.copy()
-    extra_weights = []
-    for i, text in enumerate(texts):
-        copy = substitute_objects(text, config.seed)
-        if copy is None or copy in seen:
-            continue
-        seen.add(copy)
-        copies.append(copy)
-        labels_out.append(labels[i])
-        extra_weights.append(weights[i] * share)
-        weights[i] *= 1.0 - share
-    return texts + copies, np.asarray(labels_out), np.r_[weights, extra_weights]
+    return with_copies(texts, labels, weights, config.object_substitution,
+                       lambda i: substitute_objects(texts[i], config.seed))
 
 
 def _dense_means(classifier: Any, texts: list[str]) -> np.ndarray | None:

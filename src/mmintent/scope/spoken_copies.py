@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from mmintent.data.perturbations import recogniser_errors, recogniser_form
+from mmintent.scope.substitution import with_copies
 
 _WORD_ERRORS = 0.1  # as DIET-M's training (models.registry)
 _SHORT = _PARAPHRASE = 0.5
@@ -37,20 +38,10 @@ def with_spoken_copies(texts: list[str], labels: np.ndarray, weights: np.ndarray
             if text not in contexts and isinstance(target, str) and isinstance(receptacle, str):
                 contexts[text] = RowContext(command, object_words(target),
                                             object_words(receptacle))
-    seen = set(texts)
-    copies, extra_labels, extra_weights = [], [], []
-    weights = weights.copy()
-    for i, text in enumerate(texts):
+    def copy_of(i: int) -> str:
         if labels[i] == 0:
-            copy = text_variant(text, seed, _PARAPHRASE, _WORD_ERRORS, _SHORT,
-                                contexts.get(text))
-        else:
-            copy = recogniser_errors(recogniser_form(text), _WORD_ERRORS, seed=seed).text
-        if not copy or copy in seen:
-            continue
-        seen.add(copy)
-        copies.append(copy)
-        extra_labels.append(labels[i])
-        extra_weights.append(weights[i] * share)
-        weights[i] *= 1.0 - share
-    return texts + copies, np.r_[labels, extra_labels], np.r_[weights, extra_weights]
+            return text_variant(texts[i], seed, _PARAPHRASE, _WORD_ERRORS, _SHORT,
+                                contexts.get(texts[i]))
+        return recogniser_errors(recogniser_form(texts[i]), _WORD_ERRORS, seed=seed).text
+
+    return with_copies(texts, labels, weights, share, copy_of)

@@ -18,6 +18,7 @@ The draw is seeded by a SHA-256 of the seed and the text: the same text gets the
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from functools import lru_cache
 
 import numpy as np
@@ -74,3 +75,23 @@ def _plural(names: ObjectNames, name: str, object_type: str) -> bool:
     """Whether ``name`` is a plural of a singular name of ``object_type`` ("keys", "boxes")."""
     own = names.names_of(object_type)
     return (name.endswith("s") and name[:-1] in own) or (name.endswith("es") and name[:-2] in own)
+
+
+def with_copies(texts: list[str], labels: np.ndarray, weights: np.ndarray, share: float,
+                copy_of: Callable[[int], str | None]) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """The texts, then ``copy_of(i)`` of each text i where it gives one that is not a text
+    already there, with text i's label; the copy takes ``share`` of the text's weight (the text
+    keeps 1 - share), so the weights' sum stays."""
+    seen = set(texts)
+    copies, extra_labels, extra_weights = [], [], []
+    weights = weights.copy()
+    for i in range(len(texts)):
+        copy = copy_of(i)
+        if not copy or copy in seen:
+            continue
+        seen.add(copy)
+        copies.append(copy)
+        extra_labels.append(labels[i])
+        extra_weights.append(weights[i] * share)
+        weights[i] *= 1.0 - share
+    return texts + copies, np.r_[labels, extra_labels], np.r_[weights, extra_weights]
