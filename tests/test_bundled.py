@@ -63,11 +63,13 @@ def test_the_bundled_folder_is_small_compact_and_described():
     assert set(files) == {"config.json", "vocabulary.json", "scene_stats.json",
                           "model.safetensors", "calibration.json", "out_of_scope.json",
                           "out_of_scope.safetensors", BUNDLE_FILE}
-    # DIET-M's own files within the 5 MB; with the out-of-scope detector's table
-    # (17,284 x 64 float32, dense) the folder stays within the wheel's 10 MB
+    # DIET-M's own files within the 5 MB; with the out-of-scope detector (its n-gram
+    # table x 64 in float16, its bigrams bounded by ``DetectorConfig``) the folder stays within
+    # the wheel's 10 MB, and no file above the repository's 4 MB a file
     model_files = ("config.json", "vocabulary.json", "scene_stats.json", "model.safetensors")
     assert sum(files[name] for name in model_files) <= 5_000_000
     assert sum(files.values()) <= 10_000_000
+    assert max(files.values()) <= 4_000_000, files
     config = _config()
     assert config["model"] == "diet-m" and config["format_version"] == FORMAT_VERSION
     assert config["training"]["seed"] == 0 and config["model_config"]["mask_seed"] == 0

@@ -183,12 +183,20 @@ def choose_thresholds(rows: ScoredRows, calibration: Calibration, targets: Calib
 
 def _fit_detector(classifier: Any, data_dir: Path, valid: Any, oos_train: Any, oos_valid: Any,
                   config: DetectorConfig):
-    """Unique texts of in-scope train (label 0) and out-of-scope train (label 1); the loss
-    gives in-scope and out-of-scope equal weight, and within out-of-scope each source (ALFRED
-    steps, ALFRED tasks, written lines) a third, so the few written lines count. With
-    ``config.object_substitution`` s > 0, each text that names a pickupable object also
-    appears with other objects named (``mmintent.scope.substitution``), with s of its weight
-    (the text keeps 1 - s)."""
+    """The detector of ``config`` fitted on ``detector_inputs``; (detector, history)."""
+    return fit_detector(**detector_inputs(classifier, data_dir, valid, oos_train, oos_valid,
+                                          config), config=config)
+
+
+def detector_inputs(classifier: Any, data_dir: Path, valid: Any, oos_train: Any, oos_valid: Any,
+                    config: DetectorConfig) -> dict[str, Any]:
+    """``fit_detector``'s arguments but the config: the unique texts of in-scope train (label
+    0) and out-of-scope train (label 1); the loss gives in-scope and out-of-scope equal weight,
+    and within out-of-scope each source (ALFRED steps, ALFRED tasks, written lines) a third, so
+    the few written lines count. With ``config.spoken_copies`` / ``object_substitution`` s > 0,
+    each text also appears as spoken (``mmintent.scope.spoken_copies``) / with other objects
+    named (``mmintent.scope.substitution``), with s of its weight (the text keeps 1 - s);
+    ``copies`` marks those, for the bigram vocabulary (``DetectorConfig.bigrams_of_copies``)."""
     path = data_dir / "train.parquet"
     try:
         frame = pd.read_parquet(path)
@@ -204,6 +212,7 @@ def _fit_detector(classifier: Any, data_dir: Path, valid: Any, oos_train: Any, o
     present = [s for s in SOURCES if source_counts[s]]
     weights = np.r_[np.full(len(train_texts), 0.5 / max(len(train_texts), 1)),
                     [0.5 / len(present) / source_counts[s] for _, s in oos_pairs]]
+    originals = len(texts)  # the copies below come after the texts
     if config.spoken_copies > 0:
         from mmintent.scope.spoken_copies import with_spoken_copies
 
@@ -218,8 +227,10 @@ def _fit_detector(classifier: Any, data_dir: Path, valid: Any, oos_train: Any, o
     valid_groups = np.r_[np.full(len(valid_in), -1), [SOURCES.index(s) for _, s in valid_oos]]
     dense = _dense_means(classifier, texts)
     valid_dense = _dense_means(classifier, valid_texts)
-    return fit_detector(texts, labels, weights, dense, valid_texts, valid_labels, valid_groups,
-                        valid_dense, config)
+    return {"texts": texts, "labels": labels, "weights": weights, "dense": dense,
+            "valid_texts": valid_texts, "valid_labels": valid_labels,
+            "valid_groups": valid_groups, "valid_dense": valid_dense,
+            "copies": np.arange(len(texts)) >= originals}
 
 
 def _with_substitutes(texts: list[str], labels: np.ndarray, weights: np.ndarray,

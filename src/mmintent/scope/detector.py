@@ -24,11 +24,14 @@ command out of scope, which the classifier's vocabulary (in-scope train only) ne
 
 Saved in the model folder as ``out_of_scope.json`` (settings and vocabulary) and
 ``out_of_scope.safetensors``; nothing pickled, checked on load like the classifier's files.
-The weights file holds the n-gram table (most of the detector: 17,284 x 64 for the bundled
-model) in float16, half the bytes of float32: ``fit_detector`` rounds the trained table to
-float16 before the decision thresholds are fitted on the detector's scores, so the stored
-detector is the one calibrated. Folders written before hold a float32 table and load as they
-are. Scoring is NumPy (no torch on the answer path); the network is trained with torch
+The weights file holds the n-gram table (most of the detector: 24,347 x 64 for the bundled
+model: 13,634 words and char n-grams, 10,708 bigrams, 5 structure tokens) in float16, half the
+bytes of float32: ``fit_detector`` rounds the trained table to float16 before the decision
+thresholds are fitted on the detector's scores, so the stored detector is the one calibrated.
+Folders written before hold a float32 table and load as they are. The bigrams are what grows
+the table: only those of at least ``bigram_min_count`` of the texts as they are, not their
+copies (``DetectorConfig.bigrams_of_copies``), get an id, which keeps the bundled weights
+file at 3.1 MB, under the repository's 4 MB a file. Scoring is NumPy (no torch on the answer path); the network is trained with torch
 (``mmintent.scope.detector_training``).
 """
 
@@ -68,8 +71,17 @@ class DetectorConfig:
     batch_size: int = 128  # texts per step
     learning_rate: float = 0.003  # Adam
     weight_decay: float = 1e-6  # L2 on every weight
-    min_count: int = 2  # a word, bigram or n-gram needs this many train occurrences for an id
+    min_count: int = 2  # a word or char n-gram needs this many train occurrences for an id
     word_bigrams: bool = True  # pairs of neighbouring words as features too
+    bigram_min_count: int = 2  # a bigram needs this many distinct train texts for an id
+    # whether the bigrams of the copies below (object substitution, spoken copies) count for
+    # the bigrams' ids: off, only the texts as they are give bigrams ids (the copies still read
+    # those, and all their words and char n-grams). The copies' own bigrams are mostly
+    # fragments of one copy ("the watch in", a recogniser error's neighbours): with them the
+    # bundled detector's table had 36,884 bigrams (a 6.5 MB weights file), without them 10,708
+    # (3.1 MB) at the same valid recall and AUROC. Training only (the bigrams are stored with
+    # the detector): folders calibrated before counted them (true) with min_count
+    bigrams_of_copies: bool = False
     # the sentence-level tokens of ``mmintent.scope.structure`` (two objects, a carried
     # receptacle, a count) as features too; folders calibrated before have none (False)
     structure: bool = True
@@ -86,6 +98,10 @@ class DetectorConfig:
     seed: int = 0  # initialisation and order of the texts
 
     def __post_init__(self) -> None:
+        for name in ("min_count", "bigram_min_count"):
+            count = getattr(self, name)
+            if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+                raise ModelError(f"{name} must be a whole number >= 1, got {count!r}")
         for name in ("object_substitution", "spoken_copies"):
             share = getattr(self, name)
             if isinstance(share, bool) or not isinstance(share, (int, float)) \
@@ -215,13 +231,17 @@ class OutOfScopeDetector:
             raise ModelError(f"{path}: format_version {content.get('format_version')!r} is not "
                              f"supported (expected {DETECTOR_VERSION})")
         try:
-            # a folder calibrated before the structure tokens has no "structure" setting
+            # a folder calibrated before a setting existed has none: it loads with the value
+            # it was fitted with (no structure tokens; no copies; its bigrams counted like
+            # every n-gram, over all its training texts, with min_count)
+            saved = content["config"]
             config = DetectorConfig(**{"structure": False, "object_substitution": 0.0,
-                                       "spoken_copies": 0.0, **content["config"]})
+                                       "spoken_copies": 0.0, "bigrams_of_copies": True,
+                                       "bigram_min_count": saved.get("min_count", 2), **saved})
             dense_dim = int(content["dense_dim"])
             featurizer = TextFeaturizer.from_state(content["vocabulary"], str(path))
             bigrams = content["bigrams"]
-        except (KeyError, TypeError, ValueError) as error:
+        except (AttributeError, KeyError, TypeError, ValueError) as error:
             raise ModelError(f"{path}: malformed ({error})") from None
         if not isinstance(bigrams, list) or not all(isinstance(b, str) for b in bigrams) \
                 or len(set(bigrams)) != len(bigrams):

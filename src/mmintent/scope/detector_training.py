@@ -49,23 +49,23 @@ def fit_detector(
     texts: Sequence[str], labels: np.ndarray, weights: np.ndarray, dense: np.ndarray | None,
     valid_texts: Sequence[str], valid_labels: np.ndarray, valid_groups: np.ndarray,
     valid_dense: np.ndarray | None, config: DetectorConfig = DetectorConfig(),
+    copies: np.ndarray | None = None,
 ) -> tuple[OutOfScopeDetector, list[dict[str, float]]]:
     """Train a detector on ``texts`` (N,) with ``labels`` (1 = out of scope), per-text loss
     ``weights`` and the classifier's dense means ``dense`` (N, D) or None. After each epoch it
     is scored on the valid texts: the mean over ``valid_groups`` (a group id per out-of-scope
     valid text, e.g. its source; -1 for in-scope) of the AUROC of that group against the
     in-scope texts; the best epoch is kept, its n-gram table rounded to float16 (as stored).
-    Returns the detector and the per-epoch history."""
+    ``copies`` (N,) bool marks the texts that are copies of others (object substitution,
+    spoken copies; None: none are), whose bigrams get no id of their own unless
+    ``config.bigrams_of_copies`` (``select_bigrams``). Returns the detector and the per-epoch
+    history."""
     from mmintent.scope.calibration import auroc
 
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     featurizer = TextFeaturizer(FeatureConfig(min_count=config.min_count)).fit(texts)
-    pair_counts: Counter[str] = Counter()
-    if config.word_bigrams:
-        for text in set(texts):
-            pair_counts.update(word_bigrams(text))
-    bigrams = sorted(b for b, n in pair_counts.items() if n >= config.min_count)
+    bigrams = select_bigrams(texts, config, copies)
     dense_dim = 0 if dense is None else int(dense.shape[1])
     structure = len(STRUCTURE_TOKENS) if config.structure else 0
     net = DetectorNet(featurizer.num_features + len(bigrams) + structure, dense_dim, config)
@@ -109,6 +109,24 @@ def fit_detector(
         net.table.copy_(net.table.half().float())
     detector.params = {key: value.copy() for key, value in net_params(net).items()}
     return detector, history
+
+
+def select_bigrams(texts: Sequence[str], config: DetectorConfig,
+                   copies: np.ndarray | None = None) -> list[str]:
+    """The bigrams that get an id, sorted: those of at least ``config.bigram_min_count``
+    distinct texts, counted over the texts that are no copy (``copies`` (N,) bool marks the
+    copies; None: every text is an original) unless ``config.bigrams_of_copies``."""
+    if copies is not None and len(copies) != len(texts):
+        raise ValueError(f"copies marks {len(copies)} texts, expected {len(texts)}")
+    if not config.word_bigrams:
+        return []
+    counted = texts
+    if copies is not None and not config.bigrams_of_copies:
+        counted = [text for text, copy in zip(texts, copies) if not copy]
+    pair_counts: Counter[str] = Counter()
+    for text in set(counted):
+        pair_counts.update(word_bigrams(text))
+    return sorted(b for b, n in pair_counts.items() if n >= config.bigram_min_count)
 
 
 def net_params(net: DetectorNet) -> dict[str, np.ndarray]:
