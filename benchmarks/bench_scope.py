@@ -8,12 +8,15 @@ classifier's own top confidence, the "before"), out-of-scope recall at the model
 threshold (refused; not acted on), per source, the share of in-scope rows that lose ``act``,
 the 16-way accuracy, ECE (15 bins) before and after calibration, and the stop rule's recall on
 the held-out variants of ``tests/data/stop_variants.txt`` with its false stops on the in-scope
-test rows.
+test rows. Then the in-scope commands refused for their form: the split's unique texts in
+recogniser form (lower case, no punctuation) and the everyday set's rows
+(``mmintent.data.everyday``), each refused at the model's refuse threshold.
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
 from pathlib import Path
 
@@ -23,7 +26,9 @@ import torch
 from mmintent.models.classifier import IntentClassifier
 from mmintent.evaluation.evaluate import load_evaluation_data
 from mmintent.data.out_of_scope import load_out_of_scope, split_file
-from mmintent.evaluation.scope import evaluate_scope, summary_lines
+from mmintent.data.everyday import write_everyday
+from mmintent.data.perturbations import recogniser_form
+from mmintent.evaluation.scope import evaluate_scope, score_rows, summary_lines
 from mmintent.scope.stop import default_rule
 
 STOP_VARIANTS = Path(__file__).resolve().parents[1] / "tests" / "data" / "stop_variants.txt"
@@ -57,7 +62,27 @@ def main() -> None:
     stopped = np.array([default_rule().is_stop(line) for line in lines])
     print(f"stop rule: recall {stopped.mean():.4f} on {len(lines)} held-out variants; "
           f"{metrics['false_stops']} false stops on {metrics['in_scope_rows']:,} in-scope rows")
+    refused_for_form(classifier, in_scope)
     print(f"({time.perf_counter() - started:.0f} s)")
+
+
+def refused_for_form(classifier: IntentClassifier, in_scope) -> None:
+    """The shares of in-scope commands refused when spoken (recogniser form) and of the
+    everyday set's rows, at the model's refuse threshold."""
+    refuse = classifier.calibration.thresholds.refuse
+    if classifier.detector is None or refuse is None:
+        return
+    first = {}
+    for i, text in enumerate(in_scope.texts):
+        first.setdefault(recogniser_form(text), i)
+    with tempfile.TemporaryDirectory() as scratch:
+        everyday = load_evaluation_data(write_everyday(Path(scratch) / "everyday.parquet"))
+    for name, texts, features in (
+            ("in recogniser form", list(first), in_scope.features[list(first.values())]),
+            ("of the everyday set", everyday.texts, everyday.features)):
+        scores = score_rows(classifier, texts, features).out_of_scope
+        print(f"in-scope commands {name}: {len(texts):,} texts, refused "
+              f"{(scores >= refuse).mean():.2%}")
 
 
 if __name__ == "__main__":

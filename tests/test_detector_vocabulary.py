@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from mmintent.core.errors import ModelError
-from mmintent.scope.detector import DETECTOR_FILE, DetectorConfig, OutOfScopeDetector, word_bigrams
+from mmintent.scope.detector import (
+    DETECTOR_FILE, DetectorConfig, OutOfScopeDetector, word_bigrams,
+)
 from mmintent.scope.detector_training import fit_detector, select_bigrams
 
 IN_SCOPE = ["put the book on the desk", "pick up the pen", "put the cd on the shelf",
@@ -51,7 +53,8 @@ def test_only_bigrams_of_enough_texts_get_an_id(bound):
     counts = _counted(texts)
     assert detector.bigrams_ == sorted(b for b, n in counts.items() if n >= bound)
     assert all(counts[b] >= bound for b in detector.bigrams_)
-    assert ("put the" in detector.bigrams_) and (("the laptop" in detector.bigrams_) == (bound <= 3))
+    assert "put the" in detector.bigrams_
+    assert ("the laptop" in detector.bigrams_) == (bound <= 3)  # in 3 of the copies
     assert detector.params["table"].shape[0] == detector.num_features
 
 

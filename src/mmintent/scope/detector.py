@@ -31,8 +31,8 @@ thresholds are fitted on the detector's scores, so the stored detector is the on
 Folders written before hold a float32 table and load as they are. The bigrams are what grows
 the table: only those of at least ``bigram_min_count`` of the texts as they are, not their
 copies (``DetectorConfig.bigrams_of_copies``), get an id, which keeps the bundled weights
-file at 3.1 MB, under the repository's 4 MB a file. Scoring is NumPy (no torch on the answer path); the network is trained with torch
-(``mmintent.scope.detector_training``).
+file at 3.1 MB, under the repository's 4 MB a file. Scoring is NumPy (no torch on the answer
+path); the network is trained with torch (``mmintent.scope.detector_training``).
 """
 
 from __future__ import annotations
