@@ -24,8 +24,8 @@ command out of scope, which the classifier's vocabulary (in-scope train only) ne
 
 Saved in the model folder as ``out_of_scope.json`` (settings and vocabulary) and
 ``out_of_scope.safetensors``; nothing pickled, checked on load like the classifier's files.
-The weights file holds the n-gram table (most of the detector: 24,347 x 64 for the bundled
-model: 13,634 words and char n-grams, 10,708 bigrams, 5 structure tokens) in float16, half the
+The weights file holds the n-gram table (most of the detector: 24,354 x 64 for the bundled
+model: 13,634 words and char n-grams, 10,715 bigrams, 5 structure tokens) in float16, half the
 bytes of float32: ``fit_detector`` rounds the trained table to float16 before the decision
 thresholds are fitted on the detector's scores, so the stored detector is the one calibrated.
 Folders written before hold a float32 table and load as they are. The bigrams are what grows
@@ -76,11 +76,11 @@ class DetectorConfig:
     bigram_min_count: int = 2  # a bigram needs this many distinct train texts for an id
     # whether the bigrams of the copies below (object substitution, spoken copies) count for
     # the bigrams' ids: off, only the texts as they are give bigrams ids (the copies still read
-    # those, and all their words and char n-grams). The copies' own bigrams are mostly
-    # fragments of one copy ("the watch in", a recogniser error's neighbours): with them the
-    # bundled detector's table had 36,884 bigrams (a 6.5 MB weights file), without them 10,708
-    # (3.1 MB) at the same valid recall and AUROC. Training only (the bigrams are stored with
-    # the detector): folders calibrated before counted them (true) with min_count
+    # those, and all their words and char n-grams). The copies' own bigrams are mostly of a
+    # few copies ("heated ladle"; "goh back", a recogniser error beside its neighbour): with
+    # them the bundled detector's table had 36,884 bigrams (a 6.5 MB weights file), without
+    # them 10,715 (3.1 MB) at the same valid recall and AUROC. Training only (the bigrams are
+    # stored with the detector): folders calibrated before counted them (true), with min_count
     bigrams_of_copies: bool = False
     # the sentence-level tokens of ``mmintent.scope.structure`` (two objects, a carried
     # receptacle, a count) as features too; folders calibrated before have none (False)
