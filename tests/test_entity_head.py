@@ -170,3 +170,20 @@ def test_unnamed_receptacles_are_placed_where_the_label_stays(tmp_path):
     half, some = place_unnamed_receptacles(path, entities, features, 0.5, seed=0)
     again, same = place_unnamed_receptacles(path, entities, features, 0.5, seed=0)
     assert 0 < some < changed and some == same and np.array_equal(half, again)
+
+
+def test_numpy_marginals_agree_with_log_space_and_survive_underflow():
+    from mmintent.models import numpy_crf
+
+    rng = np.random.default_rng(3)
+    for length in (1, 2, 7, 40):
+        emissions = rng.normal(0, 5, (length, 13))
+        transitions = rng.normal(0, 3, (13, 13))
+        transitions[rng.random((13, 13)) < 0.3] = -1e4  # forbidden, as BILOU's are
+        fast = numpy_crf._marginals(emissions, transitions)
+        assert np.allclose(fast, numpy_crf._log_marginals(emissions, transitions), atol=1e-9)
+        assert np.allclose(fast.sum(axis=1), 1.0)
+    # every allowed path hundreds below the best emission: the log-space answer, no NaN
+    emissions = np.array([[0.0, -900.0], [-900.0, 0.0]])
+    transitions = np.array([[0.0, -1e4], [-1e4, 0.0]])
+    assert np.allclose(numpy_crf._marginals(emissions, transitions), 0.5)

@@ -95,3 +95,23 @@ def test_real_rooms(tmp_path):
     assert 15 <= stats["objects_min"] and stats["objects_max"] <= 100
     assert 20 <= stats["objects_median"] <= 50
     assert stats["target_several_of_type"] > 0.3 * stats["rooms"]
+
+
+def test_a_part_id_and_its_own_types_id_are_one_object():
+    """ALFRED's plans name one basin as ``Sink|..|SinkBasin`` (at the sink's position) and as
+    ``SinkBasin|..``: the room holds one basin, and a plan's part id finds it."""
+    trajectory = read_trajectory(MUG / "trial_T20200101_000000_000001" / "traj_data.json")
+    receptacles = FloorPlanReceptacles()
+    receptacles.add(trajectory)
+    steps = [s for s in trajectory.plan if s.action != "NoOp"]
+    target = steps[1].object_id
+    plan = receptacles._ids[trajectory.scene.floor_plan]
+    basin = ObjectId("SinkBasin", 2.0, 0.8, 1.0, None, "SinkBasin|+02.00|+00.80|+01.00")
+    part = ObjectId("Sink", 2.05, 0.9, 1.02, "SinkBasin", "Sink|+02.05|+00.90|+01.02|SinkBasin")
+    other = ObjectId("Sink", 4.0, 0.9, 1.0, "SinkBasin", "Sink|+04.00|+00.90|+01.00|SinkBasin")
+    for object_id in (basin, part, other):
+        plan[object_id.text] = object_id
+    room = build_room(trajectory, receptacles, target, part, None)
+    basins = room.of_type("SinkBasin")
+    assert sorted(b.alfred_id for b in basins) == [basin.text, other.text]  # a second sink
+    assert room.get(room.receptacle_id).alfred_id == basin.text

@@ -34,6 +34,10 @@ from mmintent.data.alfred import NO_OP, ObjectId, Trajectory
 _APPLIANCE_STEPS = ("HeatObject", "CoolObject", "CleanObject", "ToggleObject")
 MATCH_TOLERANCE_M = 0.05  # a plan's object id and its object pose agree to this (x, z)
 SAME_RECEPTACLE_M = 0.02  # a pick-up's holder point this near an id of its type is that id
+# A part's id (``Sink|x|y|z|SinkBasin``, at its parent's position) and an id of the part's own
+# type (``SinkBasin|x|y|z``) this near each other (x, z) name one object: ALFRED's plans use
+# both forms for one basin, and a room with both would hold two basins where there is one.
+PART_TWIN_M = 0.3
 
 
 @dataclass(frozen=True)
@@ -111,7 +115,8 @@ class FloorPlanReceptacles:
         """The fixed receptacles of ``floor_plan`` as (id text, id), sorted by id text: the
         plans' ids, then each holder point that is no known receptacle of its type (nearer
         than SAME_RECEPTACLE_M), in sorted order so that the result does not depend on the
-        order the trajectories were read."""
+        order the trajectories were read; a part's id with a twin of the part's own type is
+        left out (``_twin``: one basin, not two)."""
         found = [(text, object_id) for text, object_id in self._ids.get(floor_plan, {}).items()
                  if object_id.kind not in self.movable_types_]
         for object_type, x, y, z in sorted(self._holders.get(floor_plan, ())):
@@ -122,7 +127,19 @@ class FloorPlanReceptacles:
                 continue
             holder = ObjectId(object_type, x, y, z, None)
             found.append((_id_text(holder), holder))
-        return sorted(found)
+        return sorted((text, object_id) for text, object_id in found
+                      if _twin(object_id, found) is None)
+
+
+def _twin(object_id: ObjectId, fixed: list[tuple[str, ObjectId]]) -> str | None:
+    """For a part's id (``Sink|..|SinkBasin``), the text of the id of the part's own type
+    (``SinkBasin|..``) within PART_TWIN_M among ``fixed``: the same object. None otherwise."""
+    if not object_id.part:
+        return None
+    twins = sorted((math.dist(o.point, object_id.point), text) for text, o in fixed
+                   if not o.part and o.kind == object_id.kind
+                   and math.dist(o.point, object_id.point) <= PART_TWIN_M)
+    return twins[0][1] if twins else None
 
 
 def build_room(
@@ -140,14 +157,15 @@ def build_room(
     known = {text for text, _ in fixed}
     near_pose = any(e[0] == receptacle.kind and math.dist((e[1], e[3]), receptacle.point)
                     <= MATCH_TOLERANCE_M for e in entries)
-    if _id_text(receptacle) not in known and not near_pose:
-        fixed.append((_id_text(receptacle), receptacle))  # a receptacle no pose gives
+    receptacle_text = _twin(receptacle, fixed) or _id_text(receptacle)
+    if receptacle_text not in known and not near_pose:
+        fixed.append((receptacle_text, receptacle))  # a receptacle no pose gives
     entries += [(object_id.kind, object_id.x, object_id.y, object_id.z, text, False)
                 for text, object_id in fixed]
     objects = _numbered(entries)
     target_obj = _nearest((o for o in objects if o.movable and o.type == target.kind),
                           target.point, MATCH_TOLERANCE_M)
-    receptacle_obj = next((o for o in objects if o.alfred_id == _id_text(receptacle)), None)
+    receptacle_obj = next((o for o in objects if o.alfred_id == receptacle_text), None)
     if receptacle_obj is None:  # a movable receptacle: its pose, matched like the target
         receptacle_obj = _nearest((o for o in objects if o.movable and o.type == receptacle.kind),
                                   receptacle.point, MATCH_TOLERANCE_M)

@@ -31,6 +31,8 @@ from mmintent.core.errors import DataError
 from mmintent.data.rooms import RealRoom, read_rooms, room_scene
 from mmintent.evaluation.entities import SpanCounts, entity_spans
 from mmintent.serving.grounding import find_entities, ground, grounded_features, typed_entities
+from mmintent.core.intents import PICK_UP, PUT
+from mmintent.serving.plans import room_decision
 from mmintent.serving.scene import parse_scene
 
 ROLES = ("target", "receptacle", "origin")
@@ -111,7 +113,10 @@ def evaluate_grounding(rows: pd.DataFrame, rooms: Mapping[str, RealRoom],
             values, _ = grounded_features(scene, results["cues"])
             texts.append(row.text)
             features.append(list(values))
-            plan_truth.append((row.intent, results["cues"], row.target_type, row.receptacle_type))
+            origin = getattr(row, "origin_id", None)
+            origin_type = room.get(origin).type if isinstance(origin, str) else None
+            plan_truth.append((row.intent, results["cues"], scene,
+                               (row.target_type, row.receptacle_type, origin_type)))
     report: dict[str, Any] = {
         "rows": len(rows),
         "entities": {role: spans[role].scores() for role in ROLES},
@@ -122,24 +127,44 @@ def evaluate_grounding(rows: pd.DataFrame, rooms: Mapping[str, RealRoom],
     if classifier is not None and texts:
         predictions = classifier.predict_batch(texts, np.asarray(features, dtype=np.float64))
         right = intent_right = 0
-        for prediction, (intent, grounding, target_type, receptacle_type) in zip(
-                predictions, plan_truth):
+        for prediction, (intent, grounding, scene, types) in zip(predictions, plan_truth):
             ok_intent = prediction.intent == intent
             intent_right += ok_intent
-            needs = set(prediction.intent.split("+"))
-            ok_args = True
-            if needs & {"PickUpObject", "PutObject", "RotateAgent", "GoToLocation"}:
-                ok_args = grounding.target is not None and grounding.target.type == target_type
-            if "PutObject" in needs or ("GoToLocation" in needs and "PickUpObject" not in needs
-                                        and grounding.target is not None
-                                        and grounding.target is grounding.receptacle):
-                ok_args = ok_args and grounding.receptacle is not None and (
-                    grounding.receptacle.type == receptacle_type)
-            acts = grounding.decision == "act" and getattr(prediction, "decision", "act") == "act"
-            right += ok_intent and ok_args and acts
+            if not ok_intent or getattr(prediction, "decision", "act") != "act":
+                continue
+            plan, decision, _ = room_decision(prediction.intent, scene, grounding)
+            right += decision == "act" and plan_arguments_right(plan, scene, *types)
         report["end_to_end"] = {"rows": len(texts), "intent_accuracy": intent_right / len(texts),
                                 "plan_accuracy": right / len(texts)}
     return report
+
+
+def plan_arguments_right(plan: Any, scene: Any, target_type: str, receptacle_type: str,
+                         origin_type: str | None) -> bool:
+    """Whether every step of a room's ``plan`` acts on an object of the right type: picking up
+    and putting the target (of ``target_type``), putting into the receptacle; a GoToLocation or
+    RotateAgent for the target goes to it or, where the words name only its place, to its
+    origin (``origin_type``); one for the receptacle goes to the receptacle."""
+    types = {o.id: o.type for o in scene.objects}
+    holding = scene.held is not None
+    steps = [step.action for step in plan.actions]
+    for index, step in enumerate(plan.actions):
+        args = step.args
+        if step.action == PICK_UP:
+            ok, holding = types.get(args["object"]) == target_type, True
+        elif step.action == PUT:
+            ok = (types.get(args["object"]) == target_type
+                  and types.get(args["receptacle"]) == receptacle_type)
+            holding = False
+        else:
+            later = [s for s in steps[index + 1:] if s in (PICK_UP, PUT)]
+            for_target = later[0] == PICK_UP if later else not holding
+            place = types.get(args.get("destination", args.get("toward")))
+            ok = (place in (target_type, origin_type) if for_target
+                  else place == receptacle_type)
+        if not ok:
+            return False
+    return True
 
 
 REQUIRED_COLUMNS = ("trial_id", "text", "features", "intent", "holding", "agent_x", "agent_z",

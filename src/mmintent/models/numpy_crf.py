@@ -31,6 +31,35 @@ def decode(emissions: np.ndarray, transitions: np.ndarray) -> tuple[list[int], l
 
 
 def _marginals(emissions: np.ndarray, transitions: np.ndarray) -> np.ndarray:
+    """(T, K) p(tag at t | emissions) by forward-backward: in probability space, each step
+    rescaled to sum 1 (two small products a step, no logarithms); in log space where that
+    underflows (emissions hundreds apart), with the same result."""
+    length, num_tags = emissions.shape
+    steps = np.exp(transitions - transitions.max())  # (K, K)
+    scaled = np.exp(emissions - emissions.max(axis=1, keepdims=True))  # (T, K), max 1 a row
+    alpha = np.empty((length, num_tags))
+    beta = np.empty((length, num_tags))
+    with np.errstate(divide="ignore", invalid="ignore", under="ignore"):
+        forward = scaled[0] / scaled[0].sum()
+        alpha[0] = forward
+        for t in range(1, length):
+            forward = (forward @ steps) * scaled[t]
+            forward /= forward.sum()
+            alpha[t] = forward
+        backward = np.full(num_tags, 1.0 / num_tags)
+        beta[-1] = backward
+        for t in range(length - 2, -1, -1):
+            backward = steps @ (scaled[t + 1] * backward)
+            backward /= backward.sum()
+            beta[t] = backward
+        product = alpha * beta
+        total = product.sum(axis=1, keepdims=True)
+    if not (np.isfinite(product).all() and (total > 0).all()):
+        return _log_marginals(emissions, transitions)
+    return product / total
+
+
+def _log_marginals(emissions: np.ndarray, transitions: np.ndarray) -> np.ndarray:
     """(T, K) p(tag at t | emissions), forward-backward in log space."""
     length, num_tags = emissions.shape
     alpha = np.empty((length, num_tags))

@@ -103,6 +103,7 @@ class NumpyDIET:
             self.entity_norm = (f32["entity_norm.weight"], f32["entity_norm.bias"])
         self._positions = np.zeros((0, self.size), dtype=np.float32)
         self._last: tuple[Any, np.ndarray] | None = None  # (features, their encoding)
+        self._last_decoded: tuple[np.ndarray, Any] | None = None  # (tokens, their CRF path)
 
     def positions(self, length: int) -> np.ndarray:
         """(length, C) sinusoidal positions (as ``diet.sinusoidal_positions``), cached."""
@@ -211,10 +212,17 @@ class NumpyDIET:
         return encoded
 
     def _decode(self, tokens: np.ndarray) -> tuple[list[int], list[float]]:
+        """The CRF's decoding of the head's input ``tokens``, kept for the last one (a room's
+        command decodes once for its entities and its prediction)."""
         from mmintent.models.numpy_crf import decode
 
+        last = self._last_decoded
+        if last is not None and last[0] is tokens:
+            return last[1]
         weight, bias, transitions = self.entity_head
-        return decode(tokens @ weight + bias, transitions)  # emissions (T, tags)
+        decoded = decode(tokens @ weight + bias, transitions)  # emissions (T, tags)
+        self._last_decoded = (tokens, decoded)
+        return decoded
 
     def intent_scores(self, text: np.ndarray, scene: np.ndarray) -> np.ndarray:
         """(K,) from the text's representation (C,) and the standardised scene."""

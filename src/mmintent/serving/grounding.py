@@ -13,29 +13,37 @@ Two steps, both documented rules:
    name of several types keeps those the room holds. These entities have Rasa's shape and
    ``extractor: "NamesTable"``. A model with an entity head (DIET-M's defaults) finds them
    instead (``typed_entities``: its mentions and roles, ``extractor: "DIETClassifier"``);
-   the names table then only says which types a mention's words name.
+   the names table then says which types a mention's words name, and where the head names
+   no target or no receptacle at all, the rules' mentions of that role are added.
 2. **Objects** (``ground``):
    - the target: while the agent holds an object, the held object is the target unless the
      words name a target of another type ("it", "put it in the drawer", an unnamed target all
      mean the held object); otherwise the objects of the named type;
-   - the receptacle: the objects of the type its last mention names (a command walks past
-     places before it names where the object goes), the target left out;
-   - among several objects of one type: the words' cues first (the origin: the objects nearest
-     to an object of the origin's type, within ``ORIGIN_RADIUS_M``; "top"/"upper"/"highest" and
+   - the receptacle: the objects of the type the placing mention names (``placed_receptacle``:
+     in the last sentence naming one, the last mention that is no landmark: "the cabinet
+     below the microwave" goes into a cabinet, and the microwave tells which), the target
+     left out;
+   - a name of several types ("the table") spoken of again after a mention of one of them
+     ("the side table") keeps that one's type (``narrowed``);
+   - among several objects of one type: the words' cues first (the origin, or for the
+     receptacle its landmarks: the objects nearest to an object of that type, within
+     ``ORIGIN_RADIUS_M``; "top"/"upper"/"highest" and
      "bottom"/"lower"/"lowest" by height; "left"/"right" by the side the agent sees them on;
      "far"/"farthest"), then the nearest to the agent, the baseline: a person asking for "the
      mug" without saying which usually means the one in front of them, and walking to the
      nearest is the cheapest mistake to correct. Two candidates within ``TIE_MARGIN_M`` of each
      other are a tie: the decision is then ``ask``.
    - No object of the named type in the room, or an unnamed object the plan needs: ``ask``,
-     with a question-ready reason ("no Book in the scene") and the candidates.
+     with a question-ready reason ("no Book in the scene") and the candidates. The reasons are
+     kept per role (``Grounding.reasons``): the answer asks only about the objects its plan
+     acts on (``mmintent.serving.plans.room_decision``).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from mmintent.core.geometry import scene_features, signed_turn_deg
@@ -51,6 +59,11 @@ _WINDOW = 3  # words before a mention that decide its role
 CUE_WINDOW = 3  # words on each side of a mention whose position cues apply to it
 _ORIGIN_CUES = ("from", "off", "out of", "by", "near", "next to", "beside", "besides",
                 "behind", "left of", "right of", "in front of", "under")
+# Words that relate a place to a landmark ("the cabinet below the microwave").
+_RELATION_CUES = ("below", "above", "under", "underneath", "beneath", "over", "next to", "by",
+                  "near", "beside", "besides", "behind", "left of", "right of", "in front of",
+                  "closest to", "nearest to", "close to", "nearest", "closest", "of",
+                  "across from", "opposite", "between", "with", "near to")
 _RECEPTACLE_CUES = ("on", "in", "into", "onto", "inside", "to", "at", "on top of", "in to",
                     "on to", "inside of")
 _PLACING = frozenset({"put", "place", "set", "drop", "leave", "throw", "toss", "insert", "move",
@@ -152,7 +165,16 @@ def typed_entities(text: str, tagged: Sequence[Any], scene: Scene | None = None,
         entities.append(Entity(found.entity, found.start, found.end, found.value,
                                types[0] if types else None, types,
                                round(float(found.confidence), 4), MODEL_EXTRACTOR))
-    return entities
+    # A role the head named nowhere: the rules' mentions of that role that overlap none of
+    # the head's, with the rules' extractor name ("move the pen from the night stand to the
+    # desk" where the head saw no receptacle)
+    absent = {"target", "receptacle"} - {e.entity for e in entities}
+    if not absent:
+        return entities
+    taken = [(e.start, e.end) for e in entities]
+    extra = [e for e in find_entities(text, scene, names) if e.entity in absent
+             and not any(e.start < end and e.end > start for start, end in taken)]
+    return sorted(entities + extra, key=lambda e: e.start)
 
 
 def _ends_with_cue(before: str, cues: Sequence[str]) -> bool:
@@ -180,6 +202,9 @@ class Grounding:
     candidates: dict[str, list[str]] = field(default_factory=dict)  # role -> ids to choose from
     rules: dict[str, str] = field(default_factory=dict)  # role -> the rule that chose
     notes: tuple[str, ...] = ()
+    # role -> why that role's object needs asking (``reason`` joins them); an answer asks only
+    # about the objects its plan acts on (``mmintent.serving.predict``)
+    reasons: dict[str, str] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         def brief(room_object: RoomObject | None) -> dict[str, str] | None:
@@ -202,7 +227,7 @@ def ground(text: str, scene: Scene, entities: Sequence[Entity] | None = None,
     by_role = {role: [e for e in entities if e.entity == role]
                for role in ("target", "receptacle", "origin")}
     agent = scene.agent.position
-    reasons: list[str] = []
+    reasons: dict[str, str] = {}
     candidates: dict[str, list[str]] = {}
     rules: dict[str, str] = {}
 
@@ -212,16 +237,18 @@ def ground(text: str, scene: Scene, entities: Sequence[Entity] | None = None,
     if held is not None and (named_target is None or held.type in named_target.object_types):
         target, rules["target"] = held, "the held object"
     elif named_target is not None:
+        named_target = narrowed(named_target, entities)
         target = _choose("target", named_target, scene,
                          _near_words(spans, named_target, entities) if cues else set(),
                          origin_types_of(by_role) if cues else set(), reasons, candidates,
                          rules)
     receptacle = None
     if by_role["receptacle"]:
-        named_receptacle = by_role["receptacle"][-1]
+        named_receptacle, landmarks = placed_receptacle(spans, by_role["receptacle"])
+        named_receptacle = narrowed(named_receptacle, entities)
         receptacle = _choose("receptacle", named_receptacle, scene,
                              _near_words(spans, named_receptacle, entities) if cues else set(),
-                             set(),
+                             {t for m in landmarks for t in m.object_types} if cues else set(),
                              reasons, candidates, rules,
                              exclude=target)
     origin = None
@@ -231,8 +258,50 @@ def ground(text: str, scene: Scene, entities: Sequence[Entity] | None = None,
         near = target.position if target is not None else agent
         origin = min(origins, key=lambda o: (math.dist(o.position, near), o.id))
     decision = "ask" if reasons else "act"
-    return Grounding(target, receptacle, origin, decision, "; ".join(reasons), candidates,
-                     rules)
+    return Grounding(target, receptacle, origin, decision, "; ".join(reasons.values()),
+                     candidates, rules, reasons=reasons)
+
+
+def placed_receptacle(spans: list[tuple[str, int, int]], mentions: Sequence[Entity]
+                      ) -> tuple[Entity, list[Entity]]:
+    """The receptacle mention that says where the object goes, and the landmarks that say
+    which one: the last sentence with a receptacle mention holds it (a command walks past
+    places before it names where the object goes); in that sentence a mention that follows
+    another one after a relation ("the cabinet below the microwave", "the bin to the left of
+    the toilet", "the desk, closest to the garbage can") is a landmark of the one before it,
+    not the place; the place is the last mention that is no landmark."""
+    sentence_of = _sentence_index(spans)
+    last = max(sentence_of(m.start) for m in mentions)
+    in_sentence = [m for m in mentions if sentence_of(m.start) == last]
+    words = [(w, start) for w, start, _ in spans]
+    place, landmarks = in_sentence[0], []
+    for previous, mention in zip(in_sentence, in_sentence[1:]):
+        between = [w.lower() for w, start in words if previous.end <= start < mention.start]
+        if _ends_with_cue(" ".join(w for w in between if w.isalpha()), _RELATION_CUES) \
+                and not (_PLACING & set(between)):
+            landmarks.append(mention)
+        else:
+            place, landmarks = mention, []
+    return place, landmarks
+
+
+def narrowed(entity: Entity, entities: Sequence[Entity]) -> Entity:
+    """A name of several types ("the table") narrowed to the type an earlier mention named
+    alone ("walk to the side table ... put the racket on the table"): the same object spoken
+    of again, not any table of the room."""
+    if len(entity.object_types) < 2:
+        return entity
+    for earlier in reversed([e for e in entities if e.end <= entity.start]):
+        if len(earlier.object_types) == 1 and earlier.object_types[0] in entity.object_types:
+            return replace(entity, object_type=earlier.object_types[0],
+                           object_types=earlier.object_types)
+    return entity
+
+
+def _sentence_index(spans: list[tuple[str, int, int]]):
+    """A function: character offset -> the index of its sentence in ``spans``' text."""
+    stops = [start for w, start, _ in spans if w in (".", "!", "?", ";")]
+    return lambda offset: sum(1 for s in stops if s < offset)
 
 
 def _near_words(spans: list[tuple[str, int, int]], entity: Entity,
@@ -268,17 +337,17 @@ def origin_types_of(by_role: dict[str, list[Entity]]) -> set[str]:
 
 
 def _choose(role: str, entity: Entity, scene: Scene, words: set[str], origin_types: set[str],
-            reasons: list[str], candidates: dict[str, list[str]], rules: dict[str, str],
+            reasons: dict[str, str], candidates: dict[str, list[str]], rules: dict[str, str],
             exclude: RoomObject | None = None) -> RoomObject | None:
     """One object of the types ``entity`` names, by the module's rules."""
     agent = scene.agent.position
     pool = [o for o in scene.objects if o.type in entity.object_types and o is not exclude]
     if not entity.object_types:
-        reasons.append(f"which object is {entity.value!r}?")
+        reasons[role] = f"which object is {entity.value!r}?"
         candidates[role] = []
         return None
     if not pool:
-        reasons.append(f"no {entity.object_type} in the scene")
+        reasons[role] = f"no {entity.object_type} in the scene"
         candidates[role] = []
         return None
     if len(pool) == 1:
@@ -309,8 +378,8 @@ def _choose(role: str, entity: Entity, scene: Scene, words: set[str], origin_typ
                              - math.dist(ordered[0].position, agent)) < TIE_MARGIN_M:
         nearest = math.dist(ordered[0].position, agent)
         tied = [o for o in ordered if math.dist(o.position, agent) - nearest < TIE_MARGIN_M]
-        reasons.append(f"{len(tied)} {ordered[0].type} objects are equally near: which one "
-                       f"({', '.join(o.id for o in tied)})?")
+        reasons[role] = (f"{len(tied)} {ordered[0].type} objects are equally near: which one "
+                         f"({', '.join(o.id for o in tied)})?")
         candidates[role] = [o.id for o in tied]
         return ordered[0]
     rules[role] = (f"{rule}, " if rule else "") + f"the nearest of {len(ordered)} {ordered[0].type}"

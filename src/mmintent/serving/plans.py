@@ -111,12 +111,13 @@ def _object_role(steps: Sequence[str], index: int, holding: bool) -> str:
 
 def _walk(
     intent: str, holding: bool, target: str, receptacle: str,
-    rotate_args: Callable[[str], dict[str, Any]],
+    rotate_args: Callable[[str], dict[str, Any]], places: dict[str, str] | None = None,
 ) -> tuple[list[PlanAction], list[str]]:
     """The steps of ``intent`` from the given holding state; ``rotate_args(role)`` gives a
-    RotateAgent's arguments besides ``toward``."""
+    RotateAgent's arguments besides ``toward``; ``places`` (role -> name), where a RotateAgent
+    or GoToLocation for a role goes when that is not the object itself."""
     steps = _intent_steps(intent)
-    names = {TARGET_ROLE: target, RECEPTACLE_ROLE: receptacle}
+    names = {TARGET_ROLE: target, RECEPTACLE_ROLE: receptacle, **(places or {})}
     state = _State(holding=holding)
     actions: list[PlanAction] = []
     notes: list[str] = []
@@ -174,10 +175,16 @@ def plan_for_room(intent: str, scene: Scene, grounding: Any) -> tuple[Plan, list
     agent = scene.agent.position
     holding = scene.held is not None
     objects = {TARGET_ROLE: grounding.target, RECEPTACLE_ROLE: grounding.receptacle}
-    if objects[TARGET_ROLE] is None and grounding.origin is not None:
-        objects[TARGET_ROLE] = None  # still unknown: going to its origin is not picking it
+    # Where a RotateAgent or GoToLocation goes for an object the words do not name: the place
+    # they name instead ("go to the sink": where the target is; "face the toilet" while
+    # holding: where it goes). Picking up or putting an unnamed object still asks.
+    stand_ins = {TARGET_ROLE: grounding.origin or grounding.receptacle,
+                 RECEPTACLE_ROLE: grounding.origin}
+    places = {role: stand_ins[role] for role, obj in objects.items()
+              if obj is None and stand_ins[role] is not None
+              and not (role == TARGET_ROLE and holding)}
     positions = {role: (agent if role == TARGET_ROLE and holding else obj.position)
-                 for role, obj in objects.items() if obj is not None}
+                 for role, obj in {**objects, **places}.items() if obj is not None}
 
     def rotate_args(role: str) -> dict[str, Any]:
         if role not in positions:
@@ -187,7 +194,11 @@ def plan_for_room(intent: str, scene: Scene, grounding: Any) -> tuple[Plan, list
 
     names = {role: (obj.id if obj is not None else role) for role, obj in objects.items()}
     actions, notes = _walk(intent, holding, names[TARGET_ROLE], names[RECEPTACLE_ROLE],
-                           rotate_args)
+                           rotate_args, {role: place.id for role, place in places.items()})
+    for role, place in places.items():
+        if any(place.id in step.args.values() for step in actions):
+            notes.append(f"the command names no {role}: the robot goes to {place.id}, the "
+                         "place the words name")
     missing = []
     for step in actions:
         for value in step.args.values():
@@ -235,3 +246,22 @@ def build_plan(
     if features is None:
         raise ValueError("build_plan needs a scene or the 4 scene features")
     return plan_for_features(intent, features)
+
+
+def room_decision(intent: str, scene: Scene, grounding: Any) -> tuple[Plan, str, str]:
+    """The plan of ``intent`` in the room, whether to act on it and, if not, why: ``ask``
+    where a step acts on an object the grounding could not choose for sure (two equally near,
+    none of the named type: its reason for that role) or on one the words do not name. Doubt
+    about an object the plan never touches ("the sofa" of "pick up the keys by the sofa", a
+    place named on the way) is no reason to ask."""
+    plan, missing = plan_for_room(intent, scene, grounding)
+    named = {role: obj for role, obj in ((TARGET_ROLE, grounding.target),
+                                         (RECEPTACLE_ROLE, grounding.receptacle))
+             if obj is not None}
+    used = {role for role, obj in named.items()
+            if any(obj.id in step.args.values() for step in plan.actions)} | set(missing)
+    reasons = [grounding.reasons[role] for role in (TARGET_ROLE, RECEPTACLE_ROLE)
+               if role in used and role in grounding.reasons]
+    reasons += [f"the command names no {role}: which object?" for role in missing
+                if role not in grounding.reasons]
+    return plan, ("ask" if reasons else "act"), "; ".join(reasons)

@@ -18,11 +18,11 @@ import numpy as np
 from mmintent.core.errors import DataError
 from mmintent.core.inputs import command_problem
 from mmintent.core.scene_features import SCENE_DIM, SceneFeatureValues
-from mmintent.scope.decisions import ACT, ASK
+from mmintent.scope.decisions import ACT
 from mmintent.serving.grounding import (
     Entity, Grounding, find_entities, ground, grounded_features, typed_entities,
 )
-from mmintent.serving.plans import Plan, build_plan, plan_for_room
+from mmintent.serving.plans import Plan, build_plan, room_decision
 from mmintent.serving.scene import Scene, parse_features
 
 if TYPE_CHECKING:
@@ -137,14 +137,11 @@ def _answer(text: str, scene: Scene | None, context: _Context,
         plan = Plan(intent=prediction.intent, actions=(), grounded=False)
         return Interpretation(text, context.features, prediction, plan, context.entities,
                               context.grounding, ACT, "", context.notes)
-    plan, missing = plan_for_room(prediction.intent, scene, context.grounding)
-    reasons = [context.grounding.reason] if context.grounding.reason else []
-    reasons += [f"the command names no {role}: which object?" for role in missing]
-    decision = ASK if reasons else ACT
-    if prediction.decision != ACT or decision != ACT:
+    plan, decision, reason = room_decision(prediction.intent, scene, context.grounding)
+    if decision != ACT:
         plan = Plan(intent=prediction.intent, actions=(), grounded=False, notes=plan.notes)
     return Interpretation(text, context.features, prediction, plan, context.entities,
-                          context.grounding, decision, "; ".join(reasons), context.notes)
+                          context.grounding, decision, reason, context.notes)
 
 
 def interpret_batch(
