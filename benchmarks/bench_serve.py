@@ -13,6 +13,12 @@ as little CPU as possible is taken from the server being measured.
 
     python benchmarks/bench_serve.py                      # trains a small MLP-M once
     python benchmarks/bench_serve.py --model /path/to/diet-m-model --requests 3000
+    python benchmarks/bench_serve.py --model MODEL --rooms data/full   # real rooms
+
+With ``--rooms DATA`` (a prepared dataset folder), the requests are test rows of DATA placed in
+their real ALFRED rooms (``rooms.parquet``: 19 to 82 objects each, the agent and the target
+where the row puts them): every answer then finds the entities, grounds them among the room's
+objects and plans on their ids, as a robot's request would.
 """
 
 from __future__ import annotations
@@ -56,6 +62,20 @@ def request_bodies() -> list[bytes]:
     bodies.append(json.dumps({"text": "pick up the book",
                               "features": [0.3, 2.0, 2.0, 100.0]}).encode())
     return bodies
+
+
+def room_bodies(data: Path, count: int = 400, seed: int = 0) -> list[bytes]:
+    """``count`` test rows of the prepared dataset ``data`` in their rooms, as request bodies."""
+    import pandas as pd
+
+    from mmintent.data.rooms import read_rooms, room_scene
+
+    rows = pd.read_parquet(data / "test.parquet")
+    rows = rows.sample(n=min(count, len(rows)), random_state=seed)
+    rooms = read_rooms(data / "rooms.parquet")
+    return [json.dumps({"text": row.text, "scene": room_scene(
+        rooms[row.trial_id], (row.agent_x, row.agent_z), row.agent_heading, bool(row.holding),
+        (row.target_x, row.target_z))}).encode() for row in rows.itertuples(index=False)]
 
 
 def free_port() -> int:
@@ -191,6 +211,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="seconds per level at most (default 30)")
     parser.add_argument("--warmup", type=int, default=3000,
                         help="warm-up requests, at the highest concurrency (default 3000)")
+    parser.add_argument("--rooms", type=Path, default=None, metavar="DATA",
+                        help="send test rows of this prepared dataset in their real rooms "
+                             "instead of the built-in two-object scenes")
     parser.add_argument("--log", type=Path, default=Path("runs/bench-serve/server.log"),
                         help="where the server's output goes")
     args = parser.parse_args(argv)
@@ -206,9 +229,11 @@ def main(argv: list[str] | None = None) -> int:
              "--host", HOST, "--port", str(port)], stdout=log, stderr=subprocess.STDOUT)
     try:
         wait_healthy(port, server)
-        from mmintent.core.intents import INTENTS
+        from mmintent.core.intents import INTENTS, OUT_OF_SCOPE
+        from mmintent.scope.decisions import FALLBACK_INTENT, STOP_INTENT
 
-        bodies, intents = request_bodies(), set(INTENTS)
+        bodies = room_bodies(args.rooms) if args.rooms else request_bodies()
+        intents = set(INTENTS) | {FALLBACK_INTENT, OUT_OF_SCOPE, STOP_INTENT}
         print(f"model: {config['model']} from {model_dir}; server pid {server.pid} on "
               f"{HOST}:{port}; {os.cpu_count()} CPUs; load average "
               f"{os.getloadavg()[0]:.2f}")
