@@ -41,6 +41,12 @@ class DecoderSettings:
     # warp_params) each recording is decoded with; the best-scoring hypothesis is kept.
     # (1.0,): no warping, one decoding. See ``Recognizer.transcribe``.
     warps: tuple[float, ...] = (0.88, 1.0, 1.12)
+    # the front end (``mmintent.speech.frontend``): a quiet recording's loud frames brought up
+    # to this level in dBFS (0: left as it is), and spectral subtraction of this many times
+    # the steady noise's power (0: none) where the estimated SNR is below denoise_max_snr_db
+    level_dbfs: float = 0.0
+    denoise: float = 0.0
+    denoise_max_snr_db: float = 20.0
 
     def decoder_options(self) -> dict[str, float | int]:
         """The settings as pocketsphinx's options."""
@@ -82,6 +88,24 @@ def raise_noise_floor(pcm: bytes, noise_lsb: float) -> bytes:
     rng = np.random.default_rng(seed)
     noise = (rng.random(values.size) - rng.random(values.size)) * noise_lsb
     return np.clip(np.round(values + noise), -32768, 32767).astype("<i2").tobytes()
+
+
+def front_end(pcm: bytes, settings: DecoderSettings) -> bytes:
+    """The samples after the front end's level and noise settings (unchanged with both off,
+    or where neither applies)."""
+    from mmintent.speech.frontend import normalise_level, reduce_noise
+
+    if not pcm or (settings.level_dbfs == 0.0 and settings.denoise <= 0.0):
+        return pcm
+    values = np.frombuffer(pcm, dtype="<i2").astype(np.float64)
+    changed = values
+    if settings.denoise > 0.0:
+        changed = reduce_noise(changed, settings.denoise, settings.denoise_max_snr_db)
+    if settings.level_dbfs != 0.0:
+        changed = normalise_level(changed, settings.level_dbfs)
+    if changed is values:
+        return pcm
+    return np.clip(np.round(changed), -32768, 32767).astype("<i2").tobytes()
 
 
 @dataclass(frozen=True)
@@ -153,9 +177,14 @@ class Recognizer:
                              f"{audio.sample_rate} Hz")
         with self._lock:
             started = time.thread_time()
-            pcm = raise_noise_floor(audio.pcm, self.settings.noise_lsb)
+            pcm = raise_noise_floor(front_end(audio.pcm, self.settings),
+                                    self.settings.noise_lsb)
             best, warp = None, 1.0
             for decoder, candidate in zip(self._decoders, self.settings.warps):
+                # the feature extraction keeps state from the recording before (its noise
+                # estimate, its cepstral mean): reset, so that a recording's transcript never
+                # depends on what was decoded before it
+                decoder.reinit_feat()
                 decoder.start_utt()
                 decoder.process_raw(pcm, no_search=False, full_utt=True)
                 decoder.end_utt()
