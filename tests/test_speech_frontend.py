@@ -48,9 +48,14 @@ def test_level_brings_a_quiet_recording_up_never_down_and_never_clips():
     assert np.abs(normalise_level(spiky, -10.0)).max() <= 32767.0
 
 
-def test_the_default_front_end_leaves_the_bytes_alone():
-    _, clean = tone_bursts(level=300.0)
-    pcm = np.round(clean).astype("<i2").tobytes()
+def test_the_front_end_leaves_a_usual_recording_alone():
+    # speech at a working level between digital silences: nothing to bring up or take out
+    _, loud = tone_bursts(level=8000.0)
+    pcm = np.round(loud).astype("<i2").tobytes()
     assert front_end(pcm, DecoderSettings()) is pcm
-    raised = front_end(pcm, replace(DecoderSettings(), level_dbfs=-20.0))
+    # a quiet one is brought up; with both settings off nothing is touched
+    _, quiet = tone_bursts(level=300.0)
+    pcm = np.round(quiet).astype("<i2").tobytes()
+    raised = front_end(pcm, DecoderSettings())
     assert raised != pcm and len(raised) == len(pcm)
+    assert front_end(pcm, replace(DecoderSettings(), level_dbfs=0.0, denoise=0.0)) is pcm

@@ -43,10 +43,11 @@ class DecoderSettings:
     warps: tuple[float, ...] = (0.88, 1.0, 1.12)
     # the front end (``mmintent.speech.frontend``): a quiet recording's loud frames brought up
     # to this level in dBFS (0: left as it is), and spectral subtraction of this many times
-    # the steady noise's power (0: none) where the estimated SNR is below denoise_max_snr_db
-    level_dbfs: float = 0.0
-    denoise: float = 0.0
-    denoise_max_snr_db: float = 20.0
+    # the steady noise's power (0: none) where the estimated SNR is below denoise_max_snr_db;
+    # chosen on the valid split's recording-like variants (``docs/speech.md``)
+    level_dbfs: float = -20.0
+    denoise: float = 2.0
+    denoise_max_snr_db: float = 25.0
 
     def decoder_options(self) -> dict[str, float | int]:
         """The settings as pocketsphinx's options."""
