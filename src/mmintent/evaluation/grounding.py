@@ -32,7 +32,7 @@ from mmintent.data.rooms import RealRoom, read_rooms, room_scene
 from mmintent.evaluation.entities import SpanCounts, entity_spans
 from mmintent.serving.grounding import find_entities, ground, grounded_features, typed_entities
 from mmintent.core.intents import PICK_UP, PUT
-from mmintent.serving.plans import room_decision
+from mmintent.serving.plans import TARGET_ROLE, object_role, room_decision
 from mmintent.serving.scene import parse_scene
 
 ROLES = ("target", "receptacle", "origin")
@@ -157,8 +157,7 @@ def plan_arguments_right(plan: Any, scene: Any, target_type: str, receptacle_typ
                   and types.get(args["receptacle"]) == receptacle_type)
             holding = False
         else:
-            later = [s for s in steps[index + 1:] if s in (PICK_UP, PUT)]
-            for_target = later[0] == PICK_UP if later else not holding
+            for_target = object_role(steps, index, holding) == TARGET_ROLE
             place = types.get(args.get("destination", args.get("toward")))
             ok = (place in (target_type, origin_type) if for_target
                   else place == receptacle_type)

@@ -99,7 +99,7 @@ def _intent_steps(intent: str) -> tuple[str, ...]:
         raise ModelError(f"the model predicted {error}") from None
 
 
-def _object_role(steps: Sequence[str], index: int, holding: bool) -> str:
+def object_role(steps: Sequence[str], index: int, holding: bool) -> str:
     """Which object the RotateAgent or GoToLocation at ``index`` is for."""
     for later in steps[index + 1:]:
         if later == PICK_UP:
@@ -123,10 +123,10 @@ def _walk(
     notes: list[str] = []
     for index, step in enumerate(steps):
         if step == ROTATE:
-            role = _object_role(steps, index, state.holding)
+            role = object_role(steps, index, state.holding)
             actions.append(PlanAction(ROTATE, {"toward": names[role], **rotate_args(role)}))
         elif step == GO_TO:
-            role = _object_role(steps, index, state.holding)
+            role = object_role(steps, index, state.holding)
             actions.append(PlanAction(GO_TO, {"destination": names[role]}))
         elif step == PICK_UP:
             if state.holding:
