@@ -56,6 +56,7 @@ MODEL_EXTRACTOR = "DIETClassifier"  # the entity head of the model (Rasa's extra
 ORIGIN_RADIUS_M = 1.5  # an object lies on or by an origin object at most this far (x, z)
 TIE_MARGIN_M = 0.1  # two candidates this close in distance to the agent are a tie
 _WINDOW = 3  # words before a mention that decide its role
+SENTENCE_STOPS = (".", "!", "?", ";")  # tokens that end a sentence
 CUE_WINDOW = 3  # words on each side of a mention whose position cues apply to it
 _ORIGIN_CUES = ("from", "off", "out of", "by", "near", "next to", "beside", "besides",
                 "behind", "left of", "right of", "in front of", "under")
@@ -137,7 +138,7 @@ def find_entities(text: str, scene: Scene | None = None,
             target_types = target_types or types
             last_target_end = mention.token_end
             sentence = tokens[:mention.token_start]
-            for stop in (".", "!", "?", ";"):
+            for stop in SENTENCE_STOPS:
                 if stop in sentence:
                     sentence = sentence[len(sentence) - sentence[::-1].index(stop):]
             placed_target = bool(_PLACING & set(sentence))
@@ -197,14 +198,22 @@ class Grounding:
     target: RoomObject | None
     receptacle: RoomObject | None
     origin: RoomObject | None  # where the words say the target is, if they say
-    decision: str  # act or ask
-    reason: str  # why ask, ready to be said to the person ('' for act)
+    # role -> why that role's object needs asking, ready to be said to the person; an answer
+    # asks only about the objects its plan acts on (``mmintent.serving.plans.room_decision``)
+    reasons: dict[str, str] = field(default_factory=dict)
     candidates: dict[str, list[str]] = field(default_factory=dict)  # role -> ids to choose from
     rules: dict[str, str] = field(default_factory=dict)  # role -> the rule that chose
     notes: tuple[str, ...] = ()
-    # role -> why that role's object needs asking (``reason`` joins them); an answer asks only
-    # about the objects its plan acts on (``mmintent.serving.predict``)
-    reasons: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def decision(self) -> str:
+        """``ask`` where any role's object is in doubt, else ``act``."""
+        return "ask" if self.reasons else "act"
+
+    @property
+    def reason(self) -> str:
+        """Every role's reason to ask, joined ('' for act)."""
+        return "; ".join(self.reasons.values())
 
     def to_dict(self) -> dict[str, Any]:
         def brief(room_object: RoomObject | None) -> dict[str, str] | None:
@@ -257,9 +266,7 @@ def ground(text: str, scene: Scene, entities: Sequence[Entity] | None = None,
     if origins:  # the origin object nearest to the target (or to the agent)
         near = target.position if target is not None else agent
         origin = min(origins, key=lambda o: (math.dist(o.position, near), o.id))
-    decision = "ask" if reasons else "act"
-    return Grounding(target, receptacle, origin, decision, "; ".join(reasons.values()),
-                     candidates, rules, reasons=reasons)
+    return Grounding(target, receptacle, origin, reasons, candidates, rules)
 
 
 def placed_receptacle(spans: list[tuple[str, int, int]], mentions: Sequence[Entity]
@@ -273,10 +280,9 @@ def placed_receptacle(spans: list[tuple[str, int, int]], mentions: Sequence[Enti
     sentence_of = _sentence_index(spans)
     last = max(sentence_of(m.start) for m in mentions)
     in_sentence = [m for m in mentions if sentence_of(m.start) == last]
-    words = [(w, start) for w, start, _ in spans]
     place, landmarks = in_sentence[0], []
     for previous, mention in zip(in_sentence, in_sentence[1:]):
-        between = [w.lower() for w, start in words if previous.end <= start < mention.start]
+        between = [w for w, start, _ in spans if previous.end <= start < mention.start]
         if _ends_with_cue(" ".join(w for w in between if w.isalpha()), _RELATION_CUES) \
                 and not (_PLACING & set(between)):
             landmarks.append(mention)
@@ -300,7 +306,7 @@ def narrowed(entity: Entity, entities: Sequence[Entity]) -> Entity:
 
 def _sentence_index(spans: list[tuple[str, int, int]]):
     """A function: character offset -> the index of its sentence in ``spans``' text."""
-    stops = [start for w, start, _ in spans if w in (".", "!", "?", ";")]
+    stops = [start for w, start, _ in spans if w in SENTENCE_STOPS]
     return lambda offset: sum(1 for s in stops if s < offset)
 
 

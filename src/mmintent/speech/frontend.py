@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+LEVEL_FRAME = 400  # 25 ms at 16 kHz: the frames whose RMS measure a recording's level
 FRAME = 512  # 32 ms at 16 kHz: the analysis window of the noise reduction
 HOP = 128  # 8 ms: four windows overlap at every sample
 QUIET_SHARE = 0.1  # the noise's spectrum: the mean over the quietest 10 % of windows
@@ -28,7 +29,9 @@ LOUD_PERCENTILE = 95  # the speech's level: the 95th percentile of the windows' 
 SPECTRAL_FLOOR = 0.05  # no bin's power is scaled below 5 % of what it was (-13 dB)
 
 
-def _frame_powers(values: np.ndarray, size: int) -> np.ndarray:
+def frame_powers(values: np.ndarray, size: int) -> np.ndarray:
+    """The mean square of each whole frame of ``size`` samples (of all the samples, for a
+    recording shorter than one frame)."""
     frames = values[: values.size // size * size].reshape(-1, size)
     if not len(frames):
         frames = values.reshape(1, -1)
@@ -41,7 +44,7 @@ def normalise_level(values: np.ndarray, target_dbfs: float) -> np.ndarray:
     no sample beyond 16 bits."""
     if not values.size:
         return values
-    loud = float(np.sqrt(np.percentile(_frame_powers(values, 400), LOUD_PERCENTILE)))
+    loud = float(np.sqrt(np.percentile(frame_powers(values, LEVEL_FRAME), LOUD_PERCENTILE)))
     target = 32768.0 * 10.0 ** (target_dbfs / 20.0)
     if loud <= 0.0 or loud >= target:
         return values
@@ -53,7 +56,7 @@ def normalise_level(values: np.ndarray, target_dbfs: float) -> np.ndarray:
 def estimated_snr_db(values: np.ndarray) -> float:
     """The recording's signal-to-noise ratio in dB: its loud windows' power over its quietest
     ones' (inf for a recording with digital silence)."""
-    powers = np.sort(_frame_powers(values, FRAME))
+    powers = np.sort(frame_powers(values, FRAME))
     quiet = powers[: max(1, int(len(powers) * QUIET_SHARE))].mean()
     loud = np.percentile(powers, LOUD_PERCENTILE)
     if quiet <= 0.0:

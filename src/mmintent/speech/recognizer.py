@@ -19,6 +19,7 @@ import numpy as np
 
 from mmintent.core.errors import ModelError
 from mmintent.speech.audio import SAMPLE_RATE, Audio
+from mmintent.speech.frontend import LEVEL_FRAME, frame_powers, normalise_level, reduce_noise
 from mmintent.speech.lm import LanguageModel
 
 
@@ -57,7 +58,6 @@ class DecoderSettings:
                 "wbeam": self.word_beam, "topn": self.top_gaussians}
 
 
-FRAME = 400  # 25 ms at 16 kHz: the recogniser's analysis window
 FLOOR_PERCENTILE = 5  # a recording's noise floor: the RMS of its quietest 5 % of frames
 
 
@@ -79,10 +79,7 @@ def raise_noise_floor(pcm: bytes, noise_lsb: float) -> bytes:
     if noise_lsb <= 0 or not pcm:
         return pcm
     values = np.frombuffer(pcm, dtype="<i2").astype(np.float64)
-    frames = values[: values.size // FRAME * FRAME].reshape(-1, FRAME)
-    if not len(frames):
-        frames = values.reshape(1, -1)
-    floor = float(np.percentile(np.sqrt((frames ** 2).mean(axis=1)), FLOOR_PERCENTILE))
+    floor = float(np.percentile(np.sqrt(frame_powers(values, LEVEL_FRAME)), FLOOR_PERCENTILE))
     if floor >= noise_lsb / np.sqrt(6.0):  # triangular noise on [-a, a] has RMS a / sqrt(6)
         return pcm
     seed = int.from_bytes(hashlib.sha256(pcm).digest()[:8], "little")
@@ -94,8 +91,6 @@ def raise_noise_floor(pcm: bytes, noise_lsb: float) -> bytes:
 def front_end(pcm: bytes, settings: DecoderSettings) -> bytes:
     """The samples after the front end's level and noise settings (unchanged with both off,
     or where neither applies)."""
-    from mmintent.speech.frontend import normalise_level, reduce_noise
-
     if not pcm or (settings.level_dbfs == 0.0 and settings.denoise <= 0.0):
         return pcm
     values = np.frombuffer(pcm, dtype="<i2").astype(np.float64)
