@@ -155,7 +155,8 @@ class NumpyDIET:
 
     def _layer(self, layer: dict, x: np.ndarray, last: bool) -> np.ndarray:
         """One pre-norm encoder layer on x (L, C); with ``last`` only the sentence token's
-        output (1, C)."""
+        output (1, C). The sums are those of the plain expression, in place where a
+        temporary would only be thrown away."""
         size, heads = self.size, self.heads
         head_size = size // heads
         normed = _layer_norm(x, *layer["norm_attention"])
@@ -166,21 +167,30 @@ class NumpyDIET:
             k, v = kv[:, :size], kv[:, size:]
             x = x[-1:]
         else:
-            q, k, v = np.split(normed @ weight + bias, 3, axis=1)
+            qkv = normed @ weight
+            qkv += bias
+            q, k, v = qkv[:, :size], qkv[:, size:2 * size], qkv[:, 2 * size:]
         q = q.reshape(len(q), heads, head_size).transpose(1, 0, 2)  # (h, Lq, d)
         k = k.reshape(len(k), heads, head_size).transpose(1, 2, 0)  # (h, d, L)
         v = v.reshape(len(v), heads, head_size).transpose(1, 0, 2)  # (h, L, d)
-        logits = (q @ k) * np.float32(1.0 / math.sqrt(head_size))  # (h, Lq, L)
-        logits -= logits.max(axis=-1, keepdims=True)
-        attention = np.exp(logits)
+        attention = q @ k  # (h, Lq, L) logits
+        attention *= np.float32(1.0 / math.sqrt(head_size))
+        attention -= attention.max(axis=-1, keepdims=True)
+        np.exp(attention, out=attention)
         attention /= attention.sum(axis=-1, keepdims=True)
         attended = (attention @ v).transpose(1, 0, 2).reshape(len(x), size)  # (Lq, C)
         weight, bias = layer["attention_out"]
-        x = x + (attended @ weight + bias)
+        out = attended @ weight
+        out += bias
+        x = x + out
         weight, bias = layer["ffn_in"]
-        hidden = gelu(_layer_norm(x, *layer["norm_ffn"]) @ weight + bias)
+        hidden = _layer_norm(x, *layer["norm_ffn"]) @ weight
+        hidden += bias
         weight, bias = layer["ffn_out"]
-        return x + (hidden @ weight + bias)
+        out = gelu(hidden) @ weight
+        out += bias
+        out += x
+        return out
 
     def scores(self, features: Any, scene: np.ndarray) -> np.ndarray:
         """(K,) float32 similarities of one text (``TextFeatures``) in one standardised
@@ -251,10 +261,17 @@ def _linear(state: dict[str, np.ndarray], prefix: str) -> tuple[np.ndarray, np.n
 
 
 def _layer_norm(x: np.ndarray, weight: np.ndarray, bias: np.ndarray) -> np.ndarray:
-    mean = x.mean(axis=-1, keepdims=True)
-    centred = x - mean
-    var = (centred * centred).mean(axis=-1, keepdims=True)
-    return centred / np.sqrt(var + np.float32(LAYER_NORM_EPS)) * weight + bias
+    """LayerNorm over the last axis: the mean and variance as ``np.mean`` computes them (the
+    float32 sum divided by the count), in place after the centring."""
+    count = np.float32(x.shape[-1])
+    centred = x - np.add.reduce(x, axis=-1, keepdims=True) / count
+    var = np.add.reduce(centred * centred, axis=-1, keepdims=True) / count
+    var += np.float32(LAYER_NORM_EPS)
+    np.sqrt(var, out=var)
+    centred /= var
+    centred *= weight
+    centred += bias
+    return centred
 
 
 def sinusoidal_positions(length: int, size: int) -> np.ndarray:
@@ -273,19 +290,33 @@ def sinusoidal_positions(length: int, size: int) -> np.ndarray:
 def gelu(x: np.ndarray) -> np.ndarray:
     """The exact GELU, x * Phi(x) (torch's default, not its tanh approximation), as
     x * (1 - erfc(x / sqrt 2) / 2) in float64 with ``erfc`` to float32's precision; the
-    result float32."""
-    x64 = x.astype(np.float64)
-    tail = erfc(np.abs(x64) * (1.0 / math.sqrt(2.0)))  # erfc(|x| / sqrt 2)
+    result float32. In place on one float64 array: the same operations, one allocation."""
+    phi = erfc(np.abs(x, dtype=np.float64) * (1.0 / math.sqrt(2.0)))  # erfc(|x| / sqrt 2)
+    phi *= 0.5
     # x >= 0: Phi(x) = 1 - tail / 2; x < 0: Phi(x) = tail / 2 (no cancellation for x << 0)
-    return (x64 * np.where(x64 >= 0, 1.0 - 0.5 * tail, 0.5 * tail)).astype(np.float32)
+    np.subtract(1.0, phi, out=phi, where=x >= 0)
+    phi *= x
+    return phi.astype(np.float32)
+
+
+_ERFC = (-0.82215223, 1.48851587, -1.13520398, 0.27886807, -0.18628806, 0.09678418,
+         0.37409196, 1.00002368, -1.26551223)
 
 
 def erfc(z: np.ndarray) -> np.ndarray:
     """erfc(z) for z >= 0 with a relative error below 1.2e-7 (float32's precision): the
-    Chebyshev fit of Numerical Recipes (``erfcc``), ten coefficients and one exp."""
-    t = 1.0 / (1.0 + 0.5 * z)
-    poly = 0.17087277
-    for c in (-0.82215223, 1.48851587, -1.13520398, 0.27886807, -0.18628806, 0.09678418,
-              0.37409196, 1.00002368, -1.26551223):
-        poly = c + t * poly
-    return t * np.exp(poly - z * z)
+    Chebyshev fit of Numerical Recipes (``erfcc``), ten coefficients and one exp, evaluated
+    in place."""
+    z = np.asarray(z, dtype=np.float64)
+    t = z * 0.5
+    t += 1.0
+    np.divide(1.0, t, out=t)
+    poly = t * 0.17087277
+    for c in _ERFC[:-1]:
+        poly += c
+        poly *= t
+    poly += _ERFC[-1]
+    poly -= z * z
+    np.exp(poly, out=poly)
+    poly *= t
+    return poly

@@ -124,6 +124,8 @@ class NumpyTok2Vec:
         self.norms = norms  # lexeme_norm: string id -> norm
         self.symbols = symbols
         self.width = int(embed["G"].shape[0])
+        self._embed = _maxout(embed)
+        self._layers = [_maxout(layer) for layer in layers]
         self._cache: OrderedDict[str, np.ndarray] = OrderedDict()
 
     # -- per word --------------------------------------------------------------------------
@@ -153,7 +155,7 @@ class NumpyTok2Vec:
         for (table, seed), value in zip(self.tables, self.attribute_ids(word)):
             keys = [key % table.shape[0] for key in thinc_hash(value, seed)]
             parts.append(table[keys].sum(axis=0, dtype=np.float32))
-        vector = _maxout_norm(np.concatenate(parts)[None, :], self.embed)[0]
+        vector = _maxout_norm(np.concatenate(parts)[None, :], self._embed)[0]
         self._cache[word] = vector
         if len(self._cache) > WORD_CACHE:
             self._cache.popitem(last=False)
@@ -161,29 +163,59 @@ class NumpyTok2Vec:
 
     # -- per text --------------------------------------------------------------------------
     def vectors(self, words: list[str]) -> np.ndarray:
-        """(T, width) float32: the tok2vec output of a doc of ``words``."""
+        """(T, width) float32: the tok2vec output of a doc of ``words``.
+
+        Each window layer mixes a row with its two neighbours, so the output at the words
+        needs, of the k-th of D layers, only the rows within D - 1 - k of the words: the
+        padding rows farther out are not computed (each row's result is the same either way)."""
         if not words:
             return np.zeros((0, self.width), dtype=np.float32)
         pad = np.zeros((self.pad, self.width), dtype=np.float32)
         x = np.concatenate([pad, np.stack([self.word_vector(w) for w in words]), pad])
-        for layer in self.layers:
-            window = np.zeros((len(x), 3, self.width), dtype=np.float32)
-            window[1:, 0] = x[:-1]
-            window[:, 1] = x
-            window[:-1, 2] = x[1:]
-            x = x + _maxout_norm(window.reshape(len(x), -1), layer)
-        return np.ascontiguousarray(x[self.pad:len(x) - self.pad])
+        size, depth = len(x), len(self._layers)
+        for k, layer in enumerate(self._layers):
+            reach = depth - 1 - k  # rows beyond the words still needed by the later layers
+            low, high = max(self.pad - reach, 0), min(self.pad + len(words) + reach, size)
+            window = np.zeros((high - low, 3, self.width), dtype=np.float32)
+            window[:, 1] = x[low:high]
+            if low > 0:
+                window[:, 0] = x[low - 1:high - 1]
+            else:
+                window[1:, 0] = x[:high - 1]
+            if high < size:
+                window[:, 2] = x[low + 1:high + 1]
+            else:
+                window[:-1, 2] = x[low + 1:]
+            x[low:high] = x[low:high] + _maxout_norm(window.reshape(high - low, -1), layer)
+        return np.ascontiguousarray(x[self.pad:size - self.pad])
 
 
-def _maxout_norm(x: np.ndarray, layer: dict[str, np.ndarray]) -> np.ndarray:
-    """thinc's Maxout (pieces) then LayerNorm, on rows x (N, nI) -> (N, nO)."""
-    weight, bias = layer["W"], layer["b"]
+def _maxout(layer: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
+    """A Maxout + LayerNorm layer as ``_maxout_norm`` runs it: the weight (nI, nO * pieces)
+    contiguous, the bias (nO * pieces,), G and beta (nO,)."""
+    weight = layer["W"]
     n_out, pieces, n_in = weight.shape
-    y = x @ weight.reshape(n_out * pieces, n_in).T + bias.reshape(n_out * pieces)
-    best = y.reshape(len(x), n_out, pieces).max(axis=-1)
-    mean = best.mean(axis=1, keepdims=True)
-    var = best.var(axis=1, keepdims=True) + np.float32(LAYERNORM_EPS)
-    return ((best - mean) * var ** np.float32(-0.5)) * layer["G"] + layer["beta"]
+    return (np.ascontiguousarray(weight.reshape(n_out * pieces, n_in).T),
+            layer["b"].reshape(n_out * pieces), layer["G"], layer["beta"])
+
+
+def _maxout_norm(x: np.ndarray, layer: tuple[np.ndarray, ...]) -> np.ndarray:
+    """thinc's Maxout (pieces) then LayerNorm, on rows x (N, nI) -> (N, nO), of a layer as
+    ``_maxout`` gives it. The pieces' max is taken with ``np.maximum`` over the strided pieces
+    (a reduction over a last axis of 3 is twenty times slower); the LayerNorm's mean and
+    variance are ``np.mean`` and ``np.var``'s own sums and divisions."""
+    weight, bias, gain, shift = layer
+    n_out = len(gain)
+    pieces = len(bias) // n_out
+    y = x @ weight + bias
+    best = y if pieces == 1 else np.maximum(y[:, 0::pieces], y[:, 1::pieces])
+    for piece in range(2, pieces):
+        np.maximum(best, y[:, piece::pieces], out=best)
+    count = np.float32(n_out)
+    centred = best - np.add.reduce(best, axis=1, keepdims=True) / count
+    var = np.add.reduce(centred * centred, axis=1, keepdims=True) / count
+    var += np.float32(LAYERNORM_EPS)
+    return (centred * var ** np.float32(-0.5)) * gain + shift
 
 
 def package_dir(package: str) -> Path | None:
