@@ -13,20 +13,23 @@ def decode(emissions: np.ndarray, transitions: np.ndarray) -> tuple[list[int], l
     length = len(emissions)
     if length == 0:
         return [], []
-    score = emissions[0].astype(np.float64)
+    emissions = emissions.astype(np.float64)  # once: float64 + float32 is a slow casting loop
+    score = emissions[0]
     trans = transitions.astype(np.float64)
     back = np.empty((length, emissions.shape[1]), dtype=np.int64)
+    total = np.empty_like(trans)
     for t in range(1, length):
-        total = score[:, None] + trans  # (K, K): from tag i to tag j
+        np.add(score[:, None], trans, out=total)  # (K, K): from tag i to tag j
         back[t] = total.argmax(axis=0)
-        score = total.max(axis=0) + emissions[t]
+        score = total.max(axis=0)
+        score += emissions[t]
     tag = int(score.argmax())
     path = [tag]
     for t in range(length - 1, 0, -1):
         tag = int(back[t, tag])
         path.append(tag)
     path.reverse()
-    marginals = _marginals(emissions.astype(np.float64), trans)
+    marginals = _marginals(emissions, trans)
     return path, [float(marginals[t, path[t]]) for t in range(length)]
 
 

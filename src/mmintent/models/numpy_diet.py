@@ -290,12 +290,16 @@ def sinusoidal_positions(length: int, size: int) -> np.ndarray:
 def gelu(x: np.ndarray) -> np.ndarray:
     """The exact GELU, x * Phi(x) (torch's default, not its tanh approximation), as
     x * (1 - erfc(x / sqrt 2) / 2) in float64 with ``erfc`` to float32's precision; the
-    result float32. In place on one float64 array: the same operations, one allocation."""
-    phi = erfc(np.abs(x, dtype=np.float64) * (1.0 / math.sqrt(2.0)))  # erfc(|x| / sqrt 2)
+    result float32. x >= 0: Phi(x) = 1 - tail / 2; x < 0: Phi(x) = tail / 2 (no cancellation
+    for x << 0), chosen by arithmetic that is exact (0 + h, 1 + -h) rather than by a masked
+    operation, many times slower in NumPy; in place on float64 arrays, all float64."""
+    x64 = x.astype(np.float64)
+    phi = erfc(np.abs(x64) * (1.0 / math.sqrt(2.0)))  # erfc(|x| / sqrt 2)
     phi *= 0.5
-    # x >= 0: Phi(x) = 1 - tail / 2; x < 0: Phi(x) = tail / 2 (no cancellation for x << 0)
-    np.subtract(1.0, phi, out=phi, where=x >= 0)
-    phi *= x
+    positive = (x64 >= 0).astype(np.float64)  # 1 where x >= 0, else 0
+    phi *= 1.0 - 2.0 * positive  # -tail / 2 where x >= 0, tail / 2 elsewhere
+    phi += positive
+    phi *= x64
     return phi.astype(np.float32)
 
 

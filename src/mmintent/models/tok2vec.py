@@ -191,11 +191,12 @@ class NumpyTok2Vec:
 
 
 def _maxout(layer: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
-    """A Maxout + LayerNorm layer as ``_maxout_norm`` runs it: the weight (nI, nO * pieces)
-    contiguous, the bias (nO * pieces,), G and beta (nO,)."""
+    """A Maxout + LayerNorm layer as ``_maxout_norm`` runs it: the weight (nI, nO * pieces) (a
+    transposed view: a contiguous copy is faster to multiply by, but rounds differently), the
+    bias (nO * pieces,), G and beta (nO,)."""
     weight = layer["W"]
     n_out, pieces, n_in = weight.shape
-    return (np.ascontiguousarray(weight.reshape(n_out * pieces, n_in).T),
+    return (weight.reshape(n_out * pieces, n_in).T,
             layer["b"].reshape(n_out * pieces), layer["G"], layer["beta"])
 
 
