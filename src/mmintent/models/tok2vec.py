@@ -163,31 +163,20 @@ class NumpyTok2Vec:
 
     # -- per text --------------------------------------------------------------------------
     def vectors(self, words: list[str]) -> np.ndarray:
-        """(T, width) float32: the tok2vec output of a doc of ``words``.
-
-        Each window layer mixes a row with its two neighbours, so the output at the words
-        needs, of the k-th of D layers, only the rows within D - 1 - k of the words: the
-        padding rows farther out are not computed (each row's result is the same either way)."""
+        """(T, width) float32: the tok2vec output of a doc of ``words``. Every padding row is
+        computed, as thinc does, though the last layers' outer ones are never read: fewer
+        rows would make BLAS round some short texts differently."""
         if not words:
             return np.zeros((0, self.width), dtype=np.float32)
         pad = np.zeros((self.pad, self.width), dtype=np.float32)
         x = np.concatenate([pad, np.stack([self.word_vector(w) for w in words]), pad])
-        size, depth = len(x), len(self._layers)
-        for k, layer in enumerate(self._layers):
-            reach = depth - 1 - k  # rows beyond the words still needed by the later layers
-            low, high = max(self.pad - reach, 0), min(self.pad + len(words) + reach, size)
-            window = np.zeros((high - low, 3, self.width), dtype=np.float32)
-            window[:, 1] = x[low:high]
-            if low > 0:
-                window[:, 0] = x[low - 1:high - 1]
-            else:
-                window[1:, 0] = x[:high - 1]
-            if high < size:
-                window[:, 2] = x[low + 1:high + 1]
-            else:
-                window[:-1, 2] = x[low + 1:]
-            x[low:high] = x[low:high] + _maxout_norm(window.reshape(high - low, -1), layer)
-        return np.ascontiguousarray(x[self.pad:size - self.pad])
+        for layer in self._layers:
+            window = np.zeros((len(x), 3, self.width), dtype=np.float32)
+            window[1:, 0] = x[:-1]
+            window[:, 1] = x
+            window[:-1, 2] = x[1:]
+            x = x + _maxout_norm(window.reshape(len(x), -1), layer)
+        return np.ascontiguousarray(x[self.pad:len(x) - self.pad])
 
 
 def _maxout(layer: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
