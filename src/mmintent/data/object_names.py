@@ -82,7 +82,11 @@ class ObjectNames:
                 raise DataError(f"{where}: no names")
             self.names_[object_type] = tuple(cleaned)
         self._patterns = self._build_patterns()
-        self._longest = max((len(p) for p in self._patterns), default=0)
+        # the longest pattern that starts with each word: ``find`` passes over the other words
+        self._longest_from: dict[str, int] = {}
+        for pattern in self._patterns:
+            self._longest_from[pattern[0]] = max(self._longest_from.get(pattern[0], 0),
+                                                 len(pattern))
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> ObjectNames:
@@ -127,7 +131,8 @@ class ObjectNames:
         found: list[Mention] = []
         i = 0
         while i < len(words):
-            for length in range(min(self._longest, len(words) - i), 0, -1):
+            longest = self._longest_from.get(words[i], 0)
+            for length in range(min(longest, len(words) - i), 0, -1):
                 name = self._patterns.get(tuple(words[i:i + length]))
                 if name is not None:
                     break
