@@ -4,10 +4,10 @@ score, features, notes) for test rows placed in their real ALFRED rooms, written
 version of the code and compared with another's.
 
     python benchmarks/check_room_answers.py --model MODEL_DIR --data data/full \
-        --write /tmp/answers-before.jsonl [--n 3000]
+        --write before.jsonl [--n 3000]
     (change the code)
     python benchmarks/check_room_answers.py --model MODEL_DIR --data data/full \
-        --compare /tmp/answers-before.jsonl
+        --compare before.jsonl
 
 Every field must be equal, except the numbers (confidences, scores, entity confidences,
 features), which may differ by ``--tolerance`` (default 1e-5, the answer path's tolerance
