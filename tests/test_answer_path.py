@@ -227,8 +227,8 @@ def test_the_detector_table_is_stored_in_float16_and_older_float32_folders_load(
     # a folder from before float16: the same network with a float32 table not float16-exact
     old = tmp_path / "old"
     old.mkdir()
-    for name in ("out_of_scope.json",):
-        (old / name).write_bytes((model_dir / name).read_bytes())
+    for path in [model_dir / "out_of_scope.json", *model_dir.glob("out_of_scope.*.safetensors")]:
+        (old / path.name).write_bytes(path.read_bytes())  # the other members as they are
     table = stored["table"].astype(np.float32)
     table[0, 0] += np.float32(1e-5)
     save_file({**stored, "table": table}, str(old / DETECTOR_WEIGHTS))

@@ -43,7 +43,9 @@ from mmintent.scope.calibration import (
     fit_temperature, fit_top_map, floor_for_budget, softmax, threshold_for_budget,
 )
 from mmintent.scope.decisions import Calibration, Thresholds
-from mmintent.scope.detector import DETECTOR_FILE, DETECTOR_WEIGHTS, DetectorConfig
+from mmintent.scope.detector import (
+    DETECTOR_FILE, DETECTOR_WEIGHTS, DetectorConfig, stale_member_files,
+)
 from mmintent.scope.detector_training import fit_detector
 from mmintent.scope.substitution import substitute_objects, with_copies
 
@@ -78,7 +80,7 @@ class CalibrationResult:
         lines = [f"calibrated {self.model_dir} on the valid split in {self.seconds:.1f} s"]
         lines += [f"  {line}" for line in summary_lines(self.valid)]
         lines.append(f"  wrote calibration.json, {PLOT_FILE}"
-                     + (", out_of_scope.json, out_of_scope.safetensors"
+                     + (", out_of_scope.json, its weights (out_of_scope*.safetensors)"
                         if self.detector_history else ""))
         return "\n".join(lines)
 
@@ -154,6 +156,8 @@ def _calibrate(model_dir: Path, data_dir: Path, targets: CalibrationTargets, det
         else:  # an earlier calibration's detector is not this one's
             for name in (DETECTOR_FILE, DETECTOR_WEIGHTS):
                 (partial / name).unlink(missing_ok=True)
+            for path in stale_member_files(partial, 1):
+                path.unlink()
         plot_reliability({"before (T = 1)": metrics["reliability_before"],
                           f"after (T = {temperature:.2f}, isotonic top)":
                           metrics["reliability_after"]},

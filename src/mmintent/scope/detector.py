@@ -52,7 +52,7 @@ from mmintent.models.features import FeatureConfig, TextFeatures, TextFeaturizer
 from mmintent.scope.structure import STRUCTURE_TOKENS, structure_tokens
 
 DETECTOR_FILE = "out_of_scope.json"
-DETECTOR_WEIGHTS = "out_of_scope.safetensors"
+DETECTOR_WEIGHTS = "out_of_scope.safetensors"  # the first (or only) member's weights
 DETECTOR_FORMAT = "mmintent-out-of-scope-detector"
 DETECTOR_VERSION = 1
 TABLE = "table"  # the n-gram table, stored in float16 (float32 in folders written before)
@@ -61,11 +61,23 @@ TABLE = "table"  # the n-gram table, stored in float16 (float32 in folders writt
 OTHER_TENSORS = ("length", "bias", "out.weight", "out.bias")
 
 
+def member_weights(member: int) -> str:
+    """The weights file of the ensemble's member ``member`` (0-based): the first member's is
+    ``out_of_scope.safetensors``, as a one-member detector's always was; the others'
+    ``out_of_scope.1.safetensors``, ``out_of_scope.2.safetensors``, ..."""
+    return DETECTOR_WEIGHTS if member == 0 else f"out_of_scope.{member}.safetensors"
+
+
 @dataclass(frozen=True)
 class DetectorConfig:
     """Settings of the out-of-scope detector."""
 
-    hidden: int = 64  # width of the hidden ReLU layer
+    hidden: int = 32  # width of each member's hidden ReLU layer (one member was 64 wide)
+    # networks averaged (their logits): each its own initialisation and dropout, all trained
+    # together on the same texts in the same order (``detector_training``); the threshold at
+    # the budget's tail of the valid in-scope scores moves less with the mean of several than
+    # with one. Folders calibrated before have one
+    members: int = 4
     dropout: float = 0.2  # on the hidden layer while training
     epochs: int = 10  # passes over the training texts; the epoch best on valid is kept
     batch_size: int = 128  # texts per step
@@ -98,7 +110,7 @@ class DetectorConfig:
     seed: int = 0  # initialisation and order of the texts
 
     def __post_init__(self) -> None:
-        for name in ("min_count", "bigram_min_count"):
+        for name in ("min_count", "bigram_min_count", "members", "hidden"):
             count = getattr(self, name)
             if isinstance(count, bool) or not isinstance(count, int) or count < 1:
                 raise ModelError(f"{name} must be a whole number >= 1, got {count!r}")
@@ -145,11 +157,20 @@ def logits(params: dict[str, np.ndarray], batch: DetectorInput) -> np.ndarray:
     return (np.maximum(hidden, 0) @ params["out.weight"].T + params["out.bias"])[:, 0]
 
 
+def ensemble_logits(members: Sequence[dict[str, np.ndarray]], batch: DetectorInput
+                    ) -> np.ndarray:
+    """(B,) float32: the mean of the members' ``logits``; one member's own, exactly."""
+    if len(members) == 1:
+        return logits(members[0], batch)
+    return np.mean([logits(params, batch) for params in members], axis=0, dtype=np.float32)
+
+
 class OutOfScopeDetector:
     """``score(texts, dense_means)`` -> (N,) probabilities that each text is out of scope."""
 
     def __init__(self, config: DetectorConfig, featurizer: TextFeaturizer, bigrams: list[str],
-                 dense_dim: int, params: dict[str, np.ndarray]) -> None:
+                 dense_dim: int, params: dict[str, np.ndarray] | list[dict[str, np.ndarray]]
+                 ) -> None:
         self.config = config
         self.featurizer = featurizer
         self.bigrams_ = bigrams
@@ -158,7 +179,17 @@ class OutOfScopeDetector:
         self._structure_index = ({t: first + i for i, t in enumerate(STRUCTURE_TOKENS)}
                                  if config.structure else None)
         self.dense_dim = dense_dim
-        self.params = params  # the network's parameters, float32 (see ``logits``)
+        # each member network's parameters, float32 (see ``logits``)
+        self.members = list(params) if isinstance(params, list) else [params]
+
+    @property
+    def params(self) -> dict[str, np.ndarray]:
+        """The first member's parameters (a one-member detector's only ones)."""
+        return self.members[0]
+
+    @params.setter
+    def params(self, value: dict[str, np.ndarray]) -> None:
+        self.members = [value]
 
     @property
     def num_features(self) -> int:
@@ -196,7 +227,7 @@ class OutOfScopeDetector:
         if self.dense_dim and (dense is None or dense.shape != (len(texts), self.dense_dim)):
             raise ModelError(f"the out-of-scope detector reads {self.dense_dim}-d dense vectors "
                              "per text, which the classifier did not give")
-        values = logits(self.params, self.inputs(texts, dense)).astype(np.float64)
+        values = ensemble_logits(self.members, self.inputs(texts, dense)).astype(np.float64)
         return 1.0 / (1.0 + np.exp(-values))
 
     # -- the files -----------------------------------------------------------------------------
@@ -206,17 +237,26 @@ class OutOfScopeDetector:
         loaded from a folder calibrated before), so nothing is ever rounded here."""
         from safetensors.numpy import save_file
 
+        if len(self.members) != self.config.members:
+            raise ModelError(f"the detector has {len(self.members)} member networks, its "
+                             f"settings {self.config.members}")
         content = {"format": DETECTOR_FORMAT, "format_version": DETECTOR_VERSION,
                    "config": asdict(self.config), "dense_dim": self.dense_dim,
                    "vocabulary": self.featurizer.state(), "bigrams": self.bigrams_}
+        if len(self.members) > 1:  # a one-member file stays as it always was
+            content["member_files"] = [member_weights(m) for m in range(len(self.members))]
         (folder / DETECTOR_FILE).write_text(json.dumps(content, ensure_ascii=False) + "\n",
                                             encoding="utf-8")
-        tensors = {key: np.ascontiguousarray(value, dtype=np.float32)
-                   for key, value in self.params.items()}
-        table = tensors[TABLE].astype(np.float16)
-        if np.array_equal(table.astype(np.float32), tensors[TABLE]):
-            tensors[TABLE] = table  # else a table from before float16: kept as it is
-        save_file(tensors, str(folder / DETECTOR_WEIGHTS), metadata={"format": DETECTOR_FORMAT})
+        for member, params in enumerate(self.members):
+            tensors = {key: np.ascontiguousarray(value, dtype=np.float32)
+                       for key, value in params.items()}
+            table = tensors[TABLE].astype(np.float16)
+            if np.array_equal(table.astype(np.float32), tensors[TABLE]):
+                tensors[TABLE] = table  # else a table from before float16: kept as it is
+            save_file(tensors, str(folder / member_weights(member)),
+                      metadata={"format": DETECTOR_FORMAT})
+        for path in stale_member_files(folder, len(self.members)):
+            path.unlink()  # an earlier detector's members beyond this one's
 
     @classmethod
     def load(cls, folder: Path) -> OutOfScopeDetector | None:
@@ -236,6 +276,7 @@ class OutOfScopeDetector:
             # every n-gram, over all its training texts, with min_count)
             saved = content["config"]
             config = DetectorConfig(**{"structure": False, "object_substitution": 0.0,
+                                       "members": 1,
                                        "spoken_copies": 0.0, "bigrams_of_copies": True,
                                        "bigram_min_count": saved.get("min_count", 2), **saved})
             dense_dim = int(content["dense_dim"])
@@ -249,8 +290,19 @@ class OutOfScopeDetector:
         shapes = expected_shapes(featurizer.num_features + len(bigrams)
                                  + (len(STRUCTURE_TOKENS) if config.structure else 0),
                                  dense_dim, config.hidden)
+        files = [member_weights(m) for m in range(config.members)]
+        if content.get("member_files", [DETECTOR_WEIGHTS]) != files:
+            raise ModelError(f"{path}: 'member_files' must be {files} for its "
+                             f"{config.members} member(s), got {content.get('member_files')!r}")
         return cls(config, featurizer, bigrams, dense_dim,
-                   _load_weights(folder / DETECTOR_WEIGHTS, shapes))
+                   [_load_weights(folder / member_weights(m), shapes)
+                    for m in range(config.members)])
+
+
+def stale_member_files(folder: Path, members: int) -> list[Path]:
+    """The member weights files in ``folder`` of members beyond the first ``members``."""
+    keep = {member_weights(m) for m in range(members)}
+    return sorted(p for p in folder.glob("out_of_scope.*.safetensors") if p.name not in keep)
 
 
 def word_bigrams(text: str) -> list[str]:
