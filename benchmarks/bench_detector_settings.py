@@ -13,7 +13,11 @@ temperature and the top-confidence map are fitted on valid again, as ``calibrate
 Prints per setting: the bigrams and table rows, the detector's file sizes (as saved, the
 table in float16), the thresholds, and on valid and test the out-of-scope AUROC, FPR at 95 %
 TPR, out-of-scope rows refused (overall and per source) and in-scope rows losing ``act``.
-Each fit takes the detector's 10 epochs (10-20 minutes on a busy 2-core machine).
+Each fit takes the detector's 10 epochs (10-20 minutes on a busy 2-core machine). An ensemble
+(``members`` > 1) is measured also by its first 1, 2, ... members (each trained beside the
+others, so not quite the ensemble of that many; the thresholds chosen again for each).
+``--fitted NAME=FOLDER`` measures the detector already in FOLDER (a calibrated model folder,
+e.g. the bundled one, or an OUT/NAME of before) the same way, without fitting it again.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import argparse
 import json
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -47,17 +52,27 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", type=Path, required=True, help="trained model folder (read)")
     parser.add_argument("--data", type=Path, required=True, help="prepared data folder")
-    parser.add_argument("--setting", action="append", required=True, metavar="NAME=JSON",
+    parser.add_argument("--setting", action="append", default=[], metavar="NAME=JSON",
                         help="a DetectorConfig change from the defaults, e.g. 'x={\"epochs\": 5}'")
     parser.add_argument("--out", type=Path, default=None,
                         help="keep each detector's files in OUT/NAME (default: a temporary folder)")
+    parser.add_argument("--fitted", action="append", default=[], metavar="NAME=FOLDER",
+                        help="measure the detector already in FOLDER, without fitting it")
     args = parser.parse_args()
+    if not args.setting and not args.fitted:
+        parser.error("give at least one --setting or --fitted")
+    fitted = {}
+    for item in args.fitted:
+        name, _, folder = item.partition("=")
+        fitted[name] = OutOfScopeDetector.load(Path(folder))
+        if fitted[name] is None:
+            parser.error(f"{folder}: holds no out-of-scope detector")
     settings = {}
     for item in args.setting:
         name, _, text = item.partition("=")
         settings[name] = config_from(json.loads(text))
-    first = next(iter(settings.values()))
-    if any(getattr(c, k) != getattr(first, k) for c in settings.values() for k in SHARED):
+    first = next(iter(settings.values()), None)
+    if first and any(getattr(c, k) != getattr(first, k) for c in settings.values() for k in SHARED):
         parser.error(f"the settings must agree on {', '.join(SHARED)}")
 
     torch.set_num_threads(1)
@@ -66,8 +81,8 @@ def main() -> None:
     classifier.calibration, classifier.detector = Calibration(), None
     splits = {s: load_evaluation_data(args.data / f"{s}.parquet") for s in ("valid", "test")}
     oos = {s: load_out_of_scope(args.data / split_file(s)) for s in ("train", "valid", "test")}
-    inputs = detector_inputs(classifier, args.data, splits["valid"], oos["train"], oos["valid"],
-                             first)
+    inputs = first and detector_inputs(classifier, args.data, splits["valid"], oos["train"],
+                                       oos["valid"], first)
     rows, dense = {}, {}
     for split, data in splits.items():
         labels = np.array([INTENTS.index(i) for i in data.intents], dtype=np.int64)
@@ -83,8 +98,13 @@ def main() -> None:
     scaled = softmax(valid.scores, temperature)
     calibration = Calibration(temperature, top_map=fit_top_map(
         scaled.max(axis=1), scaled.argmax(axis=1) == valid.labels))
-    print(f"{len(inputs['texts']):,} training texts ({int(inputs['copies'].sum()):,} copies); "
-          f"inputs built in {time.perf_counter() - started:.0f} s", flush=True)
+    if inputs:
+        print(f"{len(inputs['texts']):,} training texts ({int(inputs['copies'].sum()):,} "
+              f"copies); inputs built in {time.perf_counter() - started:.0f} s", flush=True)
+    for name, detector in fitted.items():
+        print(f"\n{name}: the detector of {args.fitted[list(fitted).index(name)]}, "
+              f"{detector.config.members} member(s) of {detector.config.hidden}")
+        members(detector, rows, dense, calibration, oos)
 
     with tempfile.TemporaryDirectory() as scratch:
         for name, config in settings.items():
@@ -99,17 +119,36 @@ def report(name: str, config: DetectorConfig, inputs: dict, rows: dict, dense: d
     detector, _ = fit_detector(**inputs, config=config)
     detector.save(folder)
     detector = OutOfScopeDetector.load(folder)  # as stored
-    for key, scored in rows.items():
-        unique, means, index = dense[key]
-        scored.out_of_scope = detector.score(unique, means)[index]
-    thresholds = choose_thresholds(rows["valid"], calibration, CalibrationTargets())
     changed = {k: v for k, v in vars(config).items() if getattr(DetectorConfig(), k) != v}
     sizes = ", ".join(f"{p.name} {p.stat().st_size / 1e6:.2f} MB"
                       for p in sorted(folder.iterdir()))
     print(f"\n{name} {json.dumps(changed)}: {len(detector.bigrams_):,} bigrams, table "
-          f"{detector.num_features:,} x {config.hidden}; {sizes}; thresholds refuse "
-          f"{thresholds.refuse:.4f}, ask {thresholds.ask:.4f} "
+          f"{detector.num_features:,} x {config.hidden} x {config.members} member(s); {sizes} "
           f"(fitted in {time.perf_counter() - started:.0f} s)")
+    members(detector, rows, dense, calibration, oos)
+
+
+def members(detector: OutOfScopeDetector, rows: dict, dense: dict, calibration: Calibration,
+            oos: dict) -> None:
+    """The detector measured; an ensemble's first 1, 2, ... members too (each trained beside
+    all the others)."""
+    config = detector.config
+    for count in range(1, config.members + 1):
+        part = OutOfScopeDetector(replace(config, members=count), detector.featurizer,
+                                  detector.bigrams_, detector.dense_dim,
+                                  detector.members[:count])
+        measure(f"{count} of {config.members}" if config.members > 1 else "", part, rows,
+                dense, calibration, oos)
+
+
+def measure(label: str, detector: OutOfScopeDetector, rows: dict, dense: dict,
+            calibration: Calibration, oos: dict) -> None:
+    for key, scored in rows.items():
+        unique, means, index = dense[key]
+        scored.out_of_scope = detector.score(unique, means)[index]
+    thresholds = choose_thresholds(rows["valid"], calibration, CalibrationTargets())
+    print(f" {label + ': ' if label else ''}thresholds refuse {thresholds.refuse:.4f}, "
+          f"ask {thresholds.ask:.4f}")
     for split in ("valid", "test"):
         m = scope_metrics(rows[split], rows[f"oos_{split}"], calibration, thresholds,
                           oos[split].sources, oos[split].categories)
