@@ -7,7 +7,7 @@ import json
 import os
 import subprocess
 import sys
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import httpx
@@ -19,6 +19,7 @@ from mmintent.cli import main
 from mmintent.models.classifier import IntentClassifier
 from mmintent.models.folder import FORMAT_VERSION
 from mmintent.models.registry import MODELS
+from mmintent.scope.detector import DETECTOR_FILE, DetectorConfig, member_weights
 
 REPOSITORY = Path(__file__).resolve().parent.parent
 SCENE = REPOSITORY / "docs" / "examples" / "scene.json"
@@ -60,12 +61,17 @@ def test_a_changed_default_makes_the_bundled_model_stale(monkeypatch):
 
 def test_the_bundled_folder_is_small_compact_and_described():
     files = {path.name: path.stat().st_size for path in BUNDLED_DIR.iterdir()}
+    # the out-of-scope detector fitted with the code's defaults (its members included):
+    # ``scripts/build_bundled_model.py`` is run again whenever they change
+    detector = json.loads((BUNDLED_DIR / DETECTOR_FILE).read_text())["config"]
+    assert detector == asdict(DetectorConfig())
     assert set(files) == {"config.json", "vocabulary.json", "scene_stats.json",
                           "model.safetensors", "calibration.json", "out_of_scope.json",
-                          "out_of_scope.safetensors", BUNDLE_FILE}
-    # DIET-M's own files within the issue's 5 MB; with the out-of-scope detector (its n-gram
-    # table x 64 in float16, its bigrams bounded by ``DetectorConfig``) the folder stays within
-    # the wheel's 10 MB, and no file above the repository's 4 MB a file
+                          BUNDLE_FILE} | {member_weights(m) for m in range(detector["members"])}
+    # DIET-M's own files within the issue's 5 MB; with the out-of-scope detector (its members'
+    # n-gram tables, each of ``hidden`` columns in float16, one file a member; its bigrams
+    # bounded by ``DetectorConfig``) the folder stays within the wheel's 10 MB, and no file
+    # above the repository's 4 MB a file
     model_files = ("config.json", "vocabulary.json", "scene_stats.json", "model.safetensors")
     assert sum(files[name] for name in model_files) <= 5_000_000
     assert sum(files.values()) <= 10_000_000

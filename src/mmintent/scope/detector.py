@@ -6,7 +6,14 @@ against the out-of-scope train rows (``mmintent.data.out_of_scope``), reading th
     words, word bigrams and char 1-4-grams (its own vocabulary, so "microwave", "thanks" and
     "two pens" have ids), the structure tokens of ``mmintent.scope.structure`` (two objects, a
     carried receptacle, a count), the mean of the classifier's dense token vectors (when it
-    has them), log(1 + tokens) -> 64 ReLU (dropout) -> one logit; the score is its sigmoid.
+    has them), log(1 + tokens) -> 32 ReLU (dropout) -> one logit, in each of 4 member
+    networks (``DetectorConfig.members``); the score is the sigmoid of their mean logit.
+
+The members differ by their initialisation and dropout only (the same texts, vocabulary and
+batches): the refuse threshold sits at the 0.4 % tail of the valid in-scope scores, set by a
+few dozen rows, and one network's tail moves with its initialisation (a refit moved the test
+recall by 0.4 points); the mean of several moves less. Folders of one network (all folders
+calibrated before the setting) load with ``members`` 1 and score exactly as they did.
 
 Word bigrams carry what single words cannot: "two pens", "in a mug" (a second object, a
 carried receptacle) are out of scope where "pens" and "mug" are not; the structure tokens carry
@@ -22,16 +29,17 @@ the paper's reproduction must keep; a separate detector is fitted in seconds on 
 folder, never touches the intent scores, and its own vocabulary sees the words that make a
 command out of scope, which the classifier's vocabulary (in-scope train only) never saw.
 
-Saved in the model folder as ``out_of_scope.json`` (settings and vocabulary) and
-``out_of_scope.safetensors``; nothing pickled, checked on load like the classifier's files.
-The weights file holds the n-gram table (most of the detector: 24,354 x 64 for the bundled
-model: 13,634 words and char n-grams, 10,715 bigrams, 5 structure tokens) in float16, half the
+Saved in the model folder as ``out_of_scope.json`` (settings and vocabulary, shared by the
+members) and a weights file a member (``out_of_scope.safetensors``, ``out_of_scope.1.safetensors``,
+...); nothing pickled, checked on load like the classifier's files.
+Each weights file holds its member's n-gram table (most of the detector: 24,354 x 32 for the
+bundled model: 13,634 words and char n-grams, 10,715 bigrams, 5 structure tokens) in float16, half the
 bytes of float32: ``fit_detector`` rounds the trained table to float16 before the decision
 thresholds are fitted on the detector's scores, so the stored detector is the one calibrated.
 Folders written before hold a float32 table and load as they are. The bigrams are what grows
 the table: only those of at least ``bigram_min_count`` of the texts as they are, not their
-copies (``DetectorConfig.bigrams_of_copies``), get an id, which keeps the bundled weights
-file at 3.1 MB, under the repository's 4 MB a file. Scoring is NumPy (no torch on the answer
+copies (``DetectorConfig.bigrams_of_copies``), get an id, which keeps a 64-wide table at
+3.1 MB, under the repository's 4 MB a file (a 32-wide member's at 1.6 MB). Scoring is NumPy (no torch on the answer
 path); the network is trained with torch (``mmintent.scope.detector_training``).
 """
 
