@@ -240,3 +240,32 @@ def test_the_detector_table_is_stored_in_float16_and_older_float32_folders_load(
     save_file({**stored, "table": table.astype(np.float64)}, str(old / DETECTOR_WEIGHTS))
     with pytest.raises(Exception, match="float64, expected float16 or float32"):
         OutOfScopeDetector.load(old)
+
+
+def test_a_model_saved_over_its_folder_leaves_none_of_an_earlier_detectors_members(
+        calibrated_diet_m, tmp_path):
+    import shutil
+    from dataclasses import replace
+
+    from mmintent.scope.detector import DetectorConfig, OutOfScopeDetector
+
+    model_dir, _ = calibrated_diet_m
+    folder = tmp_path / "model"
+    shutil.copytree(model_dir, folder)
+    (folder / "notes.txt").write_text("mine")
+    members = DetectorConfig().members
+    assert len(sorted(folder.glob("out_of_scope*.safetensors"))) == members > 1
+    classifier = IntentClassifier.load(folder)
+    texts = ["pick up the book", "make me a sandwich"]
+    dense = np.stack([f.dense.mean(axis=0) for f in classifier.featurizer.transform_many(texts)])
+    first = classifier.detector
+    classifier.detector = OutOfScopeDetector(replace(first.config, members=1), first.featurizer,
+                                             first.bigrams_, first.dense_dim, first.members[:1])
+    classifier.save(folder)
+    assert sorted(p.name for p in folder.glob("out_of_scope*")) == [
+        "out_of_scope.json", "out_of_scope.safetensors"]
+    assert np.array_equal(IntentClassifier.load(folder).detector.score(texts, dense),
+                          classifier.detector.score(texts, dense))
+    classifier.detector = None
+    classifier.save(folder)
+    assert not list(folder.glob("out_of_scope*")) and (folder / "notes.txt").read_text() == "mine"

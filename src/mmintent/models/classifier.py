@@ -28,7 +28,7 @@ from mmintent.models.numpy_diet import expected_shapes
 from mmintent.models.registry import get_model
 from mmintent.models.weights import COMPACT, DENSE, compact_tensors, masked_weights
 from mmintent.scope.decisions import ACT, Calibration, Thresholds, decide
-from mmintent.scope.detector import OutOfScopeDetector
+from mmintent.scope.detector import DETECTOR_WEIGHTS, OutOfScopeDetector, stale_member_files
 
 if TYPE_CHECKING:  # torch loads with the first batch: ``predict`` on the answer path needs none
     import torch
@@ -278,7 +278,9 @@ class IntentClassifier:
                 self.calibration.save(folder)
             if self.detector is not None:
                 self.detector.save(folder)
-            replace_folder(folder, final, owned=MODEL_FILES)
+            # the detector's weights are the model's too, every member's of an earlier one
+            detector_files = [DETECTOR_WEIGHTS, *(p.name for p in stale_member_files(final, 0))]
+            replace_folder(folder, final, owned=(*MODEL_FILES, *detector_files))
         except BaseException:
             shutil.rmtree(folder, ignore_errors=True)
             raise
