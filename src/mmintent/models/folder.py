@@ -11,8 +11,9 @@ A model folder holds
   weights as their kept entries and the masks as bits (``mmintent.models.weights``); folders
   of formats 1 and 2 (every table stored dense) load as before and predict the same.
 - optionally (``mmintent calibrate``) ``calibration.json`` (temperature, ask and refuse
-  thresholds) and ``out_of_scope.json`` / ``.safetensors`` (the out-of-scope detector); a
-  folder without them has temperature 1 and no thresholds.
+  thresholds) and ``out_of_scope.json`` with a ``.safetensors`` file for each of its member
+  networks (the out-of-scope detector); a folder without them has temperature 1 and no
+  thresholds.
 Nothing is pickled and loading never runs code from the folder; anything missing, damaged or
 foreign raises ``ModelError`` naming the file and what is wrong.
 
