@@ -70,8 +70,14 @@ def test_top_and_bottom_drawer():
 
 
 def test_left_and_right_as_the_agent_sees_them():
-    assert ground("open the cabinet on the left", KITCHEN).target.id == "Cabinet_2"
-    assert ground("open the right cabinet", KITCHEN).target.id == "Cabinet_1"
+    assert ground("put the mug in the cabinet on the left", KITCHEN).receptacle.id == "Cabinet_2"
+    assert ground("put the mug in the right cabinet", KITCHEN).receptacle.id == "Cabinet_1"
+
+
+def test_the_target_takes_no_word_cues():
+    # said along a route, "on the right" is seen from a pose the robot has not reached
+    grounding = ground("turn left and pick up the mug on the right", KITCHEN)
+    assert grounding.target.id == "Mug_1" and grounding.rules["target"] == "the nearest of 2 Mug"
 
 
 def test_held_object_is_it():

@@ -4,8 +4,12 @@ only about the objects the plan acts on."""
 
 from __future__ import annotations
 
+import math
+
+import pytest
+
 from mmintent.models.bilou import TaggedEntity
-from mmintent.serving.grounding import Entity, ground, typed_entities
+from mmintent.serving.grounding import Entity, ground, grounded_features, typed_entities
 from mmintent.serving.plans import room_decision
 from mmintent.serving.scene import parse_scene
 
@@ -122,3 +126,68 @@ def test_plan_arguments_are_checked_step_by_step():
                                ground("go to the microwave", KITCHEN, entities))
     assert plan_arguments_right(plan, KITCHEN, "Mug", "Cabinet", "Microwave")
     assert not plan_arguments_right(plan, KITCHEN, "Mug", "Cabinet", "CounterTop")
+
+
+def test_a_route_goes_to_the_last_place_it_names():
+    scene = room(("Pen_1", "Pen", 4.0, 4.0), ("Desk_1", "Desk", 2.0, 2.0),
+                 ("Bed_1", "Bed", 3.0, 0.0), ("SideTable_1", "SideTable", -2.0, 1.0),
+                 ("SideTable_2", "SideTable", 3.5, 0.5))
+    text = "turn left and walk to the desk, then go to the table left of the bed"
+    grounding = ground(text, scene, [])  # the head found no entity at all
+    assert grounding.target is None and grounding.origin is None
+    assert grounding.place.id == "SideTable_2"  # the table, by its landmark; not the bed
+    plan, decision, reason = room_decision("GoToLocation", scene, grounding)
+    assert decision == "act" and reason == ""
+    assert [a.text() for a in plan.actions] == ["GoToLocation(SideTable_2)"]
+    assert any("goes to SideTable_2" in note for note in plan.notes)
+    # its features are taken there, not at the agent
+    values, notes = grounded_features(scene, grounding)
+    assert values.agent_target_m == pytest.approx(math.dist((0, 0), (3.5, 0.5)), abs=1e-6)
+    # picking up an object the words do not name still asks
+    _, decision, reason = room_decision("GoToLocation+PickUpObject", scene, grounding)
+    assert decision == "ask" and reason == "the command names no target: which object?"
+    # a place the robot could mean two ways asks, where the plan goes there
+    grounding = ground("walk over to the side table", scene, [])
+    assert room_decision("GoToLocation", scene, grounding)[1] == "act"
+    far = room(("SideTable_1", "SideTable", -2.0, 0.0), ("SideTable_2", "SideTable", 2.0, 0.0))
+    grounding = ground("walk over to the side table", far, [])
+    plan, decision, reason = room_decision("GoToLocation", far, grounding)
+    assert decision == "ask" and "2 SideTable objects are equally near" in reason
+    # while holding, the place is where the held object goes
+    held = room(("Pen_1", "Pen", 0.0, 0.0), ("Desk_1", "Desk", 2.0, 2.0), holding="Pen_1")
+    plan, decision, _ = room_decision("GoToLocation", held, ground("face the desk", held, []))
+    assert decision == "act" and plan.actions[0].args["destination"] == "Desk_1"
+
+
+def test_objects_side_by_side_are_no_tie_but_apart_or_stacked_they_are():
+    side_by_side = room(("SprayBottle_1", "SprayBottle", 1.0, 1.0),
+                        ("SprayBottle_2", "SprayBottle", 1.1, 0.9))
+    text = "pick up the spray bottle"
+    entities = [mention(text, "target", "spray bottle", ["SprayBottle"])]
+    grounding = ground(text, side_by_side, entities)
+    assert grounding.decision == "act" and grounding.target.id == "SprayBottle_1"
+    assert grounding.rules["target"] == "the nearest of 2 SprayBottle side by side"
+    apart = room(("SprayBottle_1", "SprayBottle", 1.0, 1.0),
+                 ("SprayBottle_2", "SprayBottle", 1.0, -1.0))
+    grounding = ground(text, apart, entities)
+    assert grounding.decision == "ask"
+    assert grounding.candidates["target"] == ["SprayBottle_1", "SprayBottle_2"]
+    stacked = parse_scene({"agent": AGENT, "holding": None, "objects": [
+        {"id": "Drawer_1", "type": "Drawer", "x": 1.0, "z": 1.0, "y": 0.8},
+        {"id": "Drawer_2", "type": "Drawer", "x": 1.0, "z": 1.0, "y": 0.3}]})
+    text = "open the drawer"
+    grounding = ground(text, stacked, [mention(text, "target", "drawer", ["Drawer"])])
+    assert grounding.decision == "ask"  # a top and a bottom drawer are two places
+
+
+def test_every_object_on_its_origin_counts_not_only_the_one_nearest_its_middle():
+    # a long counter: both mugs are on it; the one nearer the robot is meant, not the one
+    # nearer the counter's middle
+    scene = room(("Mug_1", "Mug", 1.0, 0.0), ("Mug_2", "Mug", 2.6, 0.2),
+                 ("Mug_3", "Mug", -3.0, 0.0), ("CounterTop_1", "CounterTop", 2.0, 0.0))
+    text = "pick up the mug from the counter"
+    entities = [mention(text, "target", "mug", ["Mug"]),
+                mention(text, "origin", "counter", ["CounterTop"])]
+    grounding = ground(text, scene, entities)
+    assert grounding.target.id == "Mug_1"
+    assert grounding.rules["target"].startswith("the one by the CounterTop")

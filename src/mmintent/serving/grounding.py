@@ -25,14 +25,25 @@ Two steps, both documented rules:
      left out;
    - a name of several types ("the table") spoken of again after a mention of one of them
      ("the side table") keeps that one's type (``narrowed``);
-   - among several objects of one type: the words' cues first (the origin, or for the
-     receptacle its landmarks: the objects nearest to an object of that type, within
-     ``ORIGIN_RADIUS_M``; "top"/"upper"/"highest" and
-     "bottom"/"lower"/"lowest" by height; "left"/"right" by the side the agent sees them on;
-     "far"/"farthest"), then the nearest to the agent, the baseline: a person asking for "the
-     mug" without saying which usually means the one in front of them, and walking to the
-     nearest is the cheapest mistake to correct. Two candidates within ``TIE_MARGIN_M`` of each
-     other are a tie: the decision is then ``ask``.
+   - among several objects of one type: the words' cues first, then the nearest to the
+     agent, the baseline: a person asking for "the mug" without saying which usually means
+     the one in front of them, and walking to the nearest is the cheapest mistake to
+     correct. The target's cue is its origin: the candidates within ``ORIGIN_RADIUS_M`` of
+     an object of the origin's type ("the mug on the counter": every mug on or by a counter,
+     a counter's position being its middle). The receptacle's cues are its landmarks (the
+     candidates nearest to an object of that type: "the cabinet below the microwave") and its
+     words: "top"/"upper"/"highest" and "bottom"/"lower"/"lowest" by height,
+     "left"/"right" by the side the agent sees them on, "far"/"farthest". The target takes no
+     word cues: in ALFRED's instructions those beside a target's name are said along the
+     route, from a pose the robot has not reached ("turn left ... the mug on the right"), or
+     belong to its place ("on top of the toilet"), and on the valid split they chose worse
+     than the nearest (``docs/grounding.md``). Two candidates within ``TIE_MARGIN_M`` of
+     each other in distance to the agent are a tie, and the decision is then ``ask``, unless
+     they stand side by side (within ``SIDE_BY_SIDE_M`` of each other: the same place to go
+     to, nothing words could tell apart).
+   - A step for an object the words do not name (a GoToLocation or RotateAgent) goes to the
+     place they name instead: the origin, else the last place named (``Grounding.place``:
+     "turn left and walk over to the wood desk").
    - No object of the named type in the room, or an unnamed object the plan needs: ``ask``,
      with a question-ready reason ("no Book in the scene") and the candidates. The reasons are
      kept per role (``Grounding.reasons``): the answer asks only about the objects its plan
@@ -52,9 +63,14 @@ from mmintent.data.object_names import ObjectNames, default_names, token_spans
 from mmintent.serving.scene import RoomObject, Scene
 
 EXTRACTOR = "NamesTable"
+PLACE_ROLE = "place"  # the role of a place the words send the robot to (no entity label)
 MODEL_EXTRACTOR = "DIETClassifier"  # the entity head of the model (Rasa's extractor name)
 ORIGIN_RADIUS_M = 1.5  # an object lies on or by an origin object at most this far (x, z)
 TIE_MARGIN_M = 0.1  # two candidates this close in distance to the agent are a tie
+# tied candidates this close to each other (in 3-D where their heights are known) stand side
+# by side, as two spray bottles on one counter: the same place to go to, and nothing the
+# words could tell apart, so no tie
+SIDE_BY_SIDE_M = 0.3
 _WINDOW = 3  # words before a mention that decide its role
 SENTENCE_STOPS = (".", "!", "?", ";")  # tokens that end a sentence
 CUE_WINDOW = 3  # words on each side of a mention whose position cues apply to it
@@ -204,6 +220,10 @@ class Grounding:
     candidates: dict[str, list[str]] = field(default_factory=dict)  # role -> ids to choose from
     rules: dict[str, str] = field(default_factory=dict)  # role -> the rule that chose
     notes: tuple[str, ...] = ()
+    # where the words send the robot when they name no object a step is for and no origin
+    # ("walk over to the desk"): the stand-in of a GoToLocation or RotateAgent
+    # (``mmintent.serving.plans.plan_for_room``)
+    place: RoomObject | None = None
 
     @property
     def decision(self) -> str:
@@ -247,8 +267,8 @@ def ground(text: str, scene: Scene, entities: Sequence[Entity] | None = None,
         target, rules["target"] = held, "the held object"
     elif named_target is not None:
         named_target = narrowed(named_target, entities)
-        target = _choose("target", named_target, scene,
-                         _near_words(spans, named_target, entities) if cues else set(),
+        # the target by its origin, then the nearest; no word cues (see the module's text)
+        target = _choose("target", named_target, scene, set(),
                          origin_types_of(by_role) if cues else set(), reasons, candidates,
                          rules)
     receptacle = None
@@ -266,7 +286,36 @@ def ground(text: str, scene: Scene, entities: Sequence[Entity] | None = None,
     if origins:  # the origin object nearest to the target (or to the agent)
         near = target.position if target is not None else agent
         origin = min(origins, key=lambda o: (math.dist(o.position, near), o.id))
-    return Grounding(target, receptacle, origin, reasons, candidates, rules)
+    place = None
+    if origin is None and (target is None or receptacle is None):
+        place = _named_place(text, spans, scene, target, cues, reasons, candidates, rules)
+    return Grounding(target, receptacle, origin, reasons, candidates, rules, place=place)
+
+
+def _named_place(text: str, spans: list[tuple[str, int, int]], scene: Scene,
+                 target: RoomObject | None, cues: bool, reasons: dict[str, str],
+                 candidates: dict[str, list[str]], rules: dict[str, str]
+                 ) -> RoomObject | None:
+    """Where the words send the robot when they name neither the object a step is for nor
+    its origin: "turn left and walk over to the wood desk", "face the toilet" while holding.
+    Of every object the names table finds in the words (a type the room holds, not the
+    target's), the place ``placed_receptacle`` picks (the last sentence naming one, its last
+    mention that is no landmark), chosen among the room's objects of that type as any
+    mention is; None where the words name no such object."""
+    room_types = {o.type for o in scene.objects}
+    mentions = []
+    for mention in default_names().find(text):
+        types = tuple(t for t in mention.types if t in room_types)
+        if types and not (target is not None and target.type in types):
+            mentions.append(Entity(PLACE_ROLE, mention.start, mention.end, mention.value,
+                                   types[0], types))
+    if not mentions:
+        return None
+    named, landmarks = placed_receptacle(spans, mentions)
+    return _choose(PLACE_ROLE, named, scene,
+                   _near_words(spans, named, mentions) if cues else set(),
+                   {t for m in landmarks for t in m.object_types} if cues else set(),
+                   reasons, candidates, rules, exclude=target)
 
 
 def placed_receptacle(spans: list[tuple[str, int, int]], mentions: Sequence[Entity]
@@ -365,9 +414,15 @@ def _choose(role: str, entity: Entity, scene: Scene, words: set[str], origin_typ
     if origins:
         def to_origin(candidate: RoomObject) -> float:
             return min(math.dist(candidate.position, o.position) for o in origins)
-        nearest = min(to_origin(c) for c in chosen)
-        near = [c for c in chosen if to_origin(c) <= min(nearest + TIE_MARGIN_M,
-                                                          ORIGIN_RADIUS_M)]
+        if role == "target":
+            # every candidate on or by an object of the origin's type, not only the nearest
+            # to one: a counter's or a table's position is its middle, and a mug at one end
+            # of it is as much on it as one at the middle
+            near = [c for c in chosen if to_origin(c) <= ORIGIN_RADIUS_M]
+        else:  # a landmark: "the cabinet below the microwave" is the one nearest to it
+            nearest = min(to_origin(c) for c in chosen)
+            near = [c for c in chosen if to_origin(c) <= min(nearest + TIE_MARGIN_M,
+                                                              ORIGIN_RADIUS_M)]
         if near and len(near) < len(chosen):
             chosen, rule = near, f"the one by the {origins[0].type}"
             if len(near) == 1:
@@ -380,16 +435,25 @@ def _choose(role: str, entity: Entity, scene: Scene, words: set[str], origin_typ
             rules[role] = (f"{rule}, " if rule else "") + cue_rule
             return picked
     ordered = sorted(chosen, key=lambda o: (math.dist(o.position, agent), o.id))
-    if len(ordered) > 1 and (math.dist(ordered[1].position, agent)
-                             - math.dist(ordered[0].position, agent)) < TIE_MARGIN_M:
-        nearest = math.dist(ordered[0].position, agent)
-        tied = [o for o in ordered if math.dist(o.position, agent) - nearest < TIE_MARGIN_M]
+    nearest = math.dist(ordered[0].position, agent)
+    tied = [o for o in ordered if math.dist(o.position, agent) - nearest < TIE_MARGIN_M]
+    if len(tied) > 1 and any(_apart(o, ordered[0]) > SIDE_BY_SIDE_M for o in tied):
         reasons[role] = (f"{len(tied)} {ordered[0].type} objects are equally near: which one "
                          f"({', '.join(o.id for o in tied)})?")
         candidates[role] = [o.id for o in tied]
         return ordered[0]
-    rules[role] = (f"{rule}, " if rule else "") + f"the nearest of {len(ordered)} {ordered[0].type}"
+    rules[role] = (f"{rule}, " if rule else "") + (
+        f"the nearest of {len(tied)} {ordered[0].type} side by side" if len(tied) > 1
+        else f"the nearest of {len(ordered)} {ordered[0].type}")
     return ordered[0]
+
+
+def _apart(one: RoomObject, other: RoomObject) -> float:
+    """How far apart two objects are: in 3-D where both have a height (a top and a bottom
+    drawer are not side by side), else on the floor plan."""
+    if one.y is not None and other.y is not None:
+        return math.dist((*one.position, one.y), (*other.position, other.y))
+    return math.dist(one.position, other.position)
 
 
 def _word_cue(words: set[str], pool: list[RoomObject], scene: Scene
@@ -427,11 +491,19 @@ def grounded_features(scene: Scene, grounding: Grounding) -> tuple[SceneFeatureV
         target_at = grounding.origin.position
         notes.append(f"no target named: its features are taken at {grounding.origin.id}, "
                      "where the words say it is")
+    elif grounding.place is not None and not holding:
+        target_at = grounding.place.position
+        notes.append(f"no target named: its features are taken at {grounding.place.id}, "
+                     "where the words send the robot")
     else:
         target_at = agent
         notes.append("no target named: its features are taken at the agent")
     if grounding.receptacle is not None:
         receptacle_at = grounding.receptacle.position
+    elif grounding.place is not None and holding:
+        receptacle_at = grounding.place.position
+        notes.append(f"no receptacle named: its features are taken at {grounding.place.id}, "
+                     "where the words send the robot")
     else:
         receptacle_at = agent if holding else target_at
         notes.append("no receptacle named: its features are taken at the target")

@@ -41,6 +41,7 @@ from mmintent.core.errors import ModelError
 from mmintent.core.geometry import signed_turn_deg
 from mmintent.core.intents import GO_TO, PICK_UP, PUT, ROTATE, intent_actions
 from mmintent.core.scene_features import SceneFeatureValues
+from mmintent.serving.grounding import PLACE_ROLE
 from mmintent.serving.scene import Scene
 
 TARGET_ROLE = "target"  # the generic argument for the target when only features are known
@@ -178,8 +179,9 @@ def plan_for_room(intent: str, scene: Scene, grounding: Any) -> tuple[Plan, list
     # Where a RotateAgent or GoToLocation goes for an object the words do not name: the place
     # they name instead ("go to the sink": where the target is; "face the toilet" while
     # holding: where it goes). Picking up or putting an unnamed object still asks.
-    stand_ins = {TARGET_ROLE: grounding.origin or grounding.receptacle,
-                 RECEPTACLE_ROLE: grounding.origin}
+    place = grounding.place
+    stand_ins = {TARGET_ROLE: grounding.origin or grounding.receptacle or place,
+                 RECEPTACLE_ROLE: grounding.origin or place}
     places = {role: stand_ins[role] for role, obj in objects.items()
               if obj is None and stand_ins[role] is not None
               and not (role == TARGET_ROLE and holding)}
@@ -258,9 +260,12 @@ def room_decision(intent: str, scene: Scene, grounding: Any) -> tuple[Plan, str,
     named = {role: obj for role, obj in ((TARGET_ROLE, grounding.target),
                                          (RECEPTACLE_ROLE, grounding.receptacle))
              if obj is not None}
+    place = grounding.place
+    if place is not None:
+        named[PLACE_ROLE] = place
     used = {role for role, obj in named.items()
             if any(obj.id in step.args.values() for step in plan.actions)} | set(missing)
-    reasons = [grounding.reasons[role] for role in (TARGET_ROLE, RECEPTACLE_ROLE)
+    reasons = [grounding.reasons[role] for role in (TARGET_ROLE, RECEPTACLE_ROLE, PLACE_ROLE)
                if role in used and role in grounding.reasons]
     reasons += [f"the command names no {role}: which object?" for role in missing
                 if role not in grounding.reasons]
