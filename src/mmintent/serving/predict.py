@@ -29,6 +29,12 @@ if TYPE_CHECKING:
     from mmintent.models.bilou import TaggedEntity
     from mmintent.models.classifier import IntentClassifier, Prediction
 
+# interpret_batch answers groups of up to this many commands one by one on the model's answer
+# path (NumPy) where it has one, larger ones with torch's batched forward: the service's
+# batches are at most 64 (serving.server.DEFAULT_MAX_BATCH), and at those sizes one command on
+# the answer path costs less CPU than its share of a torch batch (benchmarks/bench_serve.py)
+ANSWER_PATH_MAX_BATCH = 64
+
 
 def check_text(text: Any, max_chars: int | None = None, field: str = "text") -> str:
     """Refuse a command that is not a string, empty, whitespace only or too long."""
@@ -174,8 +180,15 @@ def interpret_batch(
         groups.setdefault(tuple(pair), []).append(i)
     predictions: list[Prediction | None] = [None] * len(texts)
     for (ask, refuse), members in groups.items():
-        batch = classifier.predict_batch([texts[i] for i in members], matrix[members],
-                                         ask_threshold=ask, refuse_threshold=refuse)
+        if classifier.answer is not None and len(members) <= ANSWER_PATH_MAX_BATCH:
+            # one by one on the answer path: a room's text is then encoded once (its
+            # entities kept the encoding), and at the service's batch sizes NumPy's one
+            # command costs less than torch's batched forward
+            batch = [classifier.predict(texts[i], matrix[i], ask_threshold=ask,
+                                        refuse_threshold=refuse) for i in members]
+        else:
+            batch = classifier.predict_batch([texts[i] for i in members], matrix[members],
+                                             ask_threshold=ask, refuse_threshold=refuse)
         for i, prediction in zip(members, batch):
             predictions[i] = prediction
     return [_answer(text, scene, context, prediction)
