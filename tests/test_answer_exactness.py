@@ -13,7 +13,7 @@ import pytest
 from mmintent.models import numpy_diet, tok2vec
 from mmintent.models.classifier import IntentClassifier
 from mmintent.models.numpy_diet import LAYER_NORM_EPS, NumpyDIET, gelu
-from mmintent.serving.predict import interpret
+from mmintent.serving.predict import interpret, interpret_batch
 from mmintent.serving.scene import load_scene
 
 ROOM = Path(__file__).resolve().parent.parent / "docs" / "examples" / "room.json"
@@ -134,3 +134,22 @@ def test_a_room_answer_reuses_the_encoding_and_equals_a_fresh_computation(bundle
         assert interpret(fresh_model, text, scene=scene).to_dict() == answer, text
     assert any(answer["entities"] for answer in warm)
     assert any(answer["grounding"] and answer["grounding"]["target"] for answer in warm)
+
+
+def test_the_service_batch_encodes_a_room_text_once_and_answers_as_one_command(bundled,
+                                                                              monkeypatch):
+    """``interpret_batch`` (the service's) answers a small batch on the answer path: each
+    room text encoded once, never again by torch, and each answer the one ``interpret``
+    gives the command alone."""
+    scene = load_scene(ROOM)
+    calls = []
+    encode = NumpyDIET.encode_tokens
+    monkeypatch.setattr(NumpyDIET, "encode_tokens",
+                        lambda self, features: calls.append(1) or encode(self, features))
+    monkeypatch.setattr(bundled, "predict_batch", lambda *a, **k: pytest.fail("torch batch"))
+    bundled.clear_caches()
+    answers = interpret_batch(bundled, list(COMMANDS), [scene] * len(COMMANDS),
+                              [None] * len(COMMANDS))
+    assert len(calls) == len(set(COMMANDS))
+    for text, answer in zip(COMMANDS, answers):
+        assert answer.to_dict() == interpret(bundled, text, scene=scene).to_dict(), text

@@ -167,6 +167,14 @@ def interpret_batch(
     thresholds = list(thresholds) if thresholds is not None else [(None, None)] * len(texts)
     if len(thresholds) != len(texts):
         raise ValueError("thresholds must have one entry per text")
+    if classifier.answer is not None and len(texts) <= ANSWER_PATH_MAX_BATCH:
+        # one by one on the answer path, each command's entities and intent in turn: its
+        # text is encoded once (the encoding its entities made is kept for its intent), and
+        # at the service's batch sizes one command there costs less than its share of a
+        # torch batch
+        return [interpret(classifier, text, scene, feature, ask, refuse)
+                for text, scene, feature, (ask, refuse)
+                in zip(texts, scenes, features, thresholds)]
     rooms = [i for i, s in enumerate(scenes) if s is not None and s.is_room]
     tagged: list[Sequence[TaggedEntity] | None] = [None] * len(texts)
     if rooms and classifier.tag_set is not None:
@@ -180,15 +188,8 @@ def interpret_batch(
         groups.setdefault(tuple(pair), []).append(i)
     predictions: list[Prediction | None] = [None] * len(texts)
     for (ask, refuse), members in groups.items():
-        if classifier.answer is not None and len(members) <= ANSWER_PATH_MAX_BATCH:
-            # one by one on the answer path: a room's text is then encoded once (its
-            # entities kept the encoding), and at the service's batch sizes NumPy's one
-            # command costs less than torch's batched forward
-            batch = [classifier.predict(texts[i], matrix[i], ask_threshold=ask,
-                                        refuse_threshold=refuse) for i in members]
-        else:
-            batch = classifier.predict_batch([texts[i] for i in members], matrix[members],
-                                             ask_threshold=ask, refuse_threshold=refuse)
+        batch = classifier.predict_batch([texts[i] for i in members], matrix[members],
+                                         ask_threshold=ask, refuse_threshold=refuse)
         for i, prediction in zip(members, batch):
             predictions[i] = prediction
     return [_answer(text, scene, context, prediction)
