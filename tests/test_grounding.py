@@ -95,6 +95,10 @@ def test_no_object_of_the_named_type_asks():
     assert grounding.target is None and grounding.decision == "ask"
     assert grounding.reason == "no Book in the scene"
     assert grounding.candidates == {"target": []}
+    # a name of several types names them all, a sliced type beside its whole one left out
+    shelf = ground("put the mug on the shelf", KITCHEN)
+    assert shelf.decision == "ask" and shelf.reason == "no Cart or Shelf in the scene"
+    assert ground("pick up the apple", KITCHEN).reason == "no Apple in the scene"
 
 
 def test_features_of_a_grounded_room():

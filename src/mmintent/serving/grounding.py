@@ -391,6 +391,16 @@ def origin_types_of(by_role: dict[str, list[Entity]]) -> set[str]:
     return {t for entity in by_role["origin"] for t in entity.object_types}
 
 
+def _named_types(entity: Entity) -> str:
+    """The types a mention names, for a question: "Cart or Shelf" for "shelf"; a sliced type
+    beside its whole one is left out ("apple" is "Apple", not "Apple or AppleSliced")."""
+    types = [t for t in entity.object_types
+             if not (t.endswith("Sliced") and t[:-len("Sliced")] in entity.object_types)]
+    if len(types) <= 1:
+        return types[0] if types else entity.object_type
+    return ", ".join(types[:-1]) + " or " + types[-1]
+
+
 def _choose(role: str, entity: Entity, scene: Scene, words: set[str], origin_types: set[str],
             reasons: dict[str, str], candidates: dict[str, list[str]], rules: dict[str, str],
             exclude: RoomObject | None = None) -> RoomObject | None:
@@ -402,7 +412,7 @@ def _choose(role: str, entity: Entity, scene: Scene, words: set[str], origin_typ
         candidates[role] = []
         return None
     if not pool:
-        reasons[role] = f"no {entity.object_type} in the scene"
+        reasons[role] = f"no {_named_types(entity)} in the scene"
         candidates[role] = []
         return None
     if len(pool) == 1:
