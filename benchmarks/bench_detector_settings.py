@@ -151,7 +151,7 @@ def measure(label: str, detector: OutOfScopeDetector, rows: dict, dense: dict,
           f"ask {thresholds.ask:.4f}")
     for split in ("valid", "test"):
         m = scope_metrics(rows[split], rows[f"oos_{split}"], calibration, thresholds,
-                          oos[split].sources, oos[split].categories)
+                          oos[split].sources, oos[split].categories, oos[split].counted())
         per_source = " / ".join(f"{e['refused']:.1%}" for e in m["out_of_scope_by_source"].values())
         print(f"  {split:>5}: AUROC {m['auroc']:.4f}, FPR at 95 % TPR {m['fpr_at_95_tpr']:.4f}, "
               f"out-of-scope refused {m['out_of_scope_refused']:.2%} ({per_source}: "

@@ -31,6 +31,20 @@ _TOKEN = re.compile(r"[^\W_]+|[^\w\s]|_")
 _TYPE_NAME = re.compile(r"^[A-Z][A-Za-z]*$")  # ALFRED's type format: ``GarbageCan``, ``CD``
 
 
+# ALFRED's (AI2-THOR's) object types a hand can pick up, and among them the receptacles.
+PICKUPABLE = frozenset((
+    "AlarmClock", "Apple", "AppleSliced", "BaseballBat", "BasketBall", "Book", "Bowl", "Box",
+    "Bread", "BreadSliced", "ButterKnife", "CD", "Candle", "CellPhone", "Cloth", "CreditCard",
+    "Cup", "DishSponge", "Egg", "Fork", "Glassbottle", "HandTowel", "Kettle", "KeyChain",
+    "Knife", "Ladle", "Laptop", "Lettuce", "LettuceSliced", "Mug", "Newspaper", "Pan",
+    "PaperTowel", "PaperTowelRoll", "Pen", "Pencil", "PepperShaker", "Pillow", "Plate",
+    "Plunger", "Pot", "Potato", "PotatoSliced", "RemoteControl", "SaltShaker", "SoapBar",
+    "SoapBottle", "Spatula", "Spoon", "SprayBottle", "Statue", "TeddyBear", "TennisRacket",
+    "TissueBox", "ToiletPaper", "ToiletPaperRoll", "Tomato", "TomatoSliced", "Towel", "Vase",
+    "Watch", "WateringCan", "WineBottle"))
+MOVABLE_RECEPTACLES = frozenset(("Bowl", "Box", "Cup", "Mug", "Pan", "Plate", "Pot"))
+
+
 def token_spans(text: str) -> list[tuple[str, int, int]]:
     """The tokens of ``text`` as (lower-cased token, start, end) character spans.
 

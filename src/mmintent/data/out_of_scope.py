@@ -18,7 +18,14 @@ the in-scope files (which stay byte-identical):
 
 Every row carries the scene features of an in-scope row of its split (chosen by a seeded hash
 of the row's id), so that any model can be run on it; the out-of-scope label does not depend
-on the scene. Deterministic: the same inputs and seed give the same bytes.
+on the scene.
+
+An ALFRED row whose words show no reason to be out of scope
+(``mmintent.data.out_of_scope_cues``: "Put the cup in the sink." describing a task that cools
+the cup first) keeps its row with ``reads_in_scope`` true: its words are an in-scope command,
+so the detector is not trained on it and the out-of-scope recall does not count it
+(``mmintent.evaluation.scope`` reports its refusals apart). Written lines are out of scope as
+written (false). Deterministic: the same inputs and seed give the same bytes.
 """
 
 from __future__ import annotations
@@ -40,6 +47,7 @@ from mmintent.core import intents
 from mmintent.core.errors import DataError
 from mmintent.data.alfred import PLAN_SPLITS, find_trajectory_files, read_trajectory
 from mmintent.data.splits import SPLIT_FRACTIONS, SPLIT_NAMES
+from mmintent.data.out_of_scope_cues import reads_in_scope
 
 OUT_OF_SCOPE = intents.OUT_OF_SCOPE  # the intent name of every row, and of a refusal
 SKILL_STEPS = ("HeatObject", "CoolObject", "CleanObject", "SliceObject", "ToggleObject")
@@ -53,7 +61,7 @@ SCHEMA = pa.schema([
     ("id", pa.string()), ("split", pa.string()), ("source", pa.string()),
     ("category", pa.string()), ("scene", pa.string()), ("trial_id", pa.string()),
     ("ann_idx", pa.int64()), ("text", pa.string()), ("features", pa.list_(pa.float64())),
-    ("intent", pa.string()),
+    ("intent", pa.string()), ("reads_in_scope", pa.bool_()),
 ])
 
 
@@ -185,7 +193,8 @@ def build_out_of_scope(
         features = pool[int(_unit(seed, "features", item.id) * len(pool))]
         by_split[split].append([item.id, split, item.source, item.category, item.scene,
                                 item.trial_id, item.ann_idx, item.text,
-                                [float(v) for v in features], OUT_OF_SCOPE])
+                                [float(v) for v in features], OUT_OF_SCOPE,
+                                item.source != "written" and reads_in_scope(item.text)])
     names = [single_split] if single_split is not None else list(SPLIT_NAMES)
     stats.update(files={}, splits={}, scenes_hashed_to_a_split=sorted(hashed_scenes))
     for name in names:
@@ -198,6 +207,7 @@ def build_out_of_scope(
             "scenes": len({row[4] for row in rows if row[4]}),
             "by_source": dict(sorted(Counter(row[2] for row in rows).items())),
             "by_category": dict(sorted(Counter(row[3] for row in rows).items())),
+            "reads_in_scope": dict(sorted(Counter(row[3] for row in rows if row[10]).items())),
         }
     return stats
 
@@ -266,6 +276,14 @@ def markdown_section(section: dict[str, Any]) -> list[str]:
         out.append(f"| {category} | " + " | ".join(
             f"{split['by_category'].get(category, 0):,}" for split in section["splits"].values())
             + " |")
+    read = {name: sum(split.get("reads_in_scope", {}).values())
+            for name, split in section["splits"].items()}
+    if any(read.values()):
+        out += ["", "ALFRED rows whose words read as an in-scope command (`reads_in_scope`: no "
+                "skill word, plural object, second object or carried receptacle; kept, not "
+                "trained on or counted as out of scope): " + ", ".join(
+                    f"{name} {n:,} of {section['splits'][name]['rows']:,}"
+                    for name, n in read.items()) + "."]
     if section.get("alfred_skipped"):
         out += ["", "Skipped: " + ", ".join(f"{k}: {v}"
                                            for k, v in section["alfred_skipped"].items())]
@@ -285,6 +303,13 @@ class OutOfScopeRows:
     features: np.ndarray  # (N, 4) float64
     sources: list[str]  # N, one of SOURCES
     categories: list[str]  # N
+    # (N,) bool: the words read as an in-scope command (module docstring); computed from the
+    # texts for files written before the column
+    reads_in_scope: np.ndarray
+
+    def counted(self) -> np.ndarray:
+        """(N,) bool: the rows that count as out of scope."""
+        return ~self.reads_in_scope
 
 
 def load_out_of_scope(data_file: Path) -> OutOfScopeRows:
@@ -322,5 +347,15 @@ def load_out_of_scope(data_file: Path) -> OutOfScopeRows:
         if len(wrong):
             raise DataError(f"{data_file}: column 'intent', row {int(wrong[0])}: "
                             f"{frame['intent'].iloc[int(wrong[0])]!r}, expected {OUT_OF_SCOPE!r}")
+    if "reads_in_scope" in frame.columns:
+        flags = frame["reads_in_scope"]
+        bad = [i for i, v in enumerate(flags) if not isinstance(v, (bool, np.bool_))]
+        if bad:
+            raise DataError(f"{data_file}: column 'reads_in_scope', row {bad[0]}: expected true "
+                            f"or false, got {flags.iloc[bad[0]]!r}")
+        read = np.asarray(flags, dtype=bool)
+    else:
+        read = np.array([s != "written" and reads_in_scope(t)
+                         for t, s in zip(frame["text"], frame["source"], strict=True)], dtype=bool)
     return OutOfScopeRows(data_file, list(frame["text"]), _features_matrix(frame, data_file),
-                          list(frame["source"]), list(frame["category"]))
+                          list(frame["source"]), list(frame["category"]), read)

@@ -135,7 +135,8 @@ def _calibrate(model_dir: Path, data_dir: Path, targets: CalibrationTargets, det
     thresholds = choose_thresholds(valid_rows, calibration, targets)
     metrics = scope_metrics(valid_rows, oos_rows, calibration, thresholds,
                             oos_valid.sources if oos_valid else None,
-                            oos_valid.categories if oos_valid else None)
+                            oos_valid.categories if oos_valid else None,
+                            oos_valid.counted() if oos_valid else None)
     details = {"fitted_on": {"data": data_dir.name, "split": "valid"},
                "targets": asdict(targets), "valid": metrics,
                "detector": {"config": asdict(detector_config), "history": history}
@@ -195,7 +196,8 @@ def _fit_detector(classifier: Any, data_dir: Path, valid: Any, oos_train: Any, o
 def detector_inputs(classifier: Any, data_dir: Path, valid: Any, oos_train: Any, oos_valid: Any,
                     config: DetectorConfig) -> dict[str, Any]:
     """``fit_detector``'s arguments but the config: the unique texts of in-scope train (label
-    0) and out-of-scope train (label 1); the loss gives in-scope and out-of-scope equal weight,
+    0) and out-of-scope train (label 1; not the rows whose words read as an in-scope command,
+    ``OutOfScopeRows.reads_in_scope``, on train or valid); the loss gives in-scope and out-of-scope equal weight,
     and within out-of-scope each source (ALFRED steps, ALFRED tasks, written lines) a third, so
     the few written lines count. With ``config.spoken_copies`` / ``object_substitution`` s > 0,
     each text also appears as spoken (``mmintent.scope.spoken_copies``) / with other objects
@@ -207,7 +209,8 @@ def detector_inputs(classifier: Any, data_dir: Path, valid: Any, oos_train: Any,
         train_texts = list(dict.fromkeys(frame["text"]))
     except Exception as error:  # pyarrow raises several types for damaged files
         raise DataError(f"{path}: cannot read its 'text' column ({error})") from None
-    oos_texts = dict.fromkeys(zip(oos_train.texts, oos_train.sources))
+    oos_texts = dict.fromkeys((t, s) for t, s, c in zip(
+        oos_train.texts, oos_train.sources, oos_train.counted(), strict=True) if c)
     in_set = set(train_texts)
     oos_pairs = [(t, s) for t, s in oos_texts if t not in in_set]
     texts = train_texts + [t for t, _ in oos_pairs]
@@ -225,7 +228,8 @@ def detector_inputs(classifier: Any, data_dir: Path, valid: Any, oos_train: Any,
     if config.object_substitution > 0:
         texts, labels, weights = _with_substitutes(texts, labels, weights, config)
     valid_in = list(dict.fromkeys(valid.texts))
-    valid_oos = list(dict.fromkeys(zip(oos_valid.texts, oos_valid.sources)))
+    valid_oos = list(dict.fromkeys((t, s) for t, s, c in zip(
+        oos_valid.texts, oos_valid.sources, oos_valid.counted(), strict=True) if c))
     valid_texts = valid_in + [t for t, _ in valid_oos]
     valid_labels = np.r_[np.zeros(len(valid_in)), np.ones(len(valid_oos))]
     valid_groups = np.r_[np.full(len(valid_in), -1), [SOURCES.index(s) for _, s in valid_oos]]

@@ -13,6 +13,10 @@ verdicts. ``scope_metrics`` turns them, for a temperature and thresholds, into t
   (``max_softmax_auroc``: the "before" of a model without a detector);
 - ``out_of_scope_refused`` (recall at the refuse threshold) and ``out_of_scope_not_acted``
   (refused, asked or stopped), overall and per source and category;
+- all of the out-of-scope figures over the rows that count (``counted``): an ALFRED row whose
+  words read as an in-scope command (``OutOfScopeRows.reads_in_scope``) is no missed refusal;
+  those rows' own decisions are ``out_of_scope_reads_in_scope``, and
+  ``out_of_scope_refused_all_rows`` is the recall over every row, them included;
 - ``in_scope_lost_act``: the share of in-scope rows whose decision is not ``act`` (ask,
   refuse, stop; each also counted), and ``accuracy`` (16-way, whatever the decision).
 """
@@ -77,9 +81,11 @@ def decisions(rows: ScoredRows, calibration: Calibration, thresholds: Thresholds
 def scope_metrics(in_scope: ScoredRows, out_of_scope: ScoredRows | None,
                   calibration: Calibration, thresholds: Thresholds,
                   sources: list[str] | None = None,
-                  categories: list[str] | None = None) -> dict[str, Any]:
+                  categories: list[str] | None = None,
+                  counted: np.ndarray | None = None) -> dict[str, Any]:
     """The figures listed in the module docstring (JSON-ready), with ``calibration``'s
-    confidences as "after"."""
+    confidences as "after"; ``counted`` ((N,) bool, default all) the out-of-scope rows that
+    count as out of scope."""
     before = softmax(in_scope.scores, 1.0)
     after = calibration.probabilities(in_scope.scores)
     correct = before.argmax(axis=1) == in_scope.labels
@@ -103,8 +109,13 @@ def scope_metrics(in_scope: ScoredRows, out_of_scope: ScoredRows | None,
     }
     if out_of_scope is None:
         return result
-    oos_made, _ = decisions(out_of_scope, calibration, thresholds)
-    positive_conf = softmax(out_of_scope.scores, 1.0).max(axis=1)
+    all_made, _ = decisions(out_of_scope, calibration, thresholds)
+    counted = (np.ones(len(all_made), dtype=bool) if counted is None
+               else np.asarray(counted, dtype=bool))
+    oos_made = all_made[counted]
+    read = all_made[~counted]
+    positive_conf = softmax(out_of_scope.scores[counted], 1.0).max(axis=1)
+    positive = None if out_of_scope.out_of_scope is None else out_of_scope.out_of_scope[counted]
     result.update({
         "out_of_scope_rows": int(len(oos_made)),
         # the classifier alone, as it was before: a lower top confidence should mean out of
@@ -115,25 +126,28 @@ def scope_metrics(in_scope: ScoredRows, out_of_scope: ScoredRows | None,
                                                                            STOP)},
         "out_of_scope_refused": float((oos_made == REFUSE).mean()),
         "out_of_scope_not_acted": float((oos_made != ACT).mean()),
+        "out_of_scope_refused_all_rows": float((all_made == REFUSE).mean()),
+        "out_of_scope_reads_in_scope": {
+            "rows": int(len(read)),
+            "decisions": {d: int((read == d).sum()) for d in (ACT, ASK, REFUSE, STOP)}},
     })
-    if out_of_scope.out_of_scope is not None and in_scope.out_of_scope is not None:
-        result["auroc"] = auroc(out_of_scope.out_of_scope, in_scope.out_of_scope)
-        result["fpr_at_95_tpr"] = fpr_at_tpr(out_of_scope.out_of_scope, in_scope.out_of_scope)
+    if positive is not None and in_scope.out_of_scope is not None:
+        result["auroc"] = auroc(positive, in_scope.out_of_scope)
+        result["fpr_at_95_tpr"] = fpr_at_tpr(positive, in_scope.out_of_scope)
     else:
         result["auroc"] = result["fpr_at_95_tpr"] = None
     for name, groups in (("by_source", sources), ("by_category", categories)):
         if groups is None:
             continue
         table = {}
-        labels = np.asarray(groups, dtype=object)
-        for group in sorted(set(groups)):
+        labels = np.asarray(groups, dtype=object)[counted]
+        for group in sorted(set(labels.tolist())):
             members = labels == group
             entry = {"rows": int(members.sum()),
                      "refused": float((oos_made[members] == REFUSE).mean()),
                      "not_acted": float((oos_made[members] != ACT).mean())}
             if result["auroc"] is not None:
-                entry["auroc"] = auroc(out_of_scope.out_of_scope[members],
-                                       in_scope.out_of_scope)
+                entry["auroc"] = auroc(positive[members], in_scope.out_of_scope)
             table[group] = entry
         result[f"out_of_scope_{name}"] = table
     return result
@@ -156,6 +170,11 @@ def summary_lines(metrics: dict[str, Any]) -> list[str]:
                   f"max-softmax AUROC {m['max_softmax_auroc']:.4f}",
                   f"  refused {m['out_of_scope_refused']:.2%}, not acted on "
                   f"{m['out_of_scope_not_acted']:.2%}"]
+        read = m.get("out_of_scope_reads_in_scope")
+        if read and read["rows"]:
+            lines.append(f"  not counted: {read['rows']:,} ALFRED rows whose words read as an "
+                         f"in-scope command ({read['decisions'][REFUSE]:,} refused); over every "
+                         f"row {m['out_of_scope_refused_all_rows']:.2%} refused")
         for source, entry in m.get("out_of_scope_by_source", {}).items():
             extra = f", AUROC {entry['auroc']:.4f}" if "auroc" in entry else ""
             lines.append(f"  {source:>12}: {entry['rows']:>6,} rows, refused "
@@ -182,7 +201,8 @@ def evaluate_scope(classifier: Any, texts: list[str], features: np.ndarray,
     calibration = classifier.calibration
     metrics = scope_metrics(rows, oos_rows, calibration, calibration.thresholds,
                             None if out_of_scope is None else out_of_scope.sources,
-                            None if out_of_scope is None else out_of_scope.categories)
+                            None if out_of_scope is None else out_of_scope.categories,
+                            None if out_of_scope is None else out_of_scope.counted())
     metrics["calibrated"] = calibration.details is not None
     metrics["detector"] = classifier.detector is not None
     metrics["out_of_scope_file"] = None if out_of_scope is None else str(out_of_scope.data_file)

@@ -26,23 +26,13 @@ from __future__ import annotations
 from functools import lru_cache
 from itertools import pairwise
 
-from mmintent.data.object_names import ObjectNames, default_names, token_spans
+from mmintent.data.object_names import (
+    MOVABLE_RECEPTACLES, PICKUPABLE, ObjectNames, default_names, token_spans,
+)
 
 STRUCTURE_TOKENS = ("objects:2", "objects:3+", "carried-receptacle", "count-object",
                     "objects-and")
 
-# ALFRED's (AI2-THOR's) object types a hand can pick up, and among them the receptacles.
-PICKUPABLE = frozenset((
-    "AlarmClock", "Apple", "AppleSliced", "BaseballBat", "BasketBall", "Book", "Bowl", "Box",
-    "Bread", "BreadSliced", "ButterKnife", "CD", "Candle", "CellPhone", "Cloth", "CreditCard",
-    "Cup", "DishSponge", "Egg", "Fork", "Glassbottle", "HandTowel", "Kettle", "KeyChain",
-    "Knife", "Ladle", "Laptop", "Lettuce", "LettuceSliced", "Mug", "Newspaper", "Pan",
-    "PaperTowel", "PaperTowelRoll", "Pen", "Pencil", "PepperShaker", "Pillow", "Plate",
-    "Plunger", "Pot", "Potato", "PotatoSliced", "RemoteControl", "SaltShaker", "SoapBar",
-    "SoapBottle", "Spatula", "Spoon", "SprayBottle", "Statue", "TeddyBear", "TennisRacket",
-    "TissueBox", "ToiletPaper", "ToiletPaperRoll", "Tomato", "TomatoSliced", "Towel", "Vase",
-    "Watch", "WateringCan", "WineBottle"))
-MOVABLE_RECEPTACLES = frozenset(("Bowl", "Box", "Cup", "Mug", "Pan", "Plate", "Pot"))
 COUNTS = frozenset(("two", "2", "both", "pair", "pairs", "couple", "three", "3", "four", "4",
                     "several", "all", "multiple"))
 ANYWHERE = frozenset(("both", "pair", "pairs"))

@@ -142,6 +142,7 @@ def write_synthetic_out_of_scope(out_dir: str | Path, seed: int = 0, per_split: 
     from mmintent.data.out_of_scope import (
         OUT_OF_SCOPE, SCHEMA, _write, hashed_split, split_file, written_items,
     )
+    from mmintent.data.out_of_scope_cues import reads_in_scope
 
     folder = Path(out_dir)
     rng = np.random.default_rng(seed + 7)
@@ -160,7 +161,8 @@ def write_synthetic_out_of_scope(out_dir: str | Path, seed: int = 0, per_split: 
         rows += [(item.id, item.source, item.category, item.text) for item in written
                  if hashed_split(seed, f"{item.category}/{item.text}") == split]
         table = [[row_id, split, source, category, f"Synthetic{seed}", "", -1, text,
-                  [float(v) for v in pool[int(rng.integers(len(pool)))]], OUT_OF_SCOPE]
+                  [float(v) for v in pool[int(rng.integers(len(pool)))]], OUT_OF_SCOPE,
+                  source != "written" and reads_in_scope(text)]
                  for row_id, source, category, text in rows]
         assert len(table[0]) == len(SCHEMA)
         _write(sorted(table), folder / split_file(split))
