@@ -96,6 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
                            help="percent of valid in-scope rows that may be refused (default 0.4)")
     calibrate.add_argument("--ask-budget", type=float, default=0.1, metavar="PERCENT",
                            help="percent of valid in-scope rows that may be asked (default 0.1)")
+    calibrate.add_argument("--environments", type=float, default=90.0, metavar="PERCENT",
+                           help="percent of resamples of valid's environments in which the "
+                                "budgets must hold (default 90; 0: on valid as it is)")
     calibrate.add_argument("--no-detector", dest="detector", action="store_false",
                            help="temperature and ask threshold only (no out-of-scope rows)")
     calibrate.add_argument("--quiet", action="store_true", help="no progress messages")

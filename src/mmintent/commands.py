@@ -83,7 +83,8 @@ def run_calibrate(args: argparse.Namespace) -> int:
     result = calibrate(
         model_dir=args.model, data_dir=args.data,
         targets=CalibrationTargets(refuse_budget=args.refuse_budget / 100.0,
-                                   ask_budget=args.ask_budget / 100.0),
+                                   ask_budget=args.ask_budget / 100.0,
+                                   environments=args.environments / 100.0),
         detector=args.detector, progress=not args.quiet)
     print(result.summary())
     return 0

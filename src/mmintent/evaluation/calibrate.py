@@ -21,6 +21,15 @@ With the defaults (0.4 % and 0.1 %) at most 0.5 % of valid in-scope rows lose ``
 rows' highest out-of-scope scores are ALFRED annotations that describe another task ("cook a
 tomato in the microwave" for a pick-and-place trajectory), and the out-of-scope recall that a
 budget buys is bounded by them.
+
+The budgets must hold in rooms the model has never seen, not only on valid's own 20-odd
+floor plans: a few rooms' commands decide where the budget runs out (each text is a row in
+about 28 scene conditions), and a threshold at valid's exact budget refused 0.61 % of the
+test split's in-scope rows against 0.35 % of valid's. So each threshold is chosen so that its
+budget holds in ``environments`` (0.9) of ``resamples`` (200) resamples of valid's
+environments (its scenes drawn with replacement, seeded): the threshold of each resample, then
+their 0.9 quantile (the refuse threshold) and their 0.1 quantile (the ask floor). With
+``environments`` 0 it is valid's own threshold, the rule of folders calibrated before.
 """
 
 from __future__ import annotations
@@ -58,9 +67,17 @@ class CalibrationTargets:
 
     refuse_budget: float = 0.004  # share of valid in-scope rows that may be refused
     ask_budget: float = 0.001  # share of the remaining valid in-scope rows that may be asked
+    # the share of resamples of valid's environments in which the budgets must hold (module
+    # docstring); 0: on valid as it is
+    environments: float = 0.9
+    resamples: int = 200  # resamples of valid's environments (seeded)
 
     def __post_init__(self) -> None:
-        for name in ("refuse_budget", "ask_budget"):
+        if isinstance(self.resamples, bool) or not isinstance(self.resamples, int) \
+                or self.resamples < 1:
+            raise MmintentError(f"resamples must be a whole number >= 1, got "
+                                f"{self.resamples!r}")
+        for name in ("refuse_budget", "ask_budget", "environments"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) \
                     or not 0.0 <= value < 1.0:
@@ -132,7 +149,8 @@ def _calibrate(model_dir: Path, data_dir: Path, targets: CalibrationTargets, det
                                                      oos_valid, detector_config)
         valid_rows = score_rows(classifier, valid.texts, valid.features, labels)
         oos_rows = score_rows(classifier, oos_valid.texts, oos_valid.features)
-    thresholds = choose_thresholds(valid_rows, calibration, targets)
+    thresholds = choose_thresholds(valid_rows, calibration, targets,
+                                   _scenes(data_dir / "valid.parquet", len(valid.texts)))
     metrics = scope_metrics(valid_rows, oos_rows, calibration, thresholds,
                             oos_valid.sources if oos_valid else None,
                             oos_valid.categories if oos_valid else None,
@@ -173,17 +191,68 @@ def _calibrate(model_dir: Path, data_dir: Path, targets: CalibrationTargets, det
                              time.perf_counter() - started)
 
 
-def choose_thresholds(rows: ScoredRows, calibration: Calibration, targets: CalibrationTargets
-                      ) -> Thresholds:
-    """The refuse and ask thresholds of the module docstring, on in-scope ``rows``."""
+def choose_thresholds(rows: ScoredRows, calibration: Calibration, targets: CalibrationTargets,
+                      scenes: np.ndarray | None = None) -> Thresholds:
+    """The refuse and ask thresholds of the module docstring, on in-scope ``rows``; with
+    ``scenes`` ((N,) each row's environment) and ``targets.environments`` > 0, robust to
+    resampling the environments."""
+    samples = _environment_samples(scenes, targets)
     free = ~rows.stopped
     refuse = None
     if rows.out_of_scope is not None:
-        refuse = threshold_for_budget(rows.out_of_scope[free], targets.refuse_budget)
+        refuse = _robust(samples, free, rows.out_of_scope, targets.refuse_budget,
+                         threshold_for_budget, targets.environments)
         free &= rows.out_of_scope < refuse
-    confidence = calibration.probabilities(rows.scores).max(axis=1)[free]
-    ask = floor_for_budget(confidence, targets.ask_budget) if len(confidence) else None
+    confidence = calibration.probabilities(rows.scores).max(axis=1)
+    ask = (_robust(samples, free, confidence, targets.ask_budget, floor_for_budget,
+                   1.0 - targets.environments) if free.any() else None)
     return Thresholds(ask, refuse)
+
+
+def _environment_samples(scenes: np.ndarray | None, targets: CalibrationTargets
+                         ) -> list[np.ndarray] | None:
+    """The row indices of each resample of the environments (``targets.resamples`` of them,
+    seeded), or None for the rows as they are."""
+    if scenes is None or targets.environments <= 0:
+        return None
+    names, inverse = np.unique(np.asarray(scenes, dtype=str), return_inverse=True)
+    members = [np.flatnonzero(inverse == k) for k in range(len(names))]
+    rng = np.random.default_rng(0)
+    return [np.concatenate([members[k] for k in rng.integers(len(names), size=len(names))])
+            for _ in range(targets.resamples)]
+
+
+def _robust(samples: list[np.ndarray] | None, free: np.ndarray, scores: np.ndarray,
+            budget: float, choose, quantile: float) -> float:
+    """``choose(scores[free], budget)``, or its ``quantile`` over the resamples."""
+    if samples is None:
+        return choose(scores[free], budget)
+    values = np.sort([choose(scores[rows[free[rows]]], budget) for rows in samples
+                      if free[rows].any()])
+    chosen = float(values[min(int(np.ceil(quantile * len(values))), len(values)) - 1]
+                   if quantile > 0 else values[0])
+    return _between(np.unique(scores[free]), chosen)
+
+
+def _between(values: np.ndarray, threshold: float) -> float:
+    """``threshold`` moved to halfway between the two of ``values`` (sorted, distinct) it lies
+    between, which flags the same rows: a resample's threshold is halfway between two of its
+    own scores, and a row outside it could lie within float rounding of it."""
+    above = np.searchsorted(values, threshold, side="left")
+    if above == 0 or above == len(values):
+        return threshold
+    return float(values[above - 1] + (values[above] - values[above - 1]) / 2)
+
+
+def _scenes(path: Path, rows: int) -> np.ndarray | None:
+    """The ``scene`` column of ``path`` (None where it has none: the thresholds are then
+    chosen on the rows as they are)."""
+    try:
+        frame = pd.read_parquet(path, columns=["scene"])
+    except Exception:  # no scene column: a file not written by prepare
+        return None
+    scenes = frame["scene"].to_numpy()
+    return scenes if len(scenes) == rows else None
 
 
 def _fit_detector(classifier: Any, data_dir: Path, valid: Any, oos_train: Any, oos_valid: Any,
