@@ -8,8 +8,14 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import torch
+from hypothesis import settings
 
 from mmintent.data.sources.synthetic import write_synthetic_dataset
+
+# No property test has a time limit: a wall-clock deadline fails on a loaded machine without
+# saying anything about the code (timings are measured by benchmarks/, never asserted here).
+settings.register_profile("mmintent", deadline=None)
+settings.load_profile("mmintent")
 
 
 @pytest.fixture(scope="session", autouse=True)
