@@ -132,6 +132,14 @@ def test_cli(calibrated, tmp_path_factory, tmp_path, capsys):
     assert main(["calibrate", "--model", str(folder), "--data", str(tmp_path / "none"),
                  "--quiet"]) == 2
     assert "no such file" in capsys.readouterr().err
+    assert main(["calibrate", "--model", str(folder), "--data", str(data), "--quiet",
+                 "--environments", "150"]) == 2
+    assert "environments must be a share in [0, 1), got 1.5" in capsys.readouterr().err
+    # the thresholds on valid as it is, without resampling its environments
+    assert main(["calibrate", "--model", str(folder), "--data", str(data), "--quiet",
+                 "--no-detector", "--environments", "0"]) == 0
+    assert json.loads((folder / CALIBRATION_FILE).read_text())["targets"]["environments"] == 0
+    capsys.readouterr()
     assert main(["predict", "--model", str(calibrated), "slice the apple with the knife.",
                  "--features", ",".join(map(str, FEATURES))]) == 0
     assert "decision:   refuse" in capsys.readouterr().out
@@ -162,6 +170,29 @@ def test_evaluate_reports_when_not_to_act(calibrated, tmp_path_factory, tmp_path
 
     assert evaluate_classifier(plain, data / "test.parquet").metrics["accuracy"] == \
         metrics["accuracy"]
+
+
+
+def test_the_reproduction_report_takes_the_evaluation(calibrated, tmp_path_factory, tmp_path):
+    """``mmintent evaluate --out OUT/when-not-to-act`` of a calibrated model: the report's
+    section with the ECE, the reliability diagram and the out-of-scope figures."""
+    from mmintent.reproduction.report import _when_not_to_act
+
+    data = service_data_dir(tmp_path_factory)
+    folder = tmp_path / "when-not-to-act"
+    assert _when_not_to_act(folder) == []  # nothing there, no section
+    assert main(["evaluate", "--model", str(calibrated), "--data", str(data / "test.parquet"),
+                 "--out", str(folder)]) == 0
+    scope = json.loads((folder / "metrics.json").read_text())["scope"]
+    text = "\n".join(_when_not_to_act(folder))
+    assert "## When not to act" in text
+    assert (f"| ECE (15 bins) before / after | {scope['ece_before']:.4f} / "
+            f"{scope['ece_after']:.4f} |") in text
+    assert f"| out-of-scope AUROC / FPR at 95 % TPR | {scope['auroc']:.4f} /" in text
+    assert "![Reliability before and after calibration](when-not-to-act/reliability.png)" in text
+    # a metrics file of another shape is named, not a crash
+    (folder / "metrics.json").write_text(json.dumps({"scope": {"temperature": 1.0}}))
+    assert "is not what `mmintent evaluate` writes" in "\n".join(_when_not_to_act(folder))
 
 
 def test_a_crash_while_saving_leaves_the_folder_as_it_was(calibrated, tmp_path_factory,

@@ -147,23 +147,27 @@ def test_metrics_count_only_the_rows_that_count():
     rng = np.random.default_rng(0)
     in_scope = ScoredRows(["a"] * 200, rng.normal(size=(200, 16)), rng.uniform(0, 0.5, 200),
                           np.zeros(200, dtype=bool), np.zeros(200, dtype=np.int64))
-    # 10 out-of-scope rows: 8 refused; the 2 that read in scope were acted on
+    # 10 out-of-scope rows: 8 over the threshold, 7 refused and 1 that the stop rule takes
+    # first; the 2 that read in scope were acted on
     scores = np.r_[np.full(8, 0.9), np.full(2, 0.1)]
-    oos = ScoredRows(["b"] * 10, rng.normal(size=(10, 16)), scores, np.zeros(10, dtype=bool),
-                     None)
+    stopped = np.zeros(10, dtype=bool)
+    stopped[0] = True
+    oos = ScoredRows(["b"] * 10, rng.normal(size=(10, 16)), scores, stopped, None)
     counted = np.r_[np.ones(8, dtype=bool), np.zeros(2, dtype=bool)]
     categories = ["HeatObject"] * 8 + ["pick_heat_then_place_in_recep"] * 2
     m = scope_metrics(in_scope, oos, Calibration(), Thresholds(None, 0.8), ["alfred_step"] * 10,
                       categories, counted)
-    assert m["out_of_scope_rows"] == 8 and m["out_of_scope_refused"] == 1.0
-    assert m["out_of_scope_refused_all_rows"] == 0.8
+    assert m["out_of_scope_rows"] == 8 and m["out_of_scope_refused"] == 7 / 8
+    assert m["out_of_scope_detected"] == 1.0 and m["out_of_scope_not_acted"] == 1.0
+    assert m["out_of_scope_refused_all_rows"] == 0.7
     assert m["out_of_scope_reads_in_scope"] == {
         "rows": 2, "decisions": {"act": 2, "ask": 0, "refuse": 0, "stop": 0}}
     assert m["auroc"] == 1.0
     assert set(m["out_of_scope_by_category"]) == {"HeatObject"}
     every = scope_metrics(in_scope, oos, Calibration(), Thresholds(None, 0.8),
                           ["alfred_step"] * 10, categories)
-    assert every["out_of_scope_refused"] == 0.8 and every["out_of_scope_rows"] == 10
+    assert every["out_of_scope_refused"] == 0.7 and every["out_of_scope_rows"] == 10
+    assert every["out_of_scope_detected"] == 0.8
 
 
 def test_the_detector_is_not_trained_on_them(tmp_path_factory):

@@ -23,8 +23,8 @@ tomato in the microwave" for a pick-and-place trajectory), and the out-of-scope 
 budget buys is bounded by them.
 
 The budgets must hold in rooms the model has never seen, not only on valid's own 20-odd
-floor plans: a few rooms' commands decide where the budget runs out (each text is a row in
-about 28 scene conditions), and a threshold at valid's exact budget refused 0.61 % of the
+floor plans: a few rooms' commands decide where the budget runs out (a text is a row in
+several scene conditions), and a threshold at valid's exact budget refused 0.61 % of the
 test split's in-scope rows against 0.35 % of valid's. So each threshold is chosen so that its
 budget holds in ``environments`` (0.9) of ``resamples`` (200) resamples of valid's
 environments (its scenes drawn with replacement, seeded): the threshold of each resample, then

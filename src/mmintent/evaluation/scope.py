@@ -11,8 +11,11 @@ verdicts. ``scope_metrics`` turns them, for a temperature and thresholds, into t
 - ``auroc``, ``fpr_at_95_tpr``: the detector's score separating out-of-scope rows (positive)
   from in-scope rows, beside the same figures for the classifier's own top confidence
   (``max_softmax_auroc``: the "before" of a model without a detector);
-- ``out_of_scope_refused`` (recall at the refuse threshold) and ``out_of_scope_not_acted``
-  (refused, asked or stopped), overall and per source and category;
+- ``out_of_scope_detected``: the detector's recall at the refuse threshold (the share of
+  out-of-scope rows it scores at or above it); ``out_of_scope_refused``: the rows whose decision
+  is ``refuse``, lower by the rows the stop rule takes first ("close the door, wait, open it"),
+  which are stopped, not refused; ``out_of_scope_not_acted`` (refused, asked or stopped),
+  overall and per source and category;
 - all of the out-of-scope figures over the rows that count (``counted``): an ALFRED row whose
   words read as an in-scope command (``OutOfScopeRows.reads_in_scope``) is no missed refusal;
   those rows' own decisions are ``out_of_scope_reads_in_scope``, and
@@ -126,6 +129,10 @@ def scope_metrics(in_scope: ScoredRows, out_of_scope: ScoredRows | None,
                                                                            STOP)},
         "out_of_scope_refused": float((oos_made == REFUSE).mean()),
         "out_of_scope_not_acted": float((oos_made != ACT).mean()),
+        "out_of_scope_detected": (
+            float((positive >= thresholds.refuse).mean())
+            if positive is not None and thresholds.refuse is not None and len(positive)
+            else None),
         "out_of_scope_refused_all_rows": float((all_made == REFUSE).mean()),
         "out_of_scope_reads_in_scope": {
             "rows": int(len(read)),
@@ -169,7 +176,10 @@ def summary_lines(metrics: dict[str, Any]) -> list[str]:
         lines += [f"out-of-scope rows: {m['out_of_scope_rows']:,}: {auroc_text}; "
                   f"max-softmax AUROC {m['max_softmax_auroc']:.4f}",
                   f"  refused {m['out_of_scope_refused']:.2%}, not acted on "
-                  f"{m['out_of_scope_not_acted']:.2%}"]
+                  f"{m['out_of_scope_not_acted']:.2%}"
+                  + ("" if m.get("out_of_scope_detected") is None else
+                     f"; the detector's recall at the refuse threshold "
+                     f"{m['out_of_scope_detected']:.2%} (the stop rule takes some first)")]
         read = m.get("out_of_scope_reads_in_scope")
         if read and read["rows"]:
             lines.append(f"  not counted: {read['rows']:,} ALFRED rows whose words read as an "
@@ -180,6 +190,41 @@ def summary_lines(metrics: dict[str, Any]) -> list[str]:
             lines.append(f"  {source:>12}: {entry['rows']:>6,} rows, refused "
                          f"{entry['refused']:.2%}, not acted on {entry['not_acted']:.2%}{extra}")
     return lines
+
+
+def scope_markdown(metrics: dict[str, Any], reliability_image: str | None = None) -> list[str]:
+    """``scope_metrics`` (of ``mmintent evaluate``) as the reproduction report's section."""
+    m = metrics
+    rows = [("calibration", f"temperature {m['temperature']:.3f}"
+             + (" and an isotonic map of the top confidence" if m.get("top_map") else "")),
+            ("ECE (15 bins) before / after", f"{m['ece_before']:.4f} / {m['ece_after']:.4f}"),
+            ("thresholds: ask / refuse", f"{_fmt(m['thresholds']['ask'])} / "
+                                         f"{_fmt(m['thresholds']['refuse'])}"),
+            ("16-way accuracy (whatever the decision)", f"{m['accuracy']:.4f}"),
+            ("in-scope rows losing `act`", f"{m['in_scope_lost_act']:.2%} of "
+             f"{m['in_scope_rows']:,} (" + ", ".join(f"{d} {n:,}" for d, n in
+                                                     m["in_scope_decisions"].items()) + ")")]
+    if "out_of_scope_rows" in m:
+        rows += [("out-of-scope rows", f"{m['out_of_scope_rows']:,}"),
+                 ("out-of-scope AUROC / FPR at 95 % TPR", "no detector" if m["auroc"] is None
+                  else f"{m['auroc']:.4f} / {m['fpr_at_95_tpr']:.4f}"),
+                 ("the classifier's own top confidence: AUROC", f"{m['max_softmax_auroc']:.4f}")]
+        if m.get("out_of_scope_detected") is not None:
+            rows.append(("the detector's recall at the refuse threshold",
+                         f"{m['out_of_scope_detected']:.2%}"))
+        rows += [("refused / not acted on (refused, asked, stopped)",
+                  f"{m['out_of_scope_refused']:.2%} / {m['out_of_scope_not_acted']:.2%}")]
+        read = m.get("out_of_scope_reads_in_scope")
+        if read and read["rows"]:
+            rows.append(("ALFRED rows whose words read in scope (not counted): rows, refused; "
+                         "refused over every row", f"{read['rows']:,}, "
+                         f"{read['decisions'][REFUSE]:,}; {m['out_of_scope_refused_all_rows']:.2%}"))
+        for source, entry in m.get("out_of_scope_by_source", {}).items():
+            rows.append((f"refused: {source}", f"{entry['refused']:.2%} of {entry['rows']:,}"))
+    out = ["| | |", "|---|---:|", *(f"| {name} | {value} |" for name, value in rows), ""]
+    if reliability_image:
+        out += [f"![Reliability before and after calibration]({reliability_image})", ""]
+    return out
 
 
 def _fmt(value: float | None) -> str:

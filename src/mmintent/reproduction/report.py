@@ -308,6 +308,7 @@ def write_report(
         lines += ["## Robustness: speech-recogniser text, everyday phrasing, perception noise",
                   "", *robustness_markdown(json.loads(robustness_file.read_text()),
                                            "robustness/robustness.png")]
+    lines += _when_not_to_act(out_dir / "when-not-to-act")
     lines += ["## Runs", "", *_runs_table(results), "", "## Machine", ""]
     lines += [f"- {'mmintent writing this report' if key == 'mmintent' else key}: {value}"
               for key, value in machine_info().items()]
@@ -332,6 +333,28 @@ def write_report(
     path = out_dir / "report.md"
     write_text_atomic(path, "\n".join(lines) + "\n")
     return path
+
+
+def _when_not_to_act(folder: Path) -> list[str]:
+    """The section of ``mmintent evaluate --out OUT/when-not-to-act`` (a calibrated model on the
+    test split), when it is there: the reproduction's own runs are the paper's, uncalibrated."""
+    try:
+        metrics = json.loads((folder / "metrics.json").read_text())
+    except (OSError, ValueError):
+        return []
+    if not isinstance(metrics, dict) or not isinstance(metrics.get("scope"), dict):
+        return []
+    from mmintent.evaluation.scope import scope_markdown
+
+    image = "when-not-to-act/reliability.png" if (folder / "reliability.png").is_file() else None
+    title = ["## When not to act: calibration, out-of-scope commands, stop", ""]
+    try:
+        table = scope_markdown(metrics["scope"], image)
+    except (KeyError, TypeError, ValueError) as error:
+        return title + [f"`{folder.name}/metrics.json` is not what `mmintent evaluate` writes for "
+                        f"a calibrated model ({type(error).__name__}: {error}); left out.", ""]
+    return title + [f"`mmintent evaluate` of {metrics.get('model', 'a calibrated model')} on "
+                    f"{Path(str(metrics.get('data_file', 'the test split'))).name}:", "", *table]
 
 
 def _record(path: Path):
