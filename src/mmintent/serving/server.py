@@ -19,7 +19,9 @@ field (missing, wrong type, NaN or infinite, empty text, text or batch over its 
 features of the wrong length), 400 for a body that is not JSON, 413 for an oversized body,
 503 for a batch over the cap of batch items in flight. No exception leaves a traceback in a response. The request and response models are in
 ``mmintent.serving.contract``, the ASGI wrappers and the offline ``/docs`` in
-``mmintent.serving.asgi``.
+``mmintent.serving.asgi``; valid ``/parse`` and ``/parse/batch`` bodies are answered by
+``mmintent.serving.direct`` without FastAPI's routing (the same answers; every error is
+still the routes').
 
 No ``from __future__ import annotations`` here: FastAPI reads the endpoint annotations, and
 the request models are built per app (their limits are settings).
@@ -41,6 +43,7 @@ from mmintent.serving.asgi import InternalErrors, JsonBodies, add_offline_docs
 from mmintent.serving.contract import (BatchResponse, ErrorResponse, HealthResponse,
                                        ParseResponse, VersionResponse, error_response,
                                        request_models)
+from mmintent.serving.direct import DirectRoutes
 from mmintent.serving.microbatching import MicroBatcher, Overloaded
 from mmintent.serving.predict import interpret_batch
 from mmintent.serving.messages import describe_errors, summarize_errors
@@ -81,6 +84,7 @@ def create_app(
     max_audio_seconds: float = DEFAULT_MAX_AUDIO_SECONDS,
     max_audio_bytes: int = DEFAULT_MAX_AUDIO_BYTES,
     max_batch_items_in_flight: int = DEFAULT_MAX_BATCH_ITEMS_IN_FLIGHT,
+    direct: bool = True,
 ):
     """The FastAPI app serving the model in ``model_dir`` (None: the bundled model), loaded
     in the lifespan handler
@@ -89,7 +93,10 @@ def create_app(
     (``mmintent.speech.recognizer.Recognizer``) answers ``/parse/audio``; without it that
     endpoint answers 503 with ``speech_note``. ``/parse/batch`` answers 503 with a Retry-After
     header when its items would take the batch items in flight over
-    ``max_batch_items_in_flight``."""
+    ``max_batch_items_in_flight``. With ``direct`` (the default), valid ``/parse`` and
+    ``/parse/batch`` bodies are answered without FastAPI's routing
+    (``mmintent.serving.direct``: the same answers, and every error still the routes');
+    without it, every request goes through the routes."""
     from fastapi import FastAPI, Request
     from fastapi.exceptions import RequestValidationError
     from fastapi.responses import JSONResponse
@@ -147,6 +154,26 @@ def create_app(
         docs_url=None,  # served below from the installed Swagger UI files, not from a CDN
         redoc_url=None,
     )
+    async def parse_direct(body: Any) -> Any:
+        try:
+            answers = await app.state.batcher.submit([body])
+        except DataError as exc:
+            return data_error_response(exc)
+        return JSONResponse(answers[0])
+
+    async def parse_batch_direct(body: Any) -> Any:
+        try:
+            answers = await app.state.batcher.submit(list(body.items), bulk=True)
+        except DataError as exc:
+            return data_error_response(exc)
+        except Overloaded as exc:
+            return overloaded_response(exc)
+        return JSONResponse({"results": answers})
+
+    if direct:  # innermost: its own errors still become InternalErrors' 500
+        app.add_middleware(DirectRoutes, routes={"/parse": (ParseRequest, parse_direct),
+                                                 "/parse/batch": (BatchRequest,
+                                                                  parse_batch_direct)})
     app.add_middleware(InternalErrors)
     app.add_middleware(JsonBodies, max_body_bytes=max_body_bytes)
     add_offline_docs(app)
@@ -234,15 +261,25 @@ def create_app(
 
     @app.exception_handler(DataError)
     async def data_error(request: Request, exc: DataError):
-        return error_response(422, "invalid_request", str(exc))
+        return data_error_response(exc)
 
     @app.exception_handler(Overloaded)
     async def overloaded_error(request: Request, exc: Overloaded):
-        response = error_response(503, "overloaded", str(exc))
-        response.headers["Retry-After"] = str(exc.retry_after_s)
-        return response
+        return overloaded_response(exc)
 
     return app
+
+
+def data_error_response(exc: DataError) -> Any:
+    """The 422 of a request the model refused after validation."""
+    return error_response(422, "invalid_request", str(exc))
+
+
+def overloaded_response(exc: Overloaded) -> Any:
+    """The 503 of a batch over the cap of batch items in flight, with its Retry-After."""
+    response = error_response(503, "overloaded", str(exc))
+    response.headers["Retry-After"] = str(exc.retry_after_s)
+    return response
 
 
 def return_freed_memory() -> None:
