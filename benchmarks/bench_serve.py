@@ -5,8 +5,9 @@ Starts the real server (``python -m mmintent serve``) as a subprocess on a free 
 client keeps one HTTP/1.1 keep-alive connection and sends ``POST /parse`` requests back to back
 (commands x scenes in rotation) until the level's request count or time budget is spent.
 Prints, per level, requests, errors (non-200 or an answer without a known intent), p50 / p99 /
-max latency, throughput, and the server's resident memory (VmRSS) before and after, so one can
-see that memory stays flat.
+max latency, throughput, the server's CPU time a request (all of it, and of it the event
+loop's thread: HTTP, validation, JSON, scheduling; the rest is the model's thread), and its
+resident memory (VmRSS) before and after, so one can see that memory stays flat.
 
 The load generator is a minimal asyncio HTTP client (no httpx) so that, on a 2-core machine,
 as little CPU as possible is taken from the server being measured.
@@ -92,9 +93,11 @@ def rss_mib(pid: int) -> float:
     raise RuntimeError(f"no VmRSS for process {pid}")
 
 
-def cpu_seconds(pid: int) -> float:
-    """User + system CPU time process ``pid`` has used so far (Linux /proc)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+def cpu_seconds(pid: int, task: int | None = None) -> float:
+    """User + system CPU time process ``pid`` (or its thread ``task``) has used so far (Linux
+    /proc)."""
+    stat = Path(f"/proc/{pid}/stat" if task is None else f"/proc/{pid}/task/{task}/stat")
+    fields = stat.read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
@@ -244,19 +247,24 @@ def main(argv: list[str] | None = None) -> int:
         rss_warm = rss_mib(server.pid)
         print(f"server RSS: {rss_start:.1f} MiB at start, {rss_warm:.1f} MiB after "
               f"{warm['requests']} warm-up requests ({warm['errors']} errors)")
+        # CPU ms/req: the whole server's; of it, loop: its main thread's (uvicorn's event loop:
+        # HTTP, validation, JSON, scheduling), the rest being the model's thread
         print(f"{'clients':>7} {'requests':>8} {'errors':>6} {'p50 ms':>7} {'p99 ms':>7} "
-              f"{'max ms':>7} {'req/s':>7} {'CPU ms/req':>10} {'RSS before':>10} "
+              f"{'max ms':>7} {'req/s':>7} {'CPU ms/req':>10} {'loop':>5} {'RSS before':>10} "
               f"{'RSS after':>9}")
         for clients in levels:
             before, cpu_before = rss_mib(server.pid), cpu_seconds(server.pid)
+            loop_before = cpu_seconds(server.pid, server.pid)
             result = asyncio.run(run_level(port, clients, args.requests, args.seconds,
                                            bodies, intents))
             after = rss_mib(server.pid)
             cpu_ms = 1000.0 * (cpu_seconds(server.pid) - cpu_before) / result["requests"]
+            loop_ms = 1000.0 * (cpu_seconds(server.pid, server.pid) - loop_before) \
+                / result["requests"]
             print(f"{clients:>7d} {result['requests']:>8d} {result['errors']:>6d} "
                   f"{result['p50_ms']:>7.2f} {result['p99_ms']:>7.2f} {result['max_ms']:>7.2f} "
-                  f"{result['throughput']:>7.0f} {cpu_ms:>10.2f} {before:>9.1f}M "
-                  f"{after:>8.1f}M", flush=True)
+                  f"{result['throughput']:>7.0f} {cpu_ms:>10.2f} {loop_ms:>5.2f} "
+                  f"{before:>9.1f}M {after:>8.1f}M", flush=True)
         print(f"server RSS: {rss_warm:.1f} MiB after warm-up, {rss_mib(server.pid):.1f} MiB at "
               f"the end (load average now {os.getloadavg()[0]:.2f})")
     finally:

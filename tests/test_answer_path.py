@@ -269,3 +269,30 @@ def test_a_model_saved_over_its_folder_leaves_none_of_an_earlier_detectors_membe
     classifier.detector = None
     classifier.save(folder)
     assert not list(folder.glob("out_of_scope*")) and (folder / "notes.txt").read_text() == "mine"
+
+
+def test_serve_gives_numpys_blas_one_thread_for_the_process():
+    """``single_blas_thread`` (``mmintent serve`` calls it) leaves every BLAS library NumPy
+    loaded at one thread, in every thread, so ``one_thread`` has nothing left to switch (in
+    a subprocess: the setting is the process's)."""
+    code = (
+        "import threading\n"
+        "import numpy\n"
+        "from threadpoolctl import ThreadpoolController\n"
+        "from mmintent.models.answer import _blas_libraries, single_blas_thread\n"
+        "assert _blas_libraries(), 'NumPy has a BLAS whose threads can be set'\n"
+        "single_blas_thread()\n"
+        "counts = []\n"
+        "def look():\n"
+        "    counts.extend(lib.num_threads for lib in ThreadpoolController().lib_controllers\n"
+        "                  if lib.user_api == 'blas')\n"
+        "look()\n"
+        "other = threading.Thread(target=look)\n"
+        "other.start()\n"
+        "other.join()\n"
+        "print(counts)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    counts = json.loads(done.stdout)
+    assert counts and set(counts) == {1}

@@ -59,6 +59,18 @@ class AnswerPath:
                 lib.set_num_threads(count)
 
 
+def single_blas_thread() -> None:
+    """Give every BLAS library NumPy has loaded one thread, for the whole process (``mmintent
+    serve`` does, as it does for torch). ``AnswerPath.one_thread`` sets one thread around each
+    call and restores the count after. That holds in the thread that first ran the model, but
+    with NumPy's OpenBLAS (0.3.31) a second thread running it afterwards got no benefit:
+    its commands cost about 10 times the CPU (36 ms instead of 3 in a room), as slow as
+    OpenBLAS's two-thread products of that size are on 2 busy cores. With one thread from
+    the start ``one_thread`` has nothing to change, in any thread."""
+    for lib in _blas_libraries():
+        lib.set_num_threads(1)
+
+
 def _blas_libraries() -> list[Any]:
     """The BLAS libraries NumPy has loaded (threadpoolctl), whose thread count can be set."""
     try:

@@ -359,7 +359,8 @@ def serve(
     ``torch_threads`` is the process's torch intra-op thread count: one request is far too
     small to gain from several threads, and on a busy machine their spinning costs several
     times the work itself (DIET-M: ~4 ms a request with 1 thread, ~19 ms with 2 on 2 busy
-    cores).
+    cores). NumPy's BLAS (the answer path's) gets one thread too
+    (``mmintent.models.answer.single_blas_thread``).
 
     ``language_model`` is that of ``/parse/audio``: a folder from ``build-lm``, "general",
     or "none" (no speech); by default the model folder's ``speech-lm/``, and no speech when
@@ -368,10 +369,13 @@ def serve(
     import torch
     import uvicorn
 
+    from mmintent.models.answer import single_blas_thread
+
     check_limits(max_text_chars, max_batch, max_objects, max_batch_items_in_flight)
     if torch_threads < 1:
         raise MmintentError(f"torch_threads must be a positive integer, got {torch_threads!r}")
     torch.set_num_threads(torch_threads)
+    single_blas_thread()  # the answer path's NumPy: one command is far too small for more
     return_freed_memory()
     model_dir = bundled_or(model_dir)
     if not (isinstance(max_audio_seconds, (int, float)) and 0 < max_audio_seconds <= 600):
