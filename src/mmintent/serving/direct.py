@@ -1,10 +1,11 @@
 """The direct route of ``POST /parse`` and ``POST /parse/batch``: a well-formed body is read,
 validated and answered without FastAPI's routing, dependency solving and request objects.
 
-FastAPI's route for a JSON body costs about as much as validating a room of 50 objects does
-(Starlette's request, the dependency solver, the exception-handler and exit-stack layers);
-the event loop shares the GIL with the model's thread, so under load every millisecond of it
-is one less for the model (benchmarks/bench_serve.py; docs/service.md). This wrapper does
+FastAPI's route for a JSON body (Starlette's request, the dependency solver, the
+exception-handler and exit-stack layers) costs more than validating a room of 50 objects
+does, about a third of the event loop's CPU a request; the loop shares the interpreter's
+lock with the model's thread, so under load its time is the model's lost (measured with
+benchmarks/bench_serve.py: docs/service.md, "Where a request's CPU goes"). This wrapper does
 exactly what the routes do for a body that is valid, with the same request models and the
 same decoding: ``json.loads`` of the body, then the pydantic model's ``model_validate`` (what
 FastAPI runs on a JSON body), the same call into the batcher, the same ``JSONResponse``.
