@@ -3,7 +3,7 @@ validated and answered without FastAPI's routing, dependency solving and request
 
 FastAPI's route for a JSON body (Starlette's request, the dependency solver, the
 exception-handler and exit-stack layers) costs more than validating a room of 50 objects
-does, about a third of the event loop's CPU a request; the loop shares the interpreter's
+does, a fifth to a third of the event loop's CPU a request; the loop shares the interpreter's
 lock with the model's thread, so under load its time is the model's lost (measured with
 benchmarks/bench_serve.py: docs/service.md, "Where a request's CPU goes"). This wrapper does
 exactly what the routes do for a body that is valid, with the same request models and the
