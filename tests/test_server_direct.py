@@ -8,8 +8,14 @@ from pathlib import Path
 
 import httpx
 import pytest
-from service_model import (ANGLED, FACING, FAR, ThreadServer, same_answer,
-                           service_model_dir)
+from service_model import (
+    ANGLED,
+    FACING,
+    FAR,
+    ThreadServer,
+    same_answer,
+    service_model_dir,
+)
 from test_server import BAD_REQUESTS
 
 from mmintent.core.errors import DataError
