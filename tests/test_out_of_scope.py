@@ -33,9 +33,11 @@ HEAT_DESCS = ["Walk to the counter.", "Pick up the apple.", "Walk to the microwa
               "Put the apple on the table."]
 
 
-def _with_heat_task(folder: Path) -> Path:
+def _with_heat_task(folder: Path, task_id: str = "trial_T20200101_000000_009999",
+                    anns: list[dict] | None = None) -> Path:
     """The fixture tree plus one pick_heat_then_place_in_recep trajectory, made from a
-    pick-and-place one: Goto, Pickup, Goto, HeatObject, Goto, Put."""
+    pick-and-place one: Goto, Pickup, Goto, HeatObject, Goto, Put; ``anns`` its annotations
+    (by default one, of HEAT_DESCS)."""
     shutil.copytree(ROOT, folder)
     source = next((folder / "train").glob("pick_and_place_simple-Apple-*/*/traj_data.json"))
     raw = json.loads(source.read_text())
@@ -44,9 +46,9 @@ def _with_heat_task(folder: Path) -> Path:
             "planner_action": {"action": "HeatObject"}}
     raw["plan"]["high_pddl"] = [goto, pickup, goto2, heat, goto2, put, noop]
     raw["task_type"] = "pick_heat_then_place_in_recep"
-    raw["task_id"] = "trial_T20200101_000000_009999"
-    raw["turk_annotations"]["anns"] = [{"task_desc": "Put a heated apple on the table.",
-                                        "high_descs": HEAT_DESCS, "assignment_id": "x"}]
+    raw["task_id"] = task_id
+    raw["turk_annotations"]["anns"] = anns or [{"task_desc": "Put a heated apple on the table.",
+                                                "high_descs": HEAT_DESCS, "assignment_id": "x"}]
     target = folder / "train" / "pick_heat_then_place_in_recep-Apple-None-DiningTable-1" / \
         raw["task_id"] / "traj_data.json"
     target.parent.mkdir(parents=True)

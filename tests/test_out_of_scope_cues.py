@@ -4,14 +4,13 @@
 from __future__ import annotations
 
 import dataclasses
-import json
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 from service_model import service_data_dir, service_model_dir
+from test_out_of_scope import _with_heat_task
 
 from mmintent.core.errors import DataError
 from mmintent.data.dataset import prepare
@@ -26,7 +25,6 @@ from mmintent.models.classifier import IntentClassifier
 from mmintent.scope.decisions import Calibration, Thresholds
 from mmintent.scope.detector import DetectorConfig
 
-ROOT = Path(__file__).parent / "fixtures" / "alfred" / "json_2.1.0"
 
 
 @pytest.mark.parametrize(("text", "kind"), [
@@ -78,34 +76,18 @@ def test_the_lexicon_file():
     assert all(patterns for patterns in words.values())
 
 
-def _with_two_heat_annotations(folder: Path) -> Path:
-    """The fixture tree plus one pick_heat_then_place_in_recep trajectory with two
-    annotations: one that says "heat", one whose task description does not."""
-    shutil.copytree(ROOT, folder)
-    source = next((folder / "train").glob("pick_and_place_simple-Apple-*/*/traj_data.json"))
-    raw = json.loads(source.read_text())
-    goto, pickup, goto2, put, noop = raw["plan"]["high_pddl"]
-    heat = {"high_idx": 3, "discrete_action": {"action": "HeatObject", "args": ["apple"]},
-            "planner_action": {"action": "HeatObject"}}
-    raw["plan"]["high_pddl"] = [goto, pickup, goto2, heat, goto2, put, noop]
-    raw["task_type"] = "pick_heat_then_place_in_recep"
-    raw["task_id"] = "trial_T20200101_000000_009998"
-    descs = ["Walk to the counter.", "Pick up the apple.", "Walk to the microwave.",
-             "Heat the apple and take it out.", "Walk to the table.", "Put the apple down."]
-    raw["turk_annotations"]["anns"] = [
-        {"task_desc": "Put a heated apple on the table.", "high_descs": descs,
+DESCS = ["Walk to the counter.", "Pick up the apple.", "Walk to the microwave.",
+         "Heat the apple and take it out.", "Walk to the table.", "Put the apple down."]
+# two annotations of one heating task: one says "heat", one's task description does not
+ANNS = [{"task_desc": "Put a heated apple on the table.", "high_descs": DESCS,
          "assignment_id": "x"},
-        {"task_desc": "Put the apple on the table.", "high_descs": descs, "assignment_id": "y"}]
-    target = folder / "train" / "pick_heat_then_place_in_recep-Apple-None-DiningTable-1" / \
-        raw["task_id"] / "traj_data.json"
-    target.parent.mkdir(parents=True)
-    target.write_text(json.dumps(raw))
-    return folder
+        {"task_desc": "Put the apple on the table.", "high_descs": DESCS, "assignment_id": "y"}]
 
 
 @pytest.fixture(scope="module")
 def prepared(tmp_path_factory):
-    alfred = _with_two_heat_annotations(tmp_path_factory.mktemp("alfred") / "json_2.1.0")
+    alfred = _with_heat_task(tmp_path_factory.mktemp("alfred") / "json_2.1.0",
+                             "trial_T20200101_000000_009998", ANNS)
     out = tmp_path_factory.mktemp("prepared")
     card = prepare(alfred, out, progress=False, out_of_scope=True)
     return out, card
