@@ -22,8 +22,8 @@ rows' highest out-of-scope scores are ALFRED annotations that describe another t
 tomato in the microwave" for a pick-and-place trajectory), and the out-of-scope recall that a
 budget buys is bounded by them.
 
-The budgets must hold in rooms the model has never seen, not only on valid's own 20-odd
-floor plans: a few rooms' commands decide where the budget runs out (a text is a row in
+The budgets must hold in rooms the model has never seen, not only on valid's own 20 floor
+plans: a few rooms' commands decide where the budget runs out (a text is a row in
 several scene conditions), and a threshold at valid's exact budget refused 0.61 % of the
 test split's in-scope rows against 0.35 % of valid's. So each threshold is chosen so that its
 budget holds in ``environments`` (0.9) of ``resamples`` (200) resamples of valid's
@@ -266,8 +266,8 @@ def detector_inputs(classifier: Any, data_dir: Path, valid: Any, oos_train: Any,
                     config: DetectorConfig) -> dict[str, Any]:
     """``fit_detector``'s arguments but the config: the unique texts of in-scope train (label
     0) and out-of-scope train (label 1; not the rows whose words read as an in-scope command,
-    ``OutOfScopeRows.reads_in_scope``, on train or valid); the loss gives in-scope and out-of-scope equal weight,
-    and within out-of-scope each source (ALFRED steps, ALFRED tasks, written lines) a third, so
+    ``OutOfScopeRows.reads_in_scope``, on train or valid); the loss gives in-scope and
+    out-of-scope equal weight, and within out-of-scope each source (ALFRED steps, ALFRED tasks, written lines) a third, so
     the few written lines count. With ``config.spoken_copies`` / ``object_substitution`` s > 0,
     each text also appears as spoken (``mmintent.scope.spoken_copies``) / with other objects
     named (``mmintent.scope.substitution``), with s of its weight (the text keeps 1 - s);

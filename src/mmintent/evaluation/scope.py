@@ -216,9 +216,10 @@ def scope_markdown(metrics: dict[str, Any], reliability_image: str | None = None
                   f"{m['out_of_scope_refused']:.2%} / {m['out_of_scope_not_acted']:.2%}")]
         read = m.get("out_of_scope_reads_in_scope")
         if read and read["rows"]:
+            every = m["out_of_scope_refused_all_rows"]
             rows.append(("ALFRED rows whose words read in scope (not counted): rows, refused; "
-                         "refused over every row", f"{read['rows']:,}, "
-                         f"{read['decisions'][REFUSE]:,}; {m['out_of_scope_refused_all_rows']:.2%}"))
+                         "refused over every row",
+                         f"{read['rows']:,}, {read['decisions'][REFUSE]:,}; {every:.2%}"))
         for source, entry in m.get("out_of_scope_by_source", {}).items():
             rows.append((f"refused: {source}", f"{entry['refused']:.2%} of {entry['rows']:,}"))
     out = ["| | |", "|---|---:|", *(f"| {name} | {value} |" for name, value in rows), ""]
