@@ -168,9 +168,15 @@ def logits(params: dict[str, np.ndarray], batch: DetectorInput) -> np.ndarray:
 def ensemble_logits(members: Sequence[dict[str, np.ndarray]], batch: DetectorInput
                     ) -> np.ndarray:
     """(B,) float32: the mean of the members' ``logits``; one member's own, exactly."""
-    if len(members) == 1:
-        return logits(members[0], batch)
-    return np.mean([logits(params, batch) for params in members], axis=0, dtype=np.float32)
+    return mean_logits([logits(params, batch) for params in members])
+
+
+def mean_logits(values: Sequence[np.ndarray]) -> np.ndarray:
+    """The ensemble's logits from its members' ((B,) each): their float32 mean, or the one
+    member's own, exactly."""
+    if len(values) == 1:
+        return values[0]
+    return np.mean(values, axis=0, dtype=np.float32)
 
 
 class OutOfScopeDetector:
@@ -194,10 +200,6 @@ class OutOfScopeDetector:
     def params(self) -> dict[str, np.ndarray]:
         """The first member's parameters (a one-member detector's only ones)."""
         return self.members[0]
-
-    @params.setter
-    def params(self, value: dict[str, np.ndarray]) -> None:
-        self.members = [value]
 
     @property
     def num_features(self) -> int:

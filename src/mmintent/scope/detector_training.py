@@ -26,7 +26,8 @@ from torch.nn import functional as F
 
 from mmintent.models.features import FeatureConfig, TextFeaturizer
 from mmintent.scope.detector import (
-    TABLE, DetectorConfig, DetectorInput, OutOfScopeDetector, _inputs, word_bigrams,
+    TABLE, DetectorConfig, DetectorInput, OutOfScopeDetector, _inputs, mean_logits,
+    word_bigrams,
 )
 from mmintent.scope.detector import logits as logits_of
 from mmintent.scope.structure import STRUCTURE_TOKENS
@@ -148,13 +149,10 @@ def fit_detector(
         net.eval()
         members = member_params(net)
         values = [logits_of(params, valid_batch) for params in members]
-        entry = {"epoch": epoch + 1, "loss": total / len(order)}
-        if k == 1:
-            entry["valid_mean_group_auroc"] = mean_group_auroc(values[0])
-            member_values = [entry["valid_mean_group_auroc"]]
-        else:
-            entry["valid_mean_group_auroc"] = mean_group_auroc(np.mean(values, axis=0,
-                                                                       dtype=np.float32))
+        entry = {"epoch": epoch + 1, "loss": total / len(order),
+                 "valid_mean_group_auroc": mean_group_auroc(mean_logits(values))}
+        member_values = [entry["valid_mean_group_auroc"]]  # one member's is the ensemble's
+        if k > 1:
             member_values = [mean_group_auroc(v) for v in values]
             entry["members_valid_mean_group_auroc"] = member_values
         history.append(entry)

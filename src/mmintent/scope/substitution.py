@@ -7,7 +7,7 @@ ALFRED's texts alone learns "lettuce" as a reason to refuse, and refuses "place 
 the counter" (an in-scope command) with more confidence than "put two keys on the table" (out
 of scope). What makes a command out of scope is what it asks done (slice, heat, two objects, a
 carried receptacle), not the objects named. So each training text also appears with every
-pickupable object it names (``mmintent.data.object_names``, ``scope.structure.PICKUPABLE``)
+pickupable object it names (``mmintent.data.object_names`` and its ``PICKUPABLE``)
 renamed as another pickupable type drawn at random, a receptacle that can be carried (bowl,
 mug, ...) as another such receptacle, plural as plural; fixed places (tables, the fridge, the
 sink) stay as they are, since "in the fridge" is part of what a cooling asks. "Put the pencil
@@ -23,8 +23,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from mmintent.data.object_names import ObjectNames, default_names
-from mmintent.scope.structure import MOVABLE_RECEPTACLES, PICKUPABLE
+from mmintent.data.object_names import (
+    MOVABLE_RECEPTACLES, PICKUPABLE, ObjectNames, default_names,
+)
 
 
 def substitute_objects(text: str, seed: int = 0, names: ObjectNames | None = None

@@ -270,16 +270,13 @@ def ground(text: str, scene: Scene, entities: Sequence[Entity] | None = None,
         # the target by its origin, then the nearest; no word cues (see the module's text)
         target = _choose("target", named_target, scene, set(),
                          origin_types_of(by_role) if cues else set(), reasons, candidates,
-                         rules)
+                         rules, on_or_by=True)
     receptacle = None
     if by_role["receptacle"]:
         named_receptacle, landmarks = placed_receptacle(spans, by_role["receptacle"])
-        named_receptacle = narrowed(named_receptacle, entities)
-        receptacle = _choose("receptacle", named_receptacle, scene,
-                             _near_words(spans, named_receptacle, entities) if cues else set(),
-                             {t for m in landmarks for t in m.object_types} if cues else set(),
-                             reasons, candidates, rules,
-                             exclude=target)
+        receptacle = _choose_placed("receptacle", narrowed(named_receptacle, entities),
+                                    landmarks, entities, spans, scene, cues, reasons,
+                                    candidates, rules, target)
     origin = None
     origin_types = origin_types_of(by_role)
     origins = [o for o in scene.objects if o.type in origin_types]
@@ -312,10 +309,20 @@ def _named_place(text: str, spans: list[tuple[str, int, int]], scene: Scene,
     if not mentions:
         return None
     named, landmarks = placed_receptacle(spans, mentions)
-    return _choose(PLACE_ROLE, named, scene,
-                   _near_words(spans, named, mentions) if cues else set(),
+    return _choose_placed(PLACE_ROLE, named, landmarks, mentions, spans, scene, cues, reasons,
+                          candidates, rules, target)
+
+
+def _choose_placed(role: str, named: Entity, landmarks: Sequence[Entity],
+                   mentions: Sequence[Entity], spans: list[tuple[str, int, int]], scene: Scene,
+                   cues: bool, reasons: dict[str, str], candidates: dict[str, list[str]],
+                   rules: dict[str, str], exclude: RoomObject | None) -> RoomObject | None:
+    """The object of a place mention (the receptacle, or the place a route names) among the
+    room's objects of its types: by its words' cues among ``mentions`` and by ``landmarks``
+    (both left out without ``cues``), then the nearest; never ``exclude`` (the target)."""
+    return _choose(role, named, scene, _near_words(spans, named, mentions) if cues else set(),
                    {t for m in landmarks for t in m.object_types} if cues else set(),
-                   reasons, candidates, rules, exclude=target)
+                   reasons, candidates, rules, exclude=exclude)
 
 
 def placed_receptacle(spans: list[tuple[str, int, int]], mentions: Sequence[Entity]
@@ -403,8 +410,10 @@ def _named_types(entity: Entity) -> str:
 
 def _choose(role: str, entity: Entity, scene: Scene, words: set[str], origin_types: set[str],
             reasons: dict[str, str], candidates: dict[str, list[str]], rules: dict[str, str],
-            exclude: RoomObject | None = None) -> RoomObject | None:
-    """One object of the types ``entity`` names, by the module's rules."""
+            exclude: RoomObject | None = None, on_or_by: bool = False) -> RoomObject | None:
+    """One object of the types ``entity`` names, by the module's rules. ``origin_types``
+    are an origin's with ``on_or_by`` (every candidate on or by one of its objects counts), else
+    landmarks' (the candidates nearest to one of their objects)."""
     agent = scene.agent.position
     pool = [o for o in scene.objects if o.type in entity.object_types and o is not exclude]
     if not entity.object_types:
@@ -424,7 +433,7 @@ def _choose(role: str, entity: Entity, scene: Scene, words: set[str], origin_typ
     if origins:
         def to_origin(candidate: RoomObject) -> float:
             return min(math.dist(candidate.position, o.position) for o in origins)
-        if role == "target":
+        if on_or_by:
             # every candidate on or by an object of the origin's type, not only the nearest
             # to one: a counter's or a table's position is its middle, and a mug at one end
             # of it is as much on it as one at the middle

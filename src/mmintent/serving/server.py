@@ -154,26 +154,20 @@ def create_app(
         docs_url=None,  # served below from the installed Swagger UI files, not from a CDN
         redoc_url=None,
     )
-    async def parse_direct(body: Any) -> Any:
-        try:
-            answers = await app.state.batcher.submit([body])
-        except DataError as exc:
-            return data_error_response(exc)
+    # the answers of a validated /parse and /parse/batch body, for the routes below and the
+    # direct route alike
+    async def answer_one(body: Any) -> Any:
+        answers = await app.state.batcher.submit([body])
         return JSONResponse(answers[0])
 
-    async def parse_batch_direct(body: Any) -> Any:
-        try:
-            answers = await app.state.batcher.submit(list(body.items), bulk=True)
-        except DataError as exc:
-            return data_error_response(exc)
-        except Overloaded as exc:
-            return overloaded_response(exc)
+    async def answer_batch(body: Any) -> Any:
+        answers = await app.state.batcher.submit(list(body.items), bulk=True)
         return JSONResponse({"results": answers})
 
     if direct:  # innermost: its own errors still become InternalErrors' 500
-        app.add_middleware(DirectRoutes, routes={"/parse": (ParseRequest, parse_direct),
-                                                 "/parse/batch": (BatchRequest,
-                                                                  parse_batch_direct)})
+        app.add_middleware(DirectRoutes, routes={
+            "/parse": (ParseRequest, with_error_answers(answer_one)),
+            "/parse/batch": (BatchRequest, with_error_answers(answer_batch))})
     app.add_middleware(InternalErrors)
     app.add_middleware(JsonBodies, max_body_bytes=max_body_bytes)
     add_offline_docs(app)
@@ -182,10 +176,9 @@ def create_app(
               413: {"model": ErrorResponse}}
 
     @app.post("/parse", response_model=ParseResponse, responses=errors)
-    async def parse(body: ParseRequest, request: Request) -> Any:
+    async def parse(body: ParseRequest) -> Any:
         """Predict the intent of one command in its scene and plan it."""
-        answers = await request.app.state.batcher.submit([body])
-        return JSONResponse(answers[0])
+        return await answer_one(body)
 
     overloaded = {503: {"model": ErrorResponse, "description": (
         f"over {max_batch_items_in_flight} batch items in flight: retry after the seconds of "
@@ -194,12 +187,11 @@ def create_app(
 
     @app.post("/parse/batch", response_model=BatchResponse,
               responses={**errors, **overloaded})
-    async def parse_batch(body: BatchRequest, request: Request) -> Any:
+    async def parse_batch(body: BatchRequest) -> Any:
         """Predict and plan up to ``max_batch`` commands. They run in bounded chunks that
         take turns with single commands and other batches, so a batch never holds up a
         single command."""
-        answers = await request.app.state.batcher.submit(list(body.items), bulk=True)
-        return JSONResponse({"results": answers})
+        return await answer_batch(body)
 
     from mmintent.serving.speech_api import audio_router
 
@@ -268,6 +260,19 @@ def create_app(
         return overloaded_response(exc)
 
     return app
+
+
+def with_error_answers(answer: Any) -> Any:
+    """``answer`` (async, of a validated body) with the answers the app's exception handlers
+    give after validation: 422 for a ``DataError``, 503 for ``Overloaded``."""
+    async def answered(body: Any) -> Any:
+        try:
+            return await answer(body)
+        except DataError as exc:
+            return data_error_response(exc)
+        except Overloaded as exc:
+            return overloaded_response(exc)
+    return answered
 
 
 def data_error_response(exc: DataError) -> Any:
