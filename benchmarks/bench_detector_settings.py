@@ -35,7 +35,7 @@ import torch
 from mmintent.core.intents import INTENTS
 from mmintent.data.out_of_scope import load_out_of_scope, split_file
 from mmintent.evaluation.calibrate import (
-    CalibrationTargets, _dense_means, choose_thresholds, detector_inputs,
+    CalibrationTargets, _dense_means, choose_thresholds, detector_inputs, split_scenes,
 )
 from mmintent.evaluation.evaluate import load_evaluation_data
 from mmintent.evaluation.scope import score_rows, scope_metrics
@@ -61,11 +61,11 @@ def main() -> None:
     args = parser.parse_args()
     if not args.setting and not args.fitted:
         parser.error("give at least one --setting or --fitted")
-    fitted = {}
+    fitted = {}  # name -> (folder, its detector)
     for item in args.fitted:
         name, _, folder = item.partition("=")
-        fitted[name] = OutOfScopeDetector.load(Path(folder))
-        if fitted[name] is None:
+        fitted[name] = (folder, OutOfScopeDetector.load(Path(folder)))
+        if fitted[name][1] is None:
             parser.error(f"{folder}: holds no out-of-scope detector")
     settings = {}
     for item in args.setting:
@@ -101,20 +101,23 @@ def main() -> None:
     if inputs:
         print(f"{len(inputs['texts']):,} training texts ({int(inputs['copies'].sum()):,} "
               f"copies); inputs built in {time.perf_counter() - started:.0f} s", flush=True)
-    for name, detector in fitted.items():
-        print(f"\n{name}: the detector of {args.fitted[list(fitted).index(name)]}, "
+    # the valid rows' environments, over whose resamples calibrate chooses the thresholds
+    scenes = split_scenes(args.data / "valid.parquet", len(splits["valid"].texts))
+    for name, (folder, detector) in fitted.items():
+        print(f"\n{name}: the detector of {folder}, "
               f"{detector.config.members} member(s) of {detector.config.hidden}")
-        members(detector, rows, dense, calibration, oos)
+        members(detector, rows, dense, calibration, oos, scenes)
 
     with tempfile.TemporaryDirectory() as scratch:
         for name, config in settings.items():
             folder = (args.out or Path(scratch)) / name
             folder.mkdir(parents=True, exist_ok=True)
-            report(name, config, inputs, rows, dense, calibration, oos, folder)
+            report(name, config, inputs, rows, dense, calibration, oos, scenes, folder)
 
 
 def report(name: str, config: DetectorConfig, inputs: dict, rows: dict, dense: dict,
-           calibration: Calibration, oos: dict, folder: Path) -> None:
+           calibration: Calibration, oos: dict, scenes: np.ndarray | None, folder: Path
+           ) -> None:
     started = time.perf_counter()
     detector, _ = fit_detector(**inputs, config=config)
     detector.save(folder)
@@ -125,11 +128,11 @@ def report(name: str, config: DetectorConfig, inputs: dict, rows: dict, dense: d
     print(f"\n{name} {json.dumps(changed)}: {len(detector.bigrams_):,} bigrams, table "
           f"{detector.num_features:,} x {config.hidden} x {config.members} member(s); {sizes} "
           f"(fitted in {time.perf_counter() - started:.0f} s)")
-    members(detector, rows, dense, calibration, oos)
+    members(detector, rows, dense, calibration, oos, scenes)
 
 
 def members(detector: OutOfScopeDetector, rows: dict, dense: dict, calibration: Calibration,
-            oos: dict) -> None:
+            oos: dict, scenes: np.ndarray | None) -> None:
     """The detector measured; an ensemble's first 1, 2, ... members too (each trained beside
     all the others)."""
     config = detector.config
@@ -138,15 +141,15 @@ def members(detector: OutOfScopeDetector, rows: dict, dense: dict, calibration: 
                                   detector.bigrams_, detector.dense_dim,
                                   detector.members[:count])
         measure(f"{count} of {config.members}" if config.members > 1 else "", part, rows,
-                dense, calibration, oos)
+                dense, calibration, oos, scenes)
 
 
 def measure(label: str, detector: OutOfScopeDetector, rows: dict, dense: dict,
-            calibration: Calibration, oos: dict) -> None:
+            calibration: Calibration, oos: dict, scenes: np.ndarray | None) -> None:
     for key, scored in rows.items():
         unique, means, index = dense[key]
         scored.out_of_scope = detector.score(unique, means)[index]
-    thresholds = choose_thresholds(rows["valid"], calibration, CalibrationTargets())
+    thresholds = choose_thresholds(rows["valid"], calibration, CalibrationTargets(), scenes)
     print(f" {label + ': ' if label else ''}thresholds refuse {thresholds.refuse:.4f}, "
           f"ask {thresholds.ask:.4f}")
     for split in ("valid", "test"):

@@ -150,7 +150,7 @@ def _calibrate(model_dir: Path, data_dir: Path, targets: CalibrationTargets, det
         valid_rows = score_rows(classifier, valid.texts, valid.features, labels)
         oos_rows = score_rows(classifier, oos_valid.texts, oos_valid.features)
     thresholds = choose_thresholds(valid_rows, calibration, targets,
-                                   _scenes(data_dir / "valid.parquet", len(valid.texts)))
+                                   split_scenes(data_dir / "valid.parquet", len(valid.texts)))
     metrics = scope_metrics(valid_rows, oos_rows, calibration, thresholds,
                             oos_valid.sources if oos_valid else None,
                             oos_valid.categories if oos_valid else None,
@@ -244,7 +244,7 @@ def _between(values: np.ndarray, threshold: float) -> float:
     return float(values[above - 1] + (values[above] - values[above - 1]) / 2)
 
 
-def _scenes(path: Path, rows: int) -> np.ndarray | None:
+def split_scenes(path: Path, rows: int) -> np.ndarray | None:
     """The ``scene`` column of ``path`` (None where it has none: the thresholds are then
     chosen on the rows as they are)."""
     try:
