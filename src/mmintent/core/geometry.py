@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from mmintent.core.intents import GO_TO, PICK_UP, PUT, ROTATE
+from mmintent.core.intents import GO_TO, PICK_UP, PUT, ROTATE, intent_name
 from mmintent.core.scene_features import SCENE_DIM, SceneFeatureValues
 
 REACH_M = 0.5  # an object farther than this needs a GoToLocation first
@@ -166,6 +166,32 @@ def command_actions(command: str, features: Sequence[float]) -> tuple[str, ...]:
                 actions.extend(pre_actions(agent_receptacle_m, next_bearing))
             actions.append(PUT)
     return tuple(actions)
+
+
+def possible_intents(features: Sequence[float]) -> frozenset[str]:
+    """The intents the label rule (``command_actions``) gives in the scene ``features``
+    describe, over every command: those given holding the target if the target is at the
+    agent (``agent_target_m`` 0, where ``scene_features`` puts a held target), else those given
+    without it. Any other intent asks for what this scene does not need (a RotateAgent towards
+    an object already in the field of action) or cannot take (a GoToLocation before picking up
+    an object within reach): the decoder of a model with ``feasible_intents`` chooses among
+    these (docs/models.md, "Feasible intents").
+
+    The answer depends on the features only through ``feasible_key``."""
+    holding = SceneFeatureValues(*features).agent_target_m == 0.0
+    return frozenset(intent_name(command_actions(command, features)) for command in COMMANDS
+                     if command_holding(command) == holding)
+
+
+def feasible_key(features: Sequence[float]) -> tuple[bool, str, str, str]:
+    """What ``possible_intents`` reads of ``features``: whether the target is held, the reach
+    conditions of the target and of the receptacle at the bearing, and the receptacle
+    condition (3 x 3 x 2 x 2 cases)."""
+    values = SceneFeatureValues(*features)
+    return (values.agent_target_m == 0.0,
+            reach_condition(values.agent_target_m, values.bearing_deg),
+            reach_condition(values.agent_receptacle_m, values.bearing_deg),
+            receptacle_condition(values.target_receptacle_m))
 
 
 def _check_command(command: str) -> None:

@@ -18,6 +18,7 @@ from mmintent.core.outputs import partial_folder, replace_folder
 from mmintent.core.scene_features import SCENE_DIM, check_feature_matrix
 from mmintent.models.answer import DIET_MODULE, AnswerPath, answer_path
 from mmintent.models.bilou import TagSet, TaggedEntity, entities_from_path
+from mmintent.models.feasible import feasible_mask, restrict
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.folder import (
     COMPACT_SINCE, CONFIG_FILE, MODEL_FILES, SCENE_STATS_FILE, VOCABULARY_FILE, WEIGHTS_FILE,
@@ -87,6 +88,7 @@ class IntentClassifier:
         self.answer = answer
         self.uses_scene = get_model(name).uses_scene
         self.intents: tuple[str, ...] = tuple(config["intents"])
+        self.feasible_intents = bool(config["model_config"].get("feasible_intents", False))
         roles = config["model_config"].get("entity_roles") or []
         self.tag_set = TagSet(tuple(roles)) if roles else None  # None: no entity head
 
@@ -118,11 +120,21 @@ class IntentClassifier:
     # -- prediction ----------------------------------------------------------------------------
     def encode(self, texts: Sequence[str], features: np.ndarray,
                labels: np.ndarray | None = None) -> EncodedRows:
-        """Rows -> model input (the same path for training, evaluation and prediction)."""
+        """Rows -> model input (the same path for training, evaluation and prediction), with
+        the intents each row's scene allows where the model chooses among them."""
         try:
-            return encode_rows(self.featurizer, self.scaler, texts, features, labels)
+            rows = encode_rows(self.featurizer, self.scaler, texts, features, labels)
         except ValueError as error:
             raise DataError(str(error)) from None
+        rows.feasible = self.feasible(features)
+        return rows
+
+    def feasible(self, features: np.ndarray) -> np.ndarray | None:
+        """(N, K) the intents the scenes ``features`` (N, 4) allow, for a model with
+        ``feasible_intents`` (``mmintent.models.feasible``); None for the others."""
+        if not self.feasible_intents:
+            return None
+        return feasible_mask(features, self.intents)
 
     def scores(self, rows: EncodedRows, batch_size: int = 512) -> np.ndarray:
         """(N, K) raw intent scores (before temperature and softmax), in batches of similar
@@ -154,7 +166,7 @@ class IntentClassifier:
                         paths[text] = path
                 result[chunk] = scores.numpy()
         self.model.train(was_training)
-        return result, paths
+        return restrict(result, rows.feasible), paths
 
     def entities_of(self, text: str, path: tuple[list[int], list[float]] | None
                     ) -> tuple[TaggedEntity, ...]:
@@ -222,12 +234,14 @@ class IntentClassifier:
         thresholds = self.calibration.thresholds.with_overrides(ask_threshold, refuse_threshold)
         if self.answer is not None:
             with self.answer.one_thread():
+                checked = _check_features([features], 1)
                 try:
                     rows = encode_rows(self.answer.featurizer, self.scaler,
-                                       _check_texts([text]), _check_features([features], 1))
+                                       _check_texts([text]), checked)
                 except ValueError as error:
                     raise DataError(str(error)) from None
                 scores, path = self.answer.model.outputs(rows.texts[0], rows.scene[0])
+                scores = restrict(np.array(scores[None, :]), self.feasible(checked))[0]
                 oos = self.out_of_scope_scores([text], rows)
             return self._prediction(text, self.calibration.probabilities(scores[None, :])[0],
                                     None if oos is None else float(oos[0]), thresholds,

@@ -38,9 +38,11 @@ class DIETConfig:
     entity_roles: list[str] = field(default_factory=list)
     entity_loss_weight: float = 1.0  # the CRF's negative log-likelihood's weight in the loss
     entity_layers: int = 0  # encoder layers of the entity head's own on the shared output
+    feasible_intents: bool = False  # choose the intent among those the scene features allow
+    # (mmintent.models.feasible); read at prediction only, so it leaves training as it is
 
 
 # Settings added after model folders were first written, with the value that gives the
-# behaviour from before them: a folder without them has no entity head.
+# behaviour from before them: a folder without them has no entity head and scores every intent.
 ADDED_MODEL_SETTINGS: dict[str, Any] = {"entity_roles": [], "entity_loss_weight": 1.0,
-                                        "entity_layers": 0}
+                                        "entity_layers": 0, "feasible_intents": False}

@@ -30,6 +30,8 @@ class EncodedRows:
     labels: np.ndarray | None  # (N,) int64 intent ids, or None at prediction
     tags: list[np.ndarray | None] | None = None  # per unique text its tokens' BILOU tag ids
     # (mmintent.models.bilou), None where not known; None: no entity labels at all
+    feasible: np.ndarray | None = None  # (N, K) bool: the intents each row's scene allows
+    # (mmintent.models.feasible), for a model that chooses among them; None: every intent
 
     def __len__(self) -> int:
         return len(self.text_index)

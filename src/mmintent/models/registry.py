@@ -163,15 +163,21 @@ _NO_AUGMENTATION = dict.fromkeys(_SPOKEN_AUGMENTATION, 0.0)  # the paper's: ever
 # intent accuracy, 0.2 costs 1.3, 0.05 0.1); and half of the rows whose
 # words name no receptacle see it placed as the grounding places an unnamed one. The paper's
 # preset is the intent-only model the paper describes, on the rows as they are.
+#
+# And its defaults choose the intent among those the scene allows (``feasible_intents``,
+# mmintent.models.feasible): no RotateAgent towards an object already in the field of action.
+# On valid (3 seeds) it takes the typed accuracy from 0.9842 to 0.9900; the paper's preset
+# scores all 16 intents, as the paper's models do.
 _ENTITY_ROLES = ["target", "receptacle", "origin"]  # mmintent.data.mentions.ROLES
 register(ModelSpec("diet-m", "DIET-M", "mmintent.models.diet:DIET",
                    "mmintent.models.diet_config:DIETConfig", uses_scene=True,
                    defaults={"scene": True, "embedding_dimension": 40, "transformer_size": 128,
                              "entity_roles": _ENTITY_ROLES, "entity_layers": 1,
-                             "entity_loss_weight": 0.05},
+                             "entity_loss_weight": 0.05, "feasible_intents": True},
                    training={**_DIET_TRAINING, **_SPOKEN_AUGMENTATION}, features={"dense": True},
                    paper=True,
                    presets={PAPER_PRESET: {"model": {"entity_roles": [], "entity_layers": 0,
-                                                     "entity_loss_weight": 1.0},
+                                                     "entity_loss_weight": 1.0,
+                                                     "feasible_intents": False},
                                            "training": _NO_AUGMENTATION},
                             NO_PUNCTUATION_PRESET: {"features": {"punctuation": False}}}))

@@ -1,0 +1,47 @@
+"""Feasible intents: a decoder that chooses only among the intents the scene allows.
+
+The label rule (``mmintent.core.geometry.command_actions``) turns a command into actions
+through the scene: a RotateAgent only where the next object is within reach and outside the
+field of action, a GoToLocation before acting only where it is out of reach. So in any one
+scene only some of the 16 intents can be the answer (``geometry.possible_intents``): 4 to 8
+of them. A model with ``feasible_intents`` (DIET-M's default; off in the paper's preset)
+scores every intent as before and then gives the others a score of ``INFEASIBLE_SCORE``, so
+that their calibrated confidence is 0 and the ranking, the confidence and the decisions
+are those of the feasible intents alone (docs/models.md, "Feasible intents"). Training does
+not read the setting: the weights are the same either way.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from mmintent.core.geometry import feasible_key, possible_intents
+
+INFEASIBLE_SCORE = -1.0e4  # a raw score whose softmax weight is 0 at any fitted temperature
+
+
+def feasible_mask(features: np.ndarray, intents: Sequence[str]) -> np.ndarray:
+    """(N, K) bool: which of ``intents`` the label rule can give in each of the N scenes
+    ``features`` (N, 4). Computed once for each of the few cases ``feasible_key`` tells apart."""
+    features = np.asarray(features, dtype=np.float64)
+    column = {intent: k for k, intent in enumerate(intents)}
+    cases: dict[tuple, np.ndarray] = {}
+    mask = np.zeros((len(features), len(intents)), dtype=bool)
+    for row, values in enumerate(features):
+        key = feasible_key(values)
+        if key not in cases:
+            allowed = np.zeros(len(intents), dtype=bool)
+            allowed[[column[intent] for intent in possible_intents(values)]] = True
+            cases[key] = allowed
+        mask[row] = cases[key]
+    return mask
+
+
+def restrict(scores: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
+    """``scores`` (N, K) with every infeasible intent's score set to ``INFEASIBLE_SCORE``
+    (in place; ``mask`` None leaves them as they are)."""
+    if mask is not None:
+        scores[~mask] = INFEASIBLE_SCORE
+    return scores
