@@ -32,6 +32,7 @@ import argparse
 import hashlib
 import json
 import os
+import sys
 import time
 from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor
@@ -85,6 +86,27 @@ def rtf_line(results: list[tuple]) -> str:
             f"p90 {np.percentile(each, 90):.3f} max {each.max():.3f}")
 
 
+def earlier_transcripts(path: Path, recordings, general_set) -> tuple[dict, dict, list]:
+    """The domain and general transcripts an earlier run wrote with ``--out`` (as
+    ``decode_all`` gives them, without the times), and the recordings of the general run;
+    exits naming the file where it does not hold every recording of this test set."""
+    try:
+        earlier = json.loads(path.read_text())["transcripts"]
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        sys.exit(f"bench_speech: --transcripts {path}: not the --out file of a run ({error})")
+    missing = [r.id for r in recordings if r.id not in earlier]
+    changed = [r.id for r in recordings
+               if r.id in earlier and earlier[r.id].get("reference") != r.reference]
+    if missing or changed:
+        sys.exit(f"bench_speech: --transcripts {path}: another test set (recordings missing: "
+                 f"{', '.join(missing[:5]) or 'none'}; references differing: "
+                 f"{', '.join(changed[:5]) or 'none'})")
+    domain = {r.id: (earlier[r.id]["domain"] or "", 0.0, 0.0) for r in recordings}
+    general_set = [r for r in general_set if earlier[r.id].get("general") is not None]
+    general = {r.id: (earlier[r.id]["general"], 0.0, 0.0) for r in general_set}
+    return domain, general, general_set
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, required=True,
@@ -107,6 +129,10 @@ def main() -> None:
     parser.add_argument("--decoder", action="append", default=[], metavar="NAME=VALUE",
                         help="a decoder setting other than the default (a field of "
                              "mmintent.speech.recognizer.DecoderSettings); repeatable")
+    parser.add_argument("--transcripts", type=Path, default=None, metavar="FILE",
+                        help="score the transcripts of an earlier run's --out FILE (same "
+                             "test set) instead of decoding again: another intent model on "
+                             "the same recognised audio, with no real-time factor")
     parser.add_argument("--general", action=argparse.BooleanOptionalAction, default=True,
                         help="also decode with the general language model (default: yes)")
     args = parser.parse_args()
@@ -153,14 +179,18 @@ def main() -> None:
     print(report.summary())
     print(f"decoder settings: {asdict(settings)}")
 
-    paths = [str(args.testset / r.file) for r in recordings]
-    domain = dict(zip((r.id for r in recordings),
-                      decode_all(str(lm_dir), paths, args.jobs, "domain", settings)))
     general_set = clean[: args.general_limit] if args.general_limit else clean
     general_set = general_set if args.general else []
-    general = dict(zip((r.id for r in general_set), decode_all(
-        "general", [str(args.testset / r.file) for r in general_set], args.jobs, "general",
-        settings))) if general_set else {}
+    if args.transcripts:
+        domain, general, general_set = earlier_transcripts(args.transcripts, recordings,
+                                                           general_set)
+    else:
+        paths = [str(args.testset / r.file) for r in recordings]
+        domain = dict(zip((r.id for r in recordings),
+                          decode_all(str(lm_dir), paths, args.jobs, "domain", settings)))
+        general = dict(zip((r.id for r in general_set), decode_all(
+            "general", [str(args.testset / r.file) for r in general_set], args.jobs,
+            "general", settings))) if general_set else {}
 
     results: dict = {"testset": meta, "model": str(args.model)}
     print("\nword error rate (substitutions + deletions + insertions over reference words)")
@@ -195,14 +225,18 @@ def main() -> None:
         results["wer"][name] = {"rate": errors.rate, "recordings": count,
                                 "words": errors.reference_words}
 
-    print("\nreal-time factor (decoder CPU time / audio time, one core)")
-    print(f"  domain LM:  {rtf_line(list(domain.values()))}")
-    if general:
-        print(f"  general LM: {rtf_line(list(general.values()))}")
-    results["rtf"] = {name: sum(r[1] for r in rs) / sum(r[2] for r in rs)
-                      for name, rs in (("domain", list(domain.values())),
-                                       ("general", list(general.values()))) if rs}
-    results["decoder"] = asdict(settings)
+    if args.transcripts:
+        print(f"\nthe transcripts of {args.transcripts} (no decoding, no real-time factor)")
+        results["transcripts_of"] = str(args.transcripts)
+    else:
+        print("\nreal-time factor (decoder CPU time / audio time, one core)")
+        print(f"  domain LM:  {rtf_line(list(domain.values()))}")
+        if general:
+            print(f"  general LM: {rtf_line(list(general.values()))}")
+        results["rtf"] = {name: sum(r[1] for r in rs) / sum(r[2] for r in rs)
+                          for name, rs in (("domain", list(domain.values())),
+                                           ("general", list(general.values()))) if rs}
+        results["decoder"] = asdict(settings)
 
     # intent accuracy over the rows of each spoken command
     model_hash = hashlib.sha256((args.model / "model.safetensors").read_bytes()).hexdigest()

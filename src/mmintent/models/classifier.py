@@ -49,6 +49,7 @@ class Prediction:
     # when the decision is ask, refuse or stop
     confidence: float  # in [0, 1]: calibrated; for refuse the out-of-scope score
     ranking: list[tuple[str, float]]  # (intent, calibrated confidence), best first, top 10
+    # (with feasible_intents, of the intents the scene allows: 4 to 8)
     decision: str = ACT  # act | ask | refuse | stop (mmintent.scope.decisions)
     reason: str = ""  # why not act ('' for act)
     out_of_scope_score: float | None = None  # the detector's score; None without one
@@ -223,7 +224,8 @@ class IntentClassifier:
         probabilities = self.calibration.probabilities(scores).astype(np.float32)
         return [self._prediction(text, p, None if oos is None else float(oos[i]), thresholds,
                                  self.entities_of(text, None if paths is None
-                                                  else paths[rows.text_index[i]]))
+                                                  else paths[rows.text_index[i]]),
+                                 None if rows.feasible is None else rows.feasible[i])
                 for i, (text, p) in enumerate(zip(texts, probabilities))]
 
     def predict(self, text: str, features: Sequence[float], ask_threshold: float | None = None,
@@ -241,11 +243,13 @@ class IntentClassifier:
                 except ValueError as error:
                     raise DataError(str(error)) from None
                 scores, path = self.answer.model.outputs(rows.texts[0], rows.scene[0])
-                scores = restrict(np.array(scores[None, :]), self.feasible(checked))[0]
+                rows.feasible = self.feasible(checked)
+                scores = restrict(np.array(scores[None, :]), rows.feasible)
                 oos = self.out_of_scope_scores([text], rows)
-            return self._prediction(text, self.calibration.probabilities(scores[None, :])[0],
+            return self._prediction(text, self.calibration.probabilities(scores)[0],
                                     None if oos is None else float(oos[0]), thresholds,
-                                    self.entities_of(text, path))
+                                    self.entities_of(text, path),
+                                    None if rows.feasible is None else rows.feasible[0])
         import torch
 
         rows = self.encode(_check_texts([text]), _check_features([features], 1))
@@ -255,15 +259,21 @@ class IntentClassifier:
                 oos = self.out_of_scope_scores([text], rows)
         probabilities = self.calibration.probabilities(scores)[0]
         return self._prediction(text, probabilities, None if oos is None else float(oos[0]),
-                                thresholds, self.entities_of(text, paths and paths[0]))
+                                thresholds, self.entities_of(text, paths and paths[0]),
+                                None if rows.feasible is None else rows.feasible[0])
 
     def _prediction(self, text: str, probabilities: np.ndarray, oos: float | None,
-                    thresholds: Thresholds, entities: tuple[TaggedEntity, ...] = ()
-                    ) -> Prediction:
+                    thresholds: Thresholds, entities: tuple[TaggedEntity, ...] = (),
+                    allowed: np.ndarray | None = None) -> Prediction:
+        """The prediction of one row from its calibrated ``probabilities`` (K,); ``allowed``
+        (K,) the intents its scene allows, the only ones ranked (None: all)."""
         if not np.isfinite(probabilities).all():  # never a NaN confidence, whatever the input
             raise DataError(f"{text[:40]!r}: the model's confidences are not finite numbers "
                             "for this input (scene features far outside the trained range)")
-        top = np.argsort(-probabilities, kind="stable")[:RANKING_LENGTH]
+        order = np.argsort(-probabilities, kind="stable")
+        if allowed is not None:
+            order = order[allowed[order]]
+        top = order[:RANKING_LENGTH]
         ranking = [(self.intents[i], float(probabilities[i])) for i in top]
         decision = decide(text, ranking[0][0], ranking[0][1],
                           ranking[1] if len(ranking) > 1 else None, oos, thresholds)
