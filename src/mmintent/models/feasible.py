@@ -24,19 +24,22 @@ INFEASIBLE_SCORE = -1.0e4  # a raw score whose softmax weight is 0 at any fitted
 
 def feasible_mask(features: np.ndarray, intents: Sequence[str]) -> np.ndarray:
     """(N, K) bool: which of ``intents`` the label rule can give in each of the N scenes
-    ``features`` (N, 4). Computed once for each of the few cases ``feasible_key`` tells apart."""
+    ``features`` (N, 4). Computed once for each of the few cases ``feasible_key`` tells apart
+    (and kept: at most 36 of them for each order of the intents)."""
     features = np.asarray(features, dtype=np.float64)
-    column = {intent: k for k, intent in enumerate(intents)}
-    cases: dict[tuple, np.ndarray] = {}
+    intents = tuple(intents)
     mask = np.zeros((len(features), len(intents)), dtype=bool)
     for row, values in enumerate(features):
-        key = feasible_key(values)
-        if key not in cases:
-            allowed = np.zeros(len(intents), dtype=bool)
-            allowed[[column[intent] for intent in possible_intents(values)]] = True
-            cases[key] = allowed
-        mask[row] = cases[key]
+        key = (feasible_key(values), intents)
+        allowed = _CASES.get(key)
+        if allowed is None:
+            possible = possible_intents(values)
+            allowed = _CASES[key] = np.array([intent in possible for intent in intents])
+        mask[row] = allowed
     return mask
+
+
+_CASES: dict[tuple, np.ndarray] = {}  # (feasible_key, intents) -> the intents it allows
 
 
 def restrict(scores: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
