@@ -17,12 +17,29 @@ from mmintent.core.geometry import (
     command_actions,
     command_holding,
     feasible_key,
+    hands_intents,
     possible_intents,
 )
 from mmintent.core.intents import INTENTS, intent_name
 from mmintent.models.classifier import IntentClassifier
-from mmintent.models.feasible import INFEASIBLE_SCORE, feasible_mask, restrict
+from mmintent.evaluation.scope import ScoredRows, decisions
+from mmintent.models.feasible import (
+    INFEASIBLE_SCORE,
+    feasible_mask,
+    fits_hands,
+    hands_share,
+    restrict,
+)
 from mmintent.models.registry import PAPER_PRESET
+from mmintent.scope.decisions import (
+    ACT,
+    ASK,
+    FALLBACK_INTENT,
+    STOP,
+    Calibration,
+    Thresholds,
+    decide,
+)
 from mmintent.training.training import resolved_defaults, train
 
 distance = st.floats(0.0, 8.0, allow_nan=False)
@@ -135,3 +152,55 @@ def test_a_folder_written_before_the_setting_scores_every_intent(folders, tmp_pa
     del config["model_config"]["feasible_intents"]
     (old / "config.json").write_text(json.dumps(config))
     assert not IntentClassifier.load(old).feasible_intents
+
+
+def test_the_intents_that_fit_the_agents_hands():
+    assert hands_intents(True) == {"GoToLocation", "PutObject", "RotateAgent+PutObject",
+                                   "GoToLocation+PutObject"}
+    assert hands_intents(False) == {i for i in INTENTS if "PickUpObject" in i} | {"GoToLocation"}
+    fits = fits_hands(INTENTS, np.array([True, False]))
+    assert {i for i, on in zip(INTENTS, fits[0]) if on} == hands_intents(True)
+    assert {i for i, on in zip(INTENTS, fits[1]) if on} == hands_intents(False)
+
+
+def test_hands_share_is_the_softmax_on_the_intents_that_fit():
+    scores = np.full((2, len(INTENTS)), -30.0)
+    scores[:, INTENTS.index("PickUpObject")] = 5.0
+    scores[:, INTENTS.index("GoToLocation")] = 5.0 + np.log(1 / 9)  # a tenth of the mass
+    share = hands_share(scores, np.array([True, False]), INTENTS)
+    assert share[0] == pytest.approx(0.1, abs=1e-6)  # held: only the go fits
+    assert share[1] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_a_reading_that_does_not_fit_the_hands_is_asked_about():
+    thresholds = Thresholds(ask=0.5, refuse=0.9)
+    held = decide("pick up the book", "GoToLocation", 0.99, None, 0.0, thresholds,
+                  hands=0.01, held=True)
+    assert (held.decision, held.intent) == (ASK, FALLBACK_INTENT)
+    assert "already holds" in held.reason and held.confidence == pytest.approx(0.01)
+    empty = decide("put it down", "GoToLocation", 0.99, None, 0.0, thresholds, hands=0.01)
+    assert empty.decision == ASK and "holds nothing" in empty.reason
+    fits = decide("pick up the book", "PickUpObject", 0.99, None, 0.0, thresholds, hands=0.9)
+    assert fits.decision == ACT
+    stop = decide("stop", "GoToLocation", 0.99, None, 0.0, thresholds, hands=0.0)
+    assert stop.decision == STOP  # the stop rule first, whatever the hands
+
+
+def test_the_scope_decisions_ask_where_the_hands_do_not_fit():
+    scores = np.zeros((3, len(INTENTS)))
+    scores[:, 0] = 10.0
+    rows = ScoredRows(["a", "b", "c"], scores, None, np.zeros(3, dtype=bool), None,
+                      np.array([0.01, 0.06, 0.5]))
+    made, _ = decisions(rows, Calibration(), Thresholds(ask=0.1))
+    assert list(made) == [ASK, ACT, ACT]
+
+
+def test_the_bundled_model_asks_to_pick_up_what_it_holds():
+    model = IntentClassifier.load()
+    holding = [0.0, 2.5, 2.5, 36.9]  # the target in hand, the shelf 2.5 m away
+    asked = model.predict("pick up the book", holding)
+    assert asked.decision == ASK and "already holds" in asked.reason
+    assert model.predict_batch(["pick up the book"], np.array([holding]))[0].decision == ASK
+    assert model.predict("put the book on the shelf", holding).intent == "GoToLocation+PutObject"
+    free = model.predict("pick up the book", [0.3, 2.5, 2.8, 20.0])
+    assert (free.decision, free.intent) == (ACT, "PickUpObject")

@@ -183,6 +183,17 @@ def possible_intents(features: Sequence[float]) -> frozenset[str]:
                      if command_holding(command) == holding)
 
 
+def hands_intents(holding: bool) -> frozenset[str]:
+    """The intents the label rule gives in some scene to some command given with the target
+    held (``holding``) or not: with it held, GoToLocation and the puts without a pick-up;
+    without, GoToLocation and everything with a pick-up."""
+    near, far = 0.3, 2.0
+    scenes = [(0.0 if holding else target, receptacle, between, bearing)
+              for target in (near, far) for receptacle in (near, far)
+              for between in (near, far) for bearing in (30.0, 120.0)]
+    return frozenset().union(*(possible_intents(scene) for scene in scenes))
+
+
 def feasible_key(features: Sequence[float]) -> tuple[bool, str, str, str]:
     """What ``possible_intents`` reads of ``features``: whether the target is held, the reach
     conditions of the target and of the receptacle at the bearing, and the receptacle

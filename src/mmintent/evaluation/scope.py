@@ -35,7 +35,15 @@ import numpy as np
 from mmintent.scope.calibration import (
     auroc, expected_calibration_error, fpr_at_tpr, reliability_bins, softmax,
 )
-from mmintent.scope.decisions import ACT, ASK, REFUSE, STOP, Calibration, Thresholds
+from mmintent.scope.decisions import (
+    ACT,
+    ASK,
+    HANDS_FLOOR,
+    REFUSE,
+    STOP,
+    Calibration,
+    Thresholds,
+)
 from mmintent.scope.stop import default_rule
 
 
@@ -48,23 +56,29 @@ class ScoredRows:
     out_of_scope: np.ndarray | None  # (N,) detector scores, or None without a detector
     stopped: np.ndarray  # (N,) bool: the stop rule fires
     labels: np.ndarray | None  # (N,) intent ids for in-scope rows, None for out-of-scope
+    hands: np.ndarray | None = None  # (N,) share of probability on intents that fit the
+    # agent's hands (models.feasible.hands_share), None for a model without feasible_intents
 
 
 def score_rows(classifier: Any, texts: list[str], features: np.ndarray,
                labels: np.ndarray | None = None, chunk_rows: int = 4096) -> ScoredRows:
     """Run ``classifier`` (an ``IntentClassifier``) over the rows in chunks."""
-    scores, oos = [], []
+    scores, oos, hands = [], [], []
     for start in range(0, len(texts), chunk_rows):
         chunk = texts[start:start + chunk_rows]
         rows = classifier.encode(chunk, features[start:start + chunk_rows])
-        scores.append(classifier.scores(rows))
+        chunk_scores, chunk_hands = classifier.scores_and_hands(
+            rows, features[start:start + chunk_rows])
+        scores.append(chunk_scores)
+        if chunk_hands is not None:
+            hands.append(chunk_hands)
         detector = classifier.out_of_scope_scores(chunk, rows)
         if detector is not None:
             oos.append(detector)
     rule = default_rule()
     stopped = np.array([rule.is_stop(text) for text in texts], dtype=bool)
     return ScoredRows(list(texts), np.concatenate(scores), np.concatenate(oos) if oos else None,
-                      stopped, labels)
+                      stopped, labels, np.concatenate(hands) if hands else None)
 
 
 def decisions(rows: ScoredRows, calibration: Calibration, thresholds: Thresholds
@@ -75,6 +89,8 @@ def decisions(rows: ScoredRows, calibration: Calibration, thresholds: Thresholds
     out = np.full(len(confidence), ACT, dtype=object)
     if thresholds.ask is not None:
         out[confidence < thresholds.ask] = ASK
+    if rows.hands is not None:
+        out[rows.hands < HANDS_FLOOR] = ASK
     if thresholds.refuse is not None and rows.out_of_scope is not None:
         out[rows.out_of_scope >= thresholds.refuse] = REFUSE
     out[rows.stopped] = STOP

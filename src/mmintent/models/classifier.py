@@ -18,7 +18,7 @@ from mmintent.core.outputs import partial_folder, replace_folder
 from mmintent.core.scene_features import SCENE_DIM, check_feature_matrix
 from mmintent.models.answer import DIET_MODULE, AnswerPath, answer_path
 from mmintent.models.bilou import TagSet, TaggedEntity, entities_from_path
-from mmintent.models.feasible import feasible_mask, restrict
+from mmintent.models.feasible import feasible_mask, hands_share, restrict
 from mmintent.models.features import FeatureConfig, SceneScaler, TextFeaturizer
 from mmintent.models.folder import (
     COMPACT_SINCE, CONFIG_FILE, MODEL_FILES, SCENE_STATS_FILE, VOCABULARY_FILE, WEIGHTS_FILE,
@@ -139,13 +139,30 @@ class IntentClassifier:
 
     def scores(self, rows: EncodedRows, batch_size: int = 512) -> np.ndarray:
         """(N, K) raw intent scores (before temperature and softmax), in batches of similar
-        length."""
-        return self.scores_and_tags(rows, batch_size, entities=False)[0]
+        length; for a model with ``feasible_intents``, the scene's infeasible intents at
+        ``INFEASIBLE_SCORE``."""
+        return restrict(self.scores_and_tags(rows, batch_size, entities=False)[0],
+                        rows.feasible)
+
+    def scores_and_hands(self, rows: EncodedRows, features: np.ndarray, batch_size: int = 512
+                         ) -> tuple[np.ndarray, np.ndarray | None]:
+        """``scores`` of ``rows`` (encoded from scenes ``features``) and, for a model with
+        ``feasible_intents``, each row's share of probability on intents that fit the
+        agent's hands (``feasible.hands_share``; None for the others)."""
+        raw = self.scores_and_tags(rows, batch_size, entities=False)[0]
+        hands = self._hands(raw, features)
+        return restrict(raw, rows.feasible), hands
+
+    def _hands(self, raw: np.ndarray, features: np.ndarray) -> np.ndarray | None:
+        if not self.feasible_intents:
+            return None
+        return hands_share(raw, np.asarray(features)[:, 0] == 0.0, self.intents)
 
     def scores_and_tags(self, rows: EncodedRows, batch_size: int = 512, entities: bool = True
                         ) -> tuple[np.ndarray, list[tuple[list[int], list[float]]] | None]:
-        """The raw intent scores (N, K) and, with an entity head (and ``entities``), each
-        unique text's best tag path and its tokens' confidences, from one pass."""
+        """The raw intent scores (N, K) of every intent (``restrict`` them to the feasible
+        ones) and, with an entity head (and ``entities``), each unique text's best tag path
+        and its tokens' confidences, from one pass."""
         import torch
 
         order = np.argsort(rows.row_lengths(), kind="stable")
@@ -167,7 +184,7 @@ class IntentClassifier:
                         paths[text] = path
                 result[chunk] = scores.numpy()
         self.model.train(was_training)
-        return restrict(result, rows.feasible), paths
+        return result, paths
 
     def entities_of(self, text: str, path: tuple[list[int], list[float]] | None
                     ) -> tuple[TaggedEntity, ...]:
@@ -218,14 +235,19 @@ class IntentClassifier:
         """Predictions for ``texts`` (N,) in scenes ``features`` (N, SCENE_DIM); thresholds
         given here replace the folder's for these texts."""
         thresholds = self.calibration.thresholds.with_overrides(ask_threshold, refuse_threshold)
-        rows = self.encode(_check_texts(texts), _check_features(features, len(texts)))
+        features = _check_features(features, len(texts))
+        rows = self.encode(_check_texts(texts), features)
         oos = self.out_of_scope_scores(texts, rows)
-        scores, paths = self.scores_and_tags(rows)
-        probabilities = self.calibration.probabilities(scores).astype(np.float32)
+        raw, paths = self.scores_and_tags(rows)
+        hands = self._hands(raw, features)
+        probabilities = self.calibration.probabilities(
+            restrict(raw, rows.feasible)).astype(np.float32)
         return [self._prediction(text, p, None if oos is None else float(oos[i]), thresholds,
                                  self.entities_of(text, None if paths is None
                                                   else paths[rows.text_index[i]]),
-                                 None if rows.feasible is None else rows.feasible[i])
+                                 None if rows.feasible is None else rows.feasible[i],
+                                 None if hands is None else (float(hands[i]),
+                                                             bool(features[i, 0] == 0.0)))
                 for i, (text, p) in enumerate(zip(texts, probabilities))]
 
     def predict(self, text: str, features: Sequence[float], ask_threshold: float | None = None,
@@ -242,31 +264,40 @@ class IntentClassifier:
                                        _check_texts([text]), checked)
                 except ValueError as error:
                     raise DataError(str(error)) from None
-                scores, path = self.answer.model.outputs(rows.texts[0], rows.scene[0])
+                raw, path = self.answer.model.outputs(rows.texts[0], rows.scene[0])
+                raw = np.array(raw[None, :])
                 rows.feasible = self.feasible(checked)
-                scores = restrict(np.array(scores[None, :]), rows.feasible)
+                hands = self._hands(raw, checked)
                 oos = self.out_of_scope_scores([text], rows)
-            return self._prediction(text, self.calibration.probabilities(scores)[0],
-                                    None if oos is None else float(oos[0]), thresholds,
-                                    self.entities_of(text, path),
-                                    None if rows.feasible is None else rows.feasible[0])
+            return self._prediction(
+                text, self.calibration.probabilities(restrict(raw, rows.feasible))[0],
+                None if oos is None else float(oos[0]), thresholds, self.entities_of(text, path),
+                None if rows.feasible is None else rows.feasible[0],
+                None if hands is None else (float(hands[0]), bool(checked[0, 0] == 0.0)))
         import torch
 
-        rows = self.encode(_check_texts([text]), _check_features([features], 1))
+        checked = _check_features([features], 1)
+        rows = self.encode(_check_texts([text]), checked)
         with torch_threads(SINGLE_THREADS):
-            scores, paths = self.scores_and_tags(rows)
+            raw, paths = self.scores_and_tags(rows)
             with torch.inference_mode():
                 oos = self.out_of_scope_scores([text], rows)
-        probabilities = self.calibration.probabilities(scores)[0]
+        hands = self._hands(raw, checked)
+        probabilities = self.calibration.probabilities(restrict(raw, rows.feasible))[0]
         return self._prediction(text, probabilities, None if oos is None else float(oos[0]),
                                 thresholds, self.entities_of(text, paths and paths[0]),
-                                None if rows.feasible is None else rows.feasible[0])
+                                None if rows.feasible is None else rows.feasible[0],
+                                None if hands is None else (float(hands[0]),
+                                                            bool(checked[0, 0] == 0.0)))
 
     def _prediction(self, text: str, probabilities: np.ndarray, oos: float | None,
                     thresholds: Thresholds, entities: tuple[TaggedEntity, ...] = (),
-                    allowed: np.ndarray | None = None) -> Prediction:
+                    allowed: np.ndarray | None = None,
+                    hands: tuple[float, bool] | None = None) -> Prediction:
         """The prediction of one row from its calibrated ``probabilities`` (K,); ``allowed``
-        (K,) the intents its scene allows, the only ones ranked (None: all)."""
+        (K,) the intents its scene allows, the only ones ranked (None: all); ``hands`` its
+        share of probability on intents that fit the agent's hands and whether it holds the
+        target (None: not measured)."""
         if not np.isfinite(probabilities).all():  # never a NaN confidence, whatever the input
             raise DataError(f"{text[:40]!r}: the model's confidences are not finite numbers "
                             "for this input (scene features far outside the trained range)")
@@ -276,7 +307,9 @@ class IntentClassifier:
         top = order[:RANKING_LENGTH]
         ranking = [(self.intents[i], float(probabilities[i])) for i in top]
         decision = decide(text, ranking[0][0], ranking[0][1],
-                          ranking[1] if len(ranking) > 1 else None, oos, thresholds)
+                          ranking[1] if len(ranking) > 1 else None, oos, thresholds,
+                          hands=None if hands is None else hands[0],
+                          held=hands is not None and hands[1])
         return Prediction(decision.intent, decision.confidence, ranking, decision.decision,
                           decision.reason, oos, entities)
 

@@ -9,6 +9,14 @@ scores every intent as before and then gives the others a score of ``INFEASIBLE_
 that their calibrated confidence is 0 and the ranking, the confidence and the decisions
 are those of the feasible intents alone (docs/models.md, "Feasible intents"). Training does
 not read the setting: the weights are the same either way.
+
+Moving the probability of a ruled-out intent to a feasible one is right where the scene rules
+out only a step before it (no RotateAgent at 59 degrees: the pick-up stays a pick-up). It is
+wrong where the scene rules out the reading itself: "pick up the book" while the agent holds
+the book has no feasible intent of its own (every intent with the agent's hands full is a go
+or a put). So ``hands_share`` measures how much of the model's probability is on intents that
+fit the agent's hands (a pick-up only with nothing held, a put without one only with the
+target held), and below ``scope.decisions.HANDS_FLOOR`` the decision is ``ask``.
 """
 
 from __future__ import annotations
@@ -17,7 +25,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mmintent.core.geometry import feasible_key, possible_intents
+from mmintent.core.geometry import feasible_key, hands_intents, possible_intents
 
 INFEASIBLE_SCORE = -1.0e4  # a raw score whose softmax weight is 0 at any fitted temperature
 
@@ -48,3 +56,21 @@ def restrict(scores: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
     if mask is not None:
         scores[~mask] = INFEASIBLE_SCORE
     return scores
+
+
+def fits_hands(intents: Sequence[str], held: np.ndarray) -> np.ndarray:
+    """(N, K) bool: whether each of ``intents`` can be meant with the agent's hands as each of
+    the N rows' ``held`` says: with the target held, the intents without a PickUpObject; with
+    nothing held, those with one and GoToLocation (``geometry.hands_intents``)."""
+    allowed = {holding: np.array([intent in hands_intents(holding) for intent in intents])
+               for holding in (False, True)}
+    return np.where(np.asarray(held, dtype=bool)[:, None], allowed[True], allowed[False])
+
+
+def hands_share(scores: np.ndarray, held: np.ndarray, intents: Sequence[str]) -> np.ndarray:
+    """(N,) the share of each row's softmax of raw ``scores`` (N, K), before ``restrict``,
+    on the intents that fit the agent's hands (``fits_hands``)."""
+    scores = np.asarray(scores, dtype=np.float64)
+    weights = np.exp(scores - scores.max(axis=1, keepdims=True))
+    weights /= weights.sum(axis=1, keepdims=True)
+    return (weights * fits_hands(intents, held)).sum(axis=1)

@@ -33,6 +33,17 @@ from mmintent.scope.stop import StopRule, default_rule
 ACT, ASK, REFUSE, STOP = "act", "ask", "refuse", "stop"
 DECISIONS = (ACT, ASK, REFUSE, STOP)
 FALLBACK_INTENT = "nlu_fallback"  # Rasa's name for "not sure"
+HANDS_FLOOR = 0.05  # ask where less than this share of the model's probability is on intents
+# that fit the agent's hands: the words ask to pick up what it holds, or to put down what it
+# does not (models.feasible)
+
+
+def hands_reason(held: bool) -> str:
+    """Why a command that does not fit the agent's hands is asked about."""
+    if held:
+        return ("the words ask to pick up, but the agent already holds the target: say where "
+                "to take it or put it")
+    return "the words ask to put down, but the agent holds nothing: say what to pick up first"
 STOP_INTENT = "stop"
 CALIBRATION_FILE = "calibration.json"
 CALIBRATION_FORMAT = "mmintent-calibration"
@@ -150,16 +161,21 @@ class Decision:
 
     decision: str  # act | ask | refuse | stop
     intent: str  # the top intent (act), nlu_fallback, out_of_scope or stop
-    confidence: float  # act / ask: the calibrated top confidence; refuse: the out-of-scope
+    confidence: float  # act / ask: the calibrated top confidence (an ask about the agent's
+    # hands: the share of probability on intents that fit them); refuse: the out-of-scope
     # score; stop: 1
     reason: str  # why, in a sentence ('' for act)
 
 
 def decide(text: str, top_intent: str, top_confidence: float, second: tuple[str, float] | None,
            out_of_scope_score: float | None, thresholds: Thresholds,
-           stop_rule: StopRule | None = None) -> Decision:
+           stop_rule: StopRule | None = None, hands: float | None = None,
+           held: bool = False) -> Decision:
     """The decision for ``text`` whose calibrated ranking starts with ``top_intent`` at
-    ``top_confidence`` (then ``second``), with the detector's score (None without one)."""
+    ``top_confidence`` (then ``second``), with the detector's score (None without one);
+    ``hands`` the share of the model's probability on intents that fit the agent's hands
+    (``models.feasible.hands_share``; None: not measured) and ``held`` whether it holds the
+    target."""
     heard = (stop_rule or default_rule()).match(text)
     if heard is not None:
         return Decision(STOP, STOP_INTENT, 1.0, f"the command says {heard!r}: stop")
@@ -169,6 +185,8 @@ def decide(text: str, top_intent: str, top_confidence: float, second: tuple[str,
                         f"out of scope: score {out_of_scope_score:.3f} is at least the refuse "
                         f"threshold {thresholds.refuse:.3f} (another skill, not a command, or "
                         "noise)")
+    if hands is not None and hands < HANDS_FLOOR:
+        return Decision(ASK, FALLBACK_INTENT, float(hands), hands_reason(held))
     if thresholds.ask is not None and top_confidence < thresholds.ask:
         candidates = f"{top_intent} ({top_confidence:.3f})"
         if second is not None:
