@@ -20,6 +20,7 @@ from mmintent.core.geometry import (
     hands_intents,
     possible_intents,
 )
+from mmintent.core.errors import ModelError
 from mmintent.core.intents import INTENTS, intent_name
 from mmintent.models.classifier import IntentClassifier
 from mmintent.evaluation.scope import ScoredRows, decisions
@@ -204,3 +205,45 @@ def test_the_bundled_model_asks_to_pick_up_what_it_holds():
     assert model.predict("put the book on the shelf", holding).intent == "GoToLocation+PutObject"
     free = model.predict("pick up the book", [0.3, 2.5, 2.8, 20.0])
     assert (free.decision, free.intent) == (ACT, "PickUpObject")
+
+
+@given(st.booleans(), distance, distance, distance, bearing, st.floats(0.0, 0.3),
+       st.floats(0.0, 20.0), st.tuples(*[st.floats(-1.0, 1.0)] * 4))
+def test_a_perception_error_keeps_every_scene_within_it(held, target_m, receptacle_m,
+                                                        between_m, bearing_deg, error_m,
+                                                        error_deg, shift):
+    features = [0.0 if held else max(target_m, 1e-3), receptacle_m, between_m, bearing_deg]
+    wide = possible_intents(features, error_m, error_deg)
+    assert possible_intents(features) <= wide
+    nearby = [0.0 if held else max(1e-3, features[0] + shift[0] * error_m),
+              max(0.0, receptacle_m + shift[1] * error_m),
+              max(0.0, between_m + shift[2] * error_m),
+              min(180.0, max(0.0, bearing_deg + shift[3] * error_deg))]
+    assert possible_intents(nearby) <= wide  # the true scene's label is never ruled out
+    mask = feasible_mask(np.array([features]), INTENTS, error_m, error_deg)[0]
+    assert {i for i, on in zip(INTENTS, mask) if on} == wide
+
+
+def test_a_perception_error_opens_only_the_boundaries_within_it():
+    at_boundary = [0.3, 2.0, 1.8, 59.4]
+    assert not any(i.startswith("RotateAgent") for i in possible_intents(at_boundary))
+    assert "RotateAgent+PickUpObject" in possible_intents(at_boundary, 0.0, 1.0)
+    clear = [0.2, 2.0, 1.8, 20.0]
+    assert possible_intents(clear, 0.05, 5.0) == possible_intents(clear)
+
+
+def test_the_perception_error_is_a_checked_setting_of_the_folder(folders, tmp_path):
+    folder = tmp_path / "noisy"
+    shutil.copytree(folders[0], folder)
+    config = json.loads((folder / "config.json").read_text())
+    config["model_config"].update(position_error_m=0.05, heading_error_deg=5.0)
+    (folder / "config.json").write_text(json.dumps(config))
+    model = IntentClassifier.load(folder)
+    assert model.perception_error == (0.05, 5.0)
+    at_boundary = [0.3, 2.0, 1.8, 57.0]
+    ranked = {i for i, _ in model.predict("pick up the book", at_boundary).ranking}
+    assert ranked == possible_intents(at_boundary, 0.05, 5.0)
+    config["model_config"]["position_error_m"] = -1.0
+    (folder / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ModelError, match="position_error_m"):
+        IntentClassifier.load(folder)

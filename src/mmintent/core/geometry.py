@@ -168,7 +168,8 @@ def command_actions(command: str, features: Sequence[float]) -> tuple[str, ...]:
     return tuple(actions)
 
 
-def possible_intents(features: Sequence[float]) -> frozenset[str]:
+def possible_intents(features: Sequence[float], position_error_m: float = 0.0,
+                     heading_error_deg: float = 0.0) -> frozenset[str]:
     """The intents the label rule (``command_actions``) gives in the scene ``features``
     describe, over every command: those given holding the target if the target is at the
     agent (``agent_target_m`` 0, where ``scene_features`` puts a held target), else those given
@@ -177,10 +178,44 @@ def possible_intents(features: Sequence[float]) -> frozenset[str]:
     an object within reach): the decoder of a model with ``feasible_intents`` chooses among
     these (docs/models.md, "Feasible intents").
 
-    The answer depends on the features only through ``feasible_key``."""
+    With a perception error, those of every scene whose distances are within
+    ``position_error_m`` of these and whose bearing is within ``heading_error_deg`` (the held
+    state as it is). The answer depends on the features only through ``feasible_key`` of
+    ``perceived_corners``."""
+    return frozenset().union(*(
+        _exact_possible_intents(corner)
+        for corner in perceived_corners(features, position_error_m, heading_error_deg)))
+
+
+def _exact_possible_intents(features: Sequence[float]) -> frozenset[str]:
     holding = SceneFeatureValues(*features).agent_target_m == 0.0
     return frozenset(intent_name(command_actions(command, features)) for command in COMMANDS
                      if command_holding(command) == holding)
+
+
+def perceived_corners(features: Sequence[float], position_error_m: float = 0.0,
+                      heading_error_deg: float = 0.0) -> list[tuple[float, ...]]:
+    """The corners of the box of scenes within the errors of ``features``: each distance
+    plus or minus ``position_error_m`` (never below 0, a target not held never at 0), the
+    bearing plus or minus ``heading_error_deg`` (within [0, 180]). Every condition the label
+    rule reads is a threshold on one feature, so every combination of conditions in the box
+    holds at one of its corners."""
+    values = SceneFeatureValues(*features)
+    held = values.agent_target_m == 0.0
+
+    def spread(value: float, error: float, low: float, high: float) -> tuple[float, ...]:
+        if error <= 0.0:
+            return (value,)
+        return (max(low, value - error), min(high, value + error))
+
+    smallest = 1e-6  # a target not held stays apart from the agent
+    targets = (0.0,) if held else spread(values.agent_target_m, position_error_m, smallest,
+                                         math.inf)
+    return [(target, receptacle, between, bearing)
+            for target in targets
+            for receptacle in spread(values.agent_receptacle_m, position_error_m, 0.0, math.inf)
+            for between in spread(values.target_receptacle_m, position_error_m, 0.0, math.inf)
+            for bearing in spread(values.bearing_deg, heading_error_deg, 0.0, 180.0)]
 
 
 def hands_intents(holding: bool) -> frozenset[str]:

@@ -89,7 +89,10 @@ class IntentClassifier:
         self.answer = answer
         self.uses_scene = get_model(name).uses_scene
         self.intents: tuple[str, ...] = tuple(config["intents"])
-        self.feasible_intents = bool(config["model_config"].get("feasible_intents", False))
+        decoding = config["model_config"]
+        self.feasible_intents = bool(decoding.get("feasible_intents", False))
+        self.perception_error = (float(decoding.get("position_error_m", 0.0)),
+                                 float(decoding.get("heading_error_deg", 0.0)))
         roles = config["model_config"].get("entity_roles") or []
         self.tag_set = TagSet(tuple(roles)) if roles else None  # None: no entity head
 
@@ -135,7 +138,7 @@ class IntentClassifier:
         ``feasible_intents`` (``mmintent.models.feasible``); None for the others."""
         if not self.feasible_intents:
             return None
-        return feasible_mask(features, self.intents)
+        return feasible_mask(features, self.intents, *self.perception_error)
 
     def scores(self, rows: EncodedRows, batch_size: int = 512) -> np.ndarray:
         """(N, K) raw intent scores (before temperature and softmax), in batches of similar

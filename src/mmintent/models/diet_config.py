@@ -40,9 +40,13 @@ class DIETConfig:
     entity_layers: int = 0  # encoder layers of the entity head's own on the shared output
     feasible_intents: bool = False  # choose the intent among those the scene features allow
     # (mmintent.models.feasible); read at prediction only, so it leaves training as it is
+    position_error_m: float = 0.0  # the perception's error in a distance: feasible_intents
+    # keeps the intents of every scene within it (read at prediction only)
+    heading_error_deg: float = 0.0  # the same in the bearing
 
 
 # Settings added after model folders were first written, with the value that gives the
 # behaviour from before them: a folder without them has no entity head and scores every intent.
 ADDED_MODEL_SETTINGS: dict[str, Any] = {"entity_roles": [], "entity_loss_weight": 1.0,
-                                        "entity_layers": 0, "feasible_intents": False}
+                                        "entity_layers": 0, "feasible_intents": False,
+                                        "position_error_m": 0.0, "heading_error_deg": 0.0}

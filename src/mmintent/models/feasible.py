@@ -25,29 +25,37 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mmintent.core.geometry import feasible_key, hands_intents, possible_intents
+from mmintent.core.geometry import (
+    feasible_key,
+    hands_intents,
+    perceived_corners,
+    possible_intents,
+)
 
 INFEASIBLE_SCORE = -1.0e4  # a raw score whose softmax weight is 0 at any fitted temperature
 
 
-def feasible_mask(features: np.ndarray, intents: Sequence[str]) -> np.ndarray:
+def feasible_mask(features: np.ndarray, intents: Sequence[str], position_error_m: float = 0.0,
+                  heading_error_deg: float = 0.0) -> np.ndarray:
     """(N, K) bool: which of ``intents`` the label rule can give in each of the N scenes
-    ``features`` (N, 4). Computed once for each of the few cases ``feasible_key`` tells apart
-    (and kept: at most 36 of them for each order of the intents)."""
+    ``features`` (N, 4), or in any scene within the perception's errors of it
+    (``geometry.possible_intents``). Computed once for each of the few cases
+    ``feasible_key`` tells apart (and kept)."""
     features = np.asarray(features, dtype=np.float64)
     intents = tuple(intents)
     mask = np.zeros((len(features), len(intents)), dtype=bool)
     for row, values in enumerate(features):
-        key = (feasible_key(values), intents)
+        key = (frozenset(feasible_key(corner) for corner in perceived_corners(
+            values, position_error_m, heading_error_deg)), intents)
         allowed = _CASES.get(key)
         if allowed is None:
-            possible = possible_intents(values)
+            possible = possible_intents(values, position_error_m, heading_error_deg)
             allowed = _CASES[key] = np.array([intent in possible for intent in intents])
         mask[row] = allowed
     return mask
 
 
-_CASES: dict[tuple, np.ndarray] = {}  # (feasible_key, intents) -> the intents it allows
+_CASES: dict[tuple, np.ndarray] = {}  # (the corners' feasible_keys, intents) -> what they allow
 
 
 def restrict(scores: np.ndarray, mask: np.ndarray | None) -> np.ndarray:

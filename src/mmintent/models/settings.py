@@ -38,6 +38,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "ffn_multiplier": (1, 16), "embedding_dimension": (1, 4096), "scene_dropout": (0.0, 0.99),
     "regularization_constant": (0.0, 1.0), "mask_seed": (0, 2**63 - 1),
     "entity_loss_weight": (0.0, 100.0), "entity_layers": (0, 8),
+    "position_error_m": (0.0, 5.0), "heading_error_deg": (0.0, 180.0),
     # training
     "epochs": (0, 100_000), "patience": (0, 100_000), "learning_rate": (0.0, 100.0),
     "final_learning_rate": (0.0, 100.0), "batch_size_start": (1, 10_000_000),
