@@ -9,6 +9,7 @@ rotation r is (sin r, cos r) and a positive turn is clockwise seen from above.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -218,6 +219,7 @@ def perceived_corners(features: Sequence[float], position_error_m: float = 0.0,
             for bearing in spread(values.bearing_deg, heading_error_deg, 0.0, 180.0)]
 
 
+@functools.cache
 def hands_intents(holding: bool) -> frozenset[str]:
     """The intents the label rule gives in some scene to some command given with the target
     held (``holding``) or not: with it held, GoToLocation and the puts without a pick-up;

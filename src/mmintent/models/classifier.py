@@ -154,12 +154,16 @@ class IntentClassifier:
         agent's hands (``feasible.hands_share``; None for the others)."""
         raw = self.scores_and_tags(rows, batch_size, entities=False)[0]
         hands = self._hands(raw, features)
-        return restrict(raw, rows.feasible), hands
+        return restrict(raw, rows.feasible), None if hands is None else hands[0]
 
-    def _hands(self, raw: np.ndarray, features: np.ndarray) -> np.ndarray | None:
+    def _hands(self, raw: np.ndarray, features: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray] | None:
+        """(N,) each row's ``hands_share`` of the raw scores and (N,) whether it holds the
+        target, for a model with ``feasible_intents`` (None for the others)."""
         if not self.feasible_intents:
             return None
-        return hands_share(raw, np.asarray(features)[:, 0] == 0.0, self.intents)
+        held = np.asarray(features)[:, 0] == 0.0
+        return hands_share(raw, held, self.intents), held
 
     def scores_and_tags(self, rows: EncodedRows, batch_size: int = 512, entities: bool = True
                         ) -> tuple[np.ndarray, list[tuple[list[int], list[float]]] | None]:
@@ -249,8 +253,7 @@ class IntentClassifier:
                                  self.entities_of(text, None if paths is None
                                                   else paths[rows.text_index[i]]),
                                  None if rows.feasible is None else rows.feasible[i],
-                                 None if hands is None else (float(hands[i]),
-                                                             bool(features[i, 0] == 0.0)))
+                                 _row_hands(hands, i))
                 for i, (text, p) in enumerate(zip(texts, probabilities))]
 
     def predict(self, text: str, features: Sequence[float], ask_threshold: float | None = None,
@@ -275,8 +278,7 @@ class IntentClassifier:
             return self._prediction(
                 text, self.calibration.probabilities(restrict(raw, rows.feasible))[0],
                 None if oos is None else float(oos[0]), thresholds, self.entities_of(text, path),
-                None if rows.feasible is None else rows.feasible[0],
-                None if hands is None else (float(hands[0]), bool(checked[0, 0] == 0.0)))
+                None if rows.feasible is None else rows.feasible[0], _row_hands(hands, 0))
         import torch
 
         checked = _check_features([features], 1)
@@ -290,8 +292,7 @@ class IntentClassifier:
         return self._prediction(text, probabilities, None if oos is None else float(oos[0]),
                                 thresholds, self.entities_of(text, paths and paths[0]),
                                 None if rows.feasible is None else rows.feasible[0],
-                                None if hands is None else (float(hands[0]),
-                                                            bool(checked[0, 0] == 0.0)))
+                                _row_hands(hands, 0))
 
     def _prediction(self, text: str, probabilities: np.ndarray, oos: float | None,
                     thresholds: Thresholds, entities: tuple[TaggedEntity, ...] = (),
@@ -430,6 +431,12 @@ def _torch_shapes(name: str, config: dict[str, Any]) -> dict[str, tuple[tuple, s
         expected = build_model(name, config["model_config"]).state_dict()
     return {key: (tuple(value.shape), str(value.dtype).removeprefix("torch."))
             for key, value in expected.items()}
+
+
+def _row_hands(hands: tuple[np.ndarray, np.ndarray] | None, row: int
+               ) -> tuple[float, bool] | None:
+    """Row ``row`` of ``IntentClassifier._hands``: its share and whether it holds the target."""
+    return None if hands is None else (float(hands[0][row]), bool(hands[1][row]))
 
 
 def _mean_dense(features: Any) -> np.ndarray:
