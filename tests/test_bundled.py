@@ -136,6 +136,8 @@ def test_predict_info_and_version_without_model(capsys):
     assert f"test accuracy:  {bundle['test']['accuracy']:.4f}" in out
     assert "the code's default settings for diet-m" in out and bundle["code"] in out
     assert "ALFRED json_2.1.0" in out
+    valid = json.loads((BUNDLED_DIR / "calibration.json").read_text())["valid"]["accuracy"]
+    assert f"{valid:.4f} as it answers, choosing among the intents the scene allows" in out
     assert main(["info", "--json"]) == 0
     assert json.loads(capsys.readouterr().out) == json.loads(json.dumps(model_info()))
     with pytest.raises(SystemExit) as done:

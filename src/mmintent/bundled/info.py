@@ -135,6 +135,9 @@ def model_info(model_dir: str | Path | None = None, compare_defaults: bool = Tru
             info["calibration"] = {key: fitted.get(key) for key in
                                    ("temperature", "thresholds", "targets")}
             info["calibration"]["detector"] = (folder / "out_of_scope.json").is_file()
+            valid = fitted.get("valid")
+            info["calibration"]["valid_accuracy"] = (valid.get("accuracy")
+                                                     if isinstance(valid, dict) else None)
     if (folder / BUNDLE_FILE).is_file():
         bundle = bundle_info(folder)
         info.update(data=bundle.get("data"), test=bundle.get("test"), code=bundle.get("code"))
@@ -179,8 +182,14 @@ def render_info(info: dict[str, Any]) -> str:
         lines.append(f"                {settings} for {info['model']}" if not stale else
                      f"                differ from {settings}: {'; '.join(stale)}")
     lines.append(f"seed:           {info['seed']}")
-    lines.append(f"valid accuracy: {share(info['best_valid_accuracy'])} "
-                 f"(best epoch {info['best_epoch']})")
+    answered = (info.get("calibration") or {}).get("valid_accuracy")
+    if model.get("feasible_intents") and isinstance(answered, (int, float)):
+        lines.append(f"valid accuracy: {share(info['best_valid_accuracy'])} in training (best "
+                     f"epoch {info['best_epoch']}); {share(answered)} as it answers, choosing "
+                     "among the intents the scene allows")
+    else:
+        lines.append(f"valid accuracy: {share(info['best_valid_accuracy'])} "
+                     f"(best epoch {info['best_epoch']})")
     test = info.get("test")
     if test:
         lines.append(f"test accuracy:  {share(test['accuracy'])}; macro F1 {share(test['f1'])}, "
