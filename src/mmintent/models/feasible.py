@@ -21,6 +21,7 @@ target held), and below ``scope.decisions.HANDS_FLOOR`` the decision is ``ask``.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import numpy as np
@@ -31,6 +32,7 @@ from mmintent.core.geometry import (
     perceived_corners,
     possible_intents,
 )
+from mmintent.scope.calibration import softmax
 
 INFEASIBLE_SCORE = -1.0e4  # a raw score whose softmax weight is 0 at any fitted temperature
 
@@ -70,15 +72,18 @@ def fits_hands(intents: Sequence[str], held: np.ndarray) -> np.ndarray:
     """(N, K) bool: whether each of ``intents`` can be meant with the agent's hands as each of
     the N rows' ``held`` says: with the target held, the intents without a PickUpObject; with
     nothing held, those with one and GoToLocation (``geometry.hands_intents``)."""
-    allowed = {holding: np.array([intent in hands_intents(holding) for intent in intents])
-               for holding in (False, True)}
-    return np.where(np.asarray(held, dtype=bool)[:, None], allowed[True], allowed[False])
+    empty, full = _hands_masks(tuple(intents))
+    return np.where(np.asarray(held, dtype=bool)[:, None], full, empty)
+
+
+@functools.cache
+def _hands_masks(intents: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """(K,) bool each: the intents that fit empty hands, and those that fit a held target."""
+    return tuple(np.array([intent in hands_intents(holding) for intent in intents])
+                 for holding in (False, True))
 
 
 def hands_share(scores: np.ndarray, held: np.ndarray, intents: Sequence[str]) -> np.ndarray:
     """(N,) the share of each row's softmax of raw ``scores`` (N, K), before ``restrict``,
     on the intents that fit the agent's hands (``fits_hands``)."""
-    scores = np.asarray(scores, dtype=np.float64)
-    weights = np.exp(scores - scores.max(axis=1, keepdims=True))
-    weights /= weights.sum(axis=1, keepdims=True)
-    return (weights * fits_hands(intents, held)).sum(axis=1)
+    return (softmax(scores) * fits_hands(intents, held)).sum(axis=1)

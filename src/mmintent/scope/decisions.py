@@ -36,14 +36,6 @@ FALLBACK_INTENT = "nlu_fallback"  # Rasa's name for "not sure"
 HANDS_FLOOR = 0.05  # ask where less than this share of the model's probability is on intents
 # that fit the agent's hands: the words ask to pick up what it holds, or to put down what it
 # does not (models.feasible)
-
-
-def hands_reason(held: bool) -> str:
-    """Why a command that does not fit the agent's hands is asked about."""
-    if held:
-        return ("the words ask to pick up, but the agent already holds the target: say where "
-                "to take it or put it")
-    return "the words ask to put down, but the agent holds nothing: say what to pick up first"
 STOP_INTENT = "stop"
 CALIBRATION_FILE = "calibration.json"
 CALIBRATION_FORMAT = "mmintent-calibration"
@@ -165,6 +157,14 @@ class Decision:
     # hands: the share of probability on intents that fit them); refuse: the out-of-scope
     # score; stop: 1
     reason: str  # why, in a sentence ('' for act)
+
+
+def hands_reason(held: bool) -> str:
+    """Why a command that does not fit the agent's hands is asked about."""
+    if held:
+        return ("the words ask to pick up, but the agent already holds the target: say where "
+                "to take it or put it")
+    return "the words ask to put down, but the agent holds nothing: say what to pick up first"
 
 
 def decide(text: str, top_intent: str, top_confidence: float, second: tuple[str, float] | None,
