@@ -196,6 +196,20 @@ def build_parser() -> argparse.ArgumentParser:
                                "serve without --lm)")
     build_lm.add_argument("--order", type=int, default=3, help="n-gram order (default 3)")
 
+    hear = add("hear-train", commands.run_hear_train,
+               "Speak and decode train commands, for training on the recogniser's confusions.")
+    hear.add_argument("--data", type=Path, required=True,
+                      help="dataset folder from prepare (its train.parquet is read; "
+                           "heard.jsonl is written into it)")
+    hear.add_argument("--commands", type=int, default=2000,
+                      help="distinct train commands to speak (default 2000)")
+    hear.add_argument("--seed", type=int, default=0, help="chooses commands, voices, variants")
+    hear.add_argument("--jobs", type=int, default=1, help="decoders in parallel (default 1)")
+    hear.add_argument("--out", type=Path, default=None,
+                      help="file to write (default DATA/heard.jsonl)")
+    hear.add_argument("--force", action="store_true", help="replace an existing file")
+    hear.add_argument("--quiet", action="store_true", help="no progress bar")
+
     listen = add("listen", commands.run_listen,
                  "Recognise a spoken command offline, then predict its intent and plan.")
     listen.add_argument("--model", type=Path, default=None, help=default_model)

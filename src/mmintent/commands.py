@@ -227,6 +227,30 @@ def run_build_lm(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_hear_train(args: argparse.Namespace) -> int:
+    from mmintent.speech.heard import HearSettings, hear_train
+
+    bars: list = []  # made at the first recording, after the inputs are checked
+
+    def progress(done: int, total: int) -> None:
+        if not bars:
+            from tqdm import tqdm
+
+            bars.append(tqdm(total=total, desc="hearing", unit="command"))
+        bars[0].n = done
+        bars[0].refresh()
+
+    try:
+        report = hear_train(args.data, HearSettings(commands=args.commands, seed=args.seed),
+                            jobs=args.jobs, out=args.out, force=args.force,
+                            progress=None if args.quiet else progress)
+    finally:
+        for bar in bars:
+            bar.close()
+    print(report.summary())
+    return 0
+
+
 def run_listen(args: argparse.Namespace) -> int:
     from mmintent.serving.scene import load_scene
     from mmintent.serving.listen import listen

@@ -102,6 +102,7 @@ class AugmentedRows:
     texts_changed: int  # unique texts replaced by a variant
     rows_jittered: int  # rows whose scene features were perceived with noise
     short_texts: frozenset[str] = frozenset()  # the variants that are short spoken forms
+    texts_heard: int = 0  # unique texts replaced by the recogniser's transcript of them
 
 
 def spoken_variant(text: str, rng: np.random.Generator) -> str:
@@ -165,21 +166,33 @@ def _kind(draw: float, paraphrase: float, short: float, context: RowContext | No
 
 
 def augment_rows(texts: Sequence[str], features: np.ndarray, scenes: SceneRows | None,
-                 config, seed: int, contexts: Sequence[RowContext] | None = None
-                 ) -> AugmentedRows:
+                 config, seed: int, contexts: Sequence[RowContext] | None = None,
+                 heard: dict[str, str] | None = None) -> AugmentedRows:
     """Apply ``config``'s (a ``TrainConfig``) augmentation to train rows ``texts`` (N) and
     ``features`` (N, 4); ``scenes`` gives the true positions (needed for scene jitter),
-    ``contexts`` each row's command type and objects (needed for short forms)."""
+    ``contexts`` each row's command type and objects (needed for short forms), ``heard``
+    the recogniser's transcripts of some texts (``mmintent.speech.heard.read_heard``; needed
+    for ``augment_heard``). A text replaced by its transcript gets no other variant."""
     texts = list(texts)
     features = np.array(features, dtype=np.float64)
     changed, short_texts = 0, set()
+    replacement: dict[str, str] = {}
+    if config.augment_heard > 0:
+        if heard is None:
+            raise ValueError("heard augmentation needs the recogniser's transcripts")
+        present = set(texts)
+        replacement = {text: transcript for text, transcript in heard.items()
+                       if text in present and content_rng("augment-heard", seed, text).random()
+                       < config.augment_heard}
+    heard_count = len(replacement)
     if config.augment_text_share > 0:
         context_of: dict[str, RowContext] = {}
         if contexts is not None:
             for text, context in zip(texts, contexts):
                 context_of.setdefault(text, context)
-        replacement: dict[str, str] = {}
         for text in dict.fromkeys(texts):
+            if text in replacement:
+                continue
             if content_rng("augment-choice", seed, text).random() < config.augment_text_share:
                 replacement[text] = text_variant(
                     text, seed, config.augment_paraphrase, config.augment_word_errors,
@@ -187,8 +200,8 @@ def augment_rows(texts: Sequence[str], features: np.ndarray, scenes: SceneRows |
                 if variant_kind(text, seed, config.augment_paraphrase, config.augment_short,
                                 context_of.get(text)) == SHORT:
                     short_texts.add(replacement[text])
-        changed = len(replacement)
-        texts = [replacement.get(t, t) for t in texts]
+    changed = len(replacement)
+    texts = [replacement.get(t, t) for t in texts]
     jittered = 0
     if config.augment_scene_share > 0:
         if scenes is None:
@@ -203,4 +216,5 @@ def augment_rows(texts: Sequence[str], features: np.ndarray, scenes: SceneRows |
             features[chosen] = subset.jittered(config.augment_position_m,
                                                config.augment_heading_deg, seed).features()
         jittered = int(chosen.sum())
-    return AugmentedRows(texts, features, changed, jittered, frozenset(short_texts))
+    return AugmentedRows(texts, features, changed, jittered, frozenset(short_texts),
+                         heard_count)

@@ -34,6 +34,8 @@ class TrainConfig:
     augment_heading_deg: float = 0.0  # sigma of that noise on the agent's heading, degrees
     augment_unnamed_receptacle: float = 0.0  # share of the train rows naming no receptacle
     # whose receptacle is placed as the grounding places an unnamed one (training.unnamed_objects)
+    augment_heard: float = 0.0  # share of the train texts in the data folder's heard.jsonl
+    # (mmintent hear-train: the recogniser's transcripts of them) replaced by the transcript
 
 
 # Settings added after runs were first recorded, with the value that gives the behaviour from
@@ -41,5 +43,5 @@ class TrainConfig:
 ADDED_TRAIN_SETTINGS: dict[str, Any] = {
     "augment_text_share": 0.0, "augment_paraphrase": 0.0, "augment_short": 0.0,
     "augment_word_errors": 0.0, "augment_scene_share": 0.0, "augment_position_m": 0.0,
-    "augment_heading_deg": 0.0, "augment_unnamed_receptacle": 0.0,
+    "augment_heading_deg": 0.0, "augment_unnamed_receptacle": 0.0, "augment_heard": 0.0,
 }

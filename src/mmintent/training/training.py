@@ -10,6 +10,7 @@ intents in every batch, "texts" batches hold whole texts with all their rows.
 
 from __future__ import annotations
 
+import hashlib
 import random
 import time
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -290,10 +291,19 @@ def _augmented(train_data, data_dir: Path, config: TrainConfig, seed: int
                             f"column(s) {', '.join(missing)}")
         contexts = [RowContext(c, object_words(t), object_words(r)) for c, t, r in
                     zip(frame["command"], frame["target_type"], frame["receptacle_type"])]
+    heard, described = None, {}
+    if config.augment_heard > 0:
+        from mmintent.speech.heard import HEARD_FILE, read_heard
+
+        heard_path = data_dir / HEARD_FILE
+        heard = read_heard(heard_path)
+        described = {"heard_file_sha256": hashlib.sha256(heard_path.read_bytes()).hexdigest()}
     result = augment_rows(train_data.texts, train_data.features, scenes, config, seed,
-                          contexts)
+                          contexts, heard)
     return result.texts, result.features, {"augmented_texts": result.texts_changed,
-                                           "augmented_scene_rows": result.rows_jittered}, \
+                                           "augmented_scene_rows": result.rows_jittered,
+                                           **({"heard_texts": result.texts_heard, **described}
+                                              if heard is not None else {})}, \
         result.short_texts
 
 
@@ -340,7 +350,8 @@ def _entity_labels(path: Path, original: list[str], texts: list[str], short_text
 
 def _check_augmentation(config: TrainConfig) -> None:
     for key in ("augment_text_share", "augment_paraphrase", "augment_short",
-                "augment_word_errors", "augment_scene_share", "augment_unnamed_receptacle"):
+                "augment_word_errors", "augment_scene_share", "augment_unnamed_receptacle",
+                "augment_heard"):
         if not 0.0 <= getattr(config, key) <= 1.0:
             raise ModelError(f"training.{key}: must be in [0, 1], got {getattr(config, key)!r}")
     for key in ("augment_position_m", "augment_heading_deg"):
