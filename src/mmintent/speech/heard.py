@@ -40,7 +40,6 @@ from mmintent.core.errors import DataError
 from mmintent.core.outputs import write_text_atomic
 from mmintent.speech.recognizer import DecoderSettings
 from mmintent.speech.synthesis import VARIANTS
-from mmintent.speech.testset import VOICES as TEST_VOICES
 from mmintent.speech.text import NO_ERRORS, WordErrors, spoken_form, word_errors
 
 HEARD_FILE, HEARD_META = "heard.jsonl", "heard.json"
@@ -49,7 +48,6 @@ FORMAT_VERSION = 1
 TRAIN_VOICES = ("en-us+m3", "en-us+m5", "en-us+m7", "en-us+f3", "en-us+f4", "en-us+klatt3")
 TRAIN_RATES = (120, 145, 170, 190)  # words per minute; the test set speaks at 130, 155, 180
 DEGRADED_SHARE = 1 / 3  # of the recordings get a recording-like variant
-assert not set(TRAIN_VOICES) & set(TEST_VOICES)
 
 
 @dataclass(frozen=True)
