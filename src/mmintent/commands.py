@@ -237,8 +237,7 @@ def run_hear_train(args: argparse.Namespace) -> int:
             from tqdm import tqdm
 
             bars.append(tqdm(total=total, desc="hearing", unit="command"))
-        bars[0].n = done
-        bars[0].refresh()
+        bars[0].update(done - bars[0].n)
 
     try:
         report = hear_train(args.data, HearSettings(commands=args.commands, seed=args.seed),
