@@ -42,7 +42,7 @@ from mmintent.speech.recognizer import DecoderSettings
 from mmintent.speech.synthesis import VARIANTS
 from mmintent.speech.text import NO_ERRORS, WordErrors, spoken_form, word_errors
 
-HEARD_FILE, HEARD_META = "heard.jsonl", "heard.json"
+HEARD_FILE = "heard.jsonl"  # in the dataset folder; its description heard.json beside it
 FORMAT_VERSION = 1
 # espeak-ng's US English with variants the audio test set does not use (male, female, Klatt)
 TRAIN_VOICES = ("en-us+m3", "en-us+m5", "en-us+m7", "en-us+f3", "en-us+f4", "en-us+klatt3")
@@ -112,12 +112,9 @@ _WORKER: dict = {}
 
 
 def _start_worker(lm_dirs: list[str], decoder: DecoderSettings) -> None:
-    import torch
-
     from mmintent.speech.lm import LanguageModel
     from mmintent.speech.recognizer import Recognizer
 
-    torch.set_num_threads(1)
     _WORKER["recognizers"] = [Recognizer(LanguageModel.load(d), decoder) for d in lm_dirs]
 
 
