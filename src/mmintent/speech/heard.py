@@ -129,8 +129,7 @@ def _hear(item: dict, seed: int) -> dict:
             "decode_seconds": round(transcript.decode_seconds, 3)}
 
 
-def _fold_language_models(train_file: Path, texts: list[str], folds: int, work: Path
-                          ) -> list[Path]:
+def _fold_language_models(texts: list[str], folds: int, work: Path) -> list[Path]:
     """One language model per fold, learnt from the other folds' commands."""
     import pandas as pd
 
@@ -197,6 +196,8 @@ def _decode_into(sink, todo: list[dict], done: dict, lm_dirs: list[Path],
 
 @dataclass(frozen=True)
 class HearReport:
+    """What a hear-train run wrote and measured."""
+
     path: Path
     commands: int
     resumed: int
@@ -242,8 +243,7 @@ def hear_train(data_dir: str | Path, settings: HearSettings = HearSettings(), jo
     todo = [item for item in items if _key(item) not in done]
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="mmintent-hear-") as work:
-        lm_dirs = _fold_language_models(train_file, texts, settings.folds, Path(work)) \
-            if todo else []
+        lm_dirs = _fold_language_models(texts, settings.folds, Path(work)) if todo else []
         with partial.open("a", encoding="utf-8") as sink:
             _lock(sink, partial)
             _decode_into(sink, todo, done, lm_dirs, settings, jobs, resumed, len(items),

@@ -175,7 +175,7 @@ def augment_rows(texts: Sequence[str], features: np.ndarray, scenes: SceneRows |
     for ``augment_heard``). A text replaced by its transcript gets no other variant."""
     texts = list(texts)
     features = np.array(features, dtype=np.float64)
-    changed, short_texts = 0, set()
+    short_texts: set[str] = set()
     replacement: dict[str, str] = {}
     if config.augment_heard > 0:
         if heard is None:

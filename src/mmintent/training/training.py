@@ -291,20 +291,20 @@ def _augmented(train_data, data_dir: Path, config: TrainConfig, seed: int
                             f"column(s) {', '.join(missing)}")
         contexts = [RowContext(c, object_words(t), object_words(r)) for c, t, r in
                     zip(frame["command"], frame["target_type"], frame["receptacle_type"])]
-    heard, described = None, {}
+    heard, heard_sha256 = None, None
     if config.augment_heard > 0:
         from mmintent.speech.heard import HEARD_FILE, read_heard
 
         heard_path = data_dir / HEARD_FILE
         heard = read_heard(heard_path)
-        described = {"heard_file_sha256": hashlib.sha256(heard_path.read_bytes()).hexdigest()}
+        heard_sha256 = hashlib.sha256(heard_path.read_bytes()).hexdigest()
     result = augment_rows(train_data.texts, train_data.features, scenes, config, seed,
                           contexts, heard)
-    return result.texts, result.features, {"augmented_texts": result.texts_changed,
-                                           "augmented_scene_rows": result.rows_jittered,
-                                           **({"heard_texts": result.texts_heard, **described}
-                                              if heard is not None else {})}, \
-        result.short_texts
+    record = {"augmented_texts": result.texts_changed,
+              "augmented_scene_rows": result.rows_jittered}
+    if heard is not None:
+        record |= {"heard_texts": result.texts_heard, "heard_file_sha256": heard_sha256}
+    return result.texts, result.features, record, result.short_texts
 
 
 def _entity_labels(path: Path, original: list[str], texts: list[str], short_texts: frozenset[str]
