@@ -24,6 +24,9 @@ settings were chosen on), so what a setting buys is measured on commands it was 
 4. Intent accuracy over every test row with a spoken command (a command appears in several
    scenes), the model given: the written text; its spoken form (lower case, no punctuation,
    numbers as words: what a perfect recogniser writes); the transcripts.
+5. Asking again (``mmintent.speech.listen.hearing_doubt``): the answers of the transcripts
+   where another reading of the recording would do otherwise become asks; how many, how many
+   of them were wrong, and how many answers are acted on and wrong without it and with it.
 """
 
 from __future__ import annotations
@@ -53,11 +56,12 @@ def _start_worker(lm_spec: str, settings) -> None:
     _RECOGNIZER = Recognizer(resolve_language_model(lm_spec), settings)
 
 
-def _decode(path: str) -> tuple[str, float, float]:
+def _decode(path: str) -> tuple[str, float, float, tuple[str, ...]]:
     from mmintent.speech.audio import read_wav
 
     transcript = _RECOGNIZER.transcribe(read_wav(path, max_seconds=1e9, max_bytes=1 << 40))
-    return transcript.text, transcript.decode_seconds, transcript.audio_seconds
+    return (transcript.text, transcript.decode_seconds, transcript.audio_seconds,
+            transcript.alternatives)
 
 
 def decode_all(lm_spec: str, paths: list[str], jobs: int, label: str, settings) -> list[tuple]:
@@ -101,10 +105,56 @@ def earlier_transcripts(path: Path, recordings, general_set) -> tuple[dict, dict
         sys.exit(f"bench_speech: --transcripts {path}: another test set (recordings missing: "
                  f"{', '.join(missing[:5]) or 'none'}; references differing: "
                  f"{', '.join(changed[:5]) or 'none'})")
-    domain = {r.id: (earlier[r.id]["domain"] or "", 0.0, 0.0) for r in recordings}
+    domain = {r.id: (earlier[r.id]["domain"] or "", 0.0, 0.0,
+                     tuple(earlier[r.id].get("alternatives", ()))) for r in recordings}
     general_set = [r for r in general_set if earlier[r.id].get("general") is not None]
-    general = {r.id: (earlier[r.id]["general"], 0.0, 0.0) for r in general_set}
+    general = {r.id: (earlier[r.id]["general"], 0.0, 0.0, ()) for r in general_set}
     return domain, general, general_set
+
+
+def asking_again(classifier, by_id, clean, variants, domain) -> dict:
+    """What ``hearing_doubt`` does to the answers of the domain-LM transcripts, as the service
+    answers them (``interpret`` in each row's scene, the model's own thresholds): how many
+    answers it turns into asks, how many of the wrong ones among them, and how many answers
+    are acted on and wrong with it and without it."""
+    from mmintent.serving.predict import interpret
+    from mmintent.speech.listen import hearing_doubt
+
+    print("\nasking again where another reading of the recording would do otherwise "
+          "(hearing_doubt), the answers of the domain-LM transcripts")
+    report = {}
+    for label, recs in (("clean", clean), ("variants", variants), ("all", clean + variants)):
+        counts = defaultdict(int)
+        for r in recs:
+            text, alternatives = domain[r.id][0] or ".", domain[r.id][3]
+            for row_id in r.row_ids:
+                row = by_id.loc[row_id]
+                features = [float(v) for v in row["features"]]
+                answer = interpret(classifier, text, features=features).to_dict()
+                others = [interpret(classifier, t, features=features).to_dict()
+                          for t in alternatives]
+                doubt = hearing_doubt(answer, list(zip(alternatives, others)))
+                right = answer["intent"]["name"] == row["intent"]
+                acted = answer["decision"] == "act"
+                counts["rows"] += 1
+                counts["wrong"] += not right
+                counts["acted_wrong_before"] += acted and not right
+                counts["acted_before"] += acted
+                counts["asked_again"] += bool(doubt)
+                counts["asked_again_wrong"] += bool(doubt) and not right
+                counts["acted_wrong"] += acted and not doubt and not right
+                counts["acted"] += acted and not doubt
+        if not counts["rows"]:
+            continue
+        c = counts
+        print(f"  {label:<9} {c['rows']} rows: asked again {c['asked_again']} "
+              f"({c['asked_again'] / c['rows']:.1%}), of them wrong {c['asked_again_wrong']} "
+              f"(of {c['wrong']} wrong); acted on and wrong {c['acted_wrong_before']} "
+              f"({c['acted_wrong_before'] / c['rows']:.1%}) -> {c['acted_wrong']} "
+              f"({c['acted_wrong'] / c['rows']:.1%}); acted on {c['acted_before']} -> "
+              f"{c['acted']}")
+        report[label] = dict(counts)
+    return report
 
 
 def main() -> None:
@@ -274,11 +324,14 @@ def main() -> None:
         print(f"  {label:<46} {value:.4f}  ({count} rows)")
         results["intent_accuracy"][label] = {"accuracy": value, "rows": count}
 
+    results["asking_again"] = asking_again(classifier, by_id, clean, variants, domain)
+
     empty = sum(1 for r in recordings if not domain[r.id][0])
     print(f"\n{empty} recordings gave an empty domain-LM transcript (counted as all deletions)")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         results["transcripts"] = {r.id: {"reference": r.reference, "domain": domain[r.id][0],
+                                         "alternatives": list(domain[r.id][3]),
                                          "general": general.get(r.id, (None,))[0]}
                                   for r in recordings}
         args.out.write_text(json.dumps(results, indent=2) + "\n")

@@ -261,10 +261,13 @@ def run_listen(args: argparse.Namespace) -> int:
                    scene=scene, features=features, language_model=args.lm)
     transcript = heard.transcript
     if args.json:
-        print(json.dumps(spoken_answer(transcript, heard.answer.to_dict(), heard.recognizer),
+        print(json.dumps(spoken_answer(transcript, heard.answer.to_dict(), heard.recognizer,
+                                       [other.to_dict() for other in heard.alternatives]),
                          indent=2))
         return 0
     print(f"transcript: {transcript.text}")
+    for text, other in zip(transcript.alternatives, heard.alternatives):
+        print(f"also heard: {text} ({other.decision}: {other.prediction.intent})")
     print(render_interpretation(heard.answer))
     print(f"speech:     {transcript.audio_seconds:.1f} s of audio decoded in "
           f"{transcript.decode_seconds:.2f} s (real-time factor "

@@ -4,12 +4,13 @@ in its scene like text, by the same ``interpret`` as ``predict`` and the service
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from mmintent.core.errors import DataError, MmintentError
-from mmintent.speech.listen import default_language_model, hear
+from mmintent.scope.decisions import ASK
+from mmintent.speech.listen import default_language_model, hear, hearing_doubt
 from mmintent.speech.recognizer import Recognizer, Transcript, resolve_language_model
 
 if TYPE_CHECKING:
@@ -23,9 +24,11 @@ class Heard:
     """A recording heard and answered."""
 
     transcript: Transcript
-    answer: Interpretation  # the text path's answer for the transcript
+    answer: Interpretation  # the text path's answer for the transcript (asked again where
+    # another reading of the recording would do otherwise: ``hearing_doubt``)
     recognizer: Recognizer
     classifier: IntentClassifier
+    alternatives: tuple[Interpretation, ...] = ()  # the answers for transcript.alternatives
 
 
 def listen(
@@ -66,4 +69,11 @@ def listen(
                                                                           language_model)))
     transcript = hear(recognizer, audio, source)
     answer = interpret(classifier, transcript.text, scene=scene, features=features)
-    return Heard(transcript, answer, recognizer, classifier)
+    others = tuple(interpret(classifier, text, scene=scene, features=features)
+                   for text in transcript.alternatives)
+    doubt = hearing_doubt(answer.to_dict(), list(zip(transcript.alternatives,
+                                                     (other.to_dict() for other in others))))
+    if doubt:  # another reading would do otherwise: ask, as /parse/audio does
+        answer = replace(answer, grounding_decision=ASK, grounding_reason=doubt,
+                         plan=replace(answer.plan, actions=(), grounded=False))
+    return Heard(transcript, answer, recognizer, classifier, others)

@@ -54,7 +54,9 @@ class Interpretation:
     plan: Plan  # the predicted intent's concrete steps (none unless the decision is act)
     entities: tuple[Entity, ...] = ()  # the objects the words name (a room only)
     grounding: Grounding | None = None  # which of the room's objects they are (a room only)
-    grounding_decision: str = ACT  # ask when the room does not say which object is meant
+    # ask when the room does not say which object is meant (or, for speech, when another
+    # reading of the recording would do otherwise: ``mmintent.serving.listen``)
+    grounding_decision: str = ACT
     grounding_reason: str = ""  # why, ready to be said to the person ('' for act)
     notes: tuple[str, ...] = ()  # what the grounding had to stand in for
 

@@ -7,6 +7,10 @@ Two ways to send it:
 - ``multipart/form-data`` with a file part ``audio`` and a text part ``scene`` (JSON) or
   ``features`` ("a,b,c,d" or a JSON list).
 
+Where another reading of the recording (``Transcript.alternatives``) would not do what the
+transcript's answer does, the answer is ``ask`` ("I am not sure I heard you ..."): see
+``mmintent.speech.listen.hearing_doubt``.
+
 Errors, in the service's error shape: 413 for a body over the byte limit, 415 for a body that
 is not a 16 kHz mono 16-bit PCM WAV (the message says what it is instead and how to convert
 it), 422 for an empty or too long recording, one with no recognisable word, or a missing or
@@ -30,11 +34,21 @@ from mmintent.speech.audio import AudioError, parse_wav
 AUDIO_PATH = "/parse/audio"
 
 
+class Reading(BaseModel):
+    transcript: str = Field(description="another reading of the recording, lower case")
+    decision: str = Field(description="the decision its answer would take")
+    intent: str = Field(description="the intent its answer would take")
+
+
 class SpeechInfo(BaseModel):
     audio_seconds: float = Field(description="length of the recording")
     decode_seconds: float = Field(description="CPU time of the recogniser")
     real_time_factor: float = Field(description="decode_seconds / audio_seconds")
     language_model: str = Field(description="'domain' (built by build-lm) or 'general'")
+    alternatives: list[Reading] = Field(
+        description="the recogniser's other readings of the recording (one per frequency "
+                    "warp that heard otherwise), each answered in the same scene; where one "
+                    "would not do what the transcript's answer does, the decision is ask")
 
 
 @dataclass(frozen=True)
@@ -147,9 +161,11 @@ def audio_router(max_audio_seconds: float, max_audio_bytes: int, responses: dict
                 raise _Refused(422, "no_speech", str(fault)) from None
         except _Refused as refused:
             return error_response(refused.status, refused.error, refused.message, refused.details or ())
-        item = _Item(transcript.text, scene, features)
-        answers = await request.app.state.batcher.submit([item])
-        return JSONResponse(spoken_answer(transcript, answers[0], recognizer))
+        # the transcript and every other reading of the recording, answered in one call
+        answers = await request.app.state.batcher.submit(
+            [_Item(text, scene, features)
+             for text in (transcript.text, *transcript.alternatives)])
+        return JSONResponse(spoken_answer(transcript, answers[0], recognizer, answers[1:]))
 
     return router
 

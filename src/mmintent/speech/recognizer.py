@@ -34,7 +34,9 @@ class DecoderSettings:
     word_insertion_penalty: float = 0.65  # wip
     beam: float = 1e-48  # the HMM state beam (pocketsphinx default)
     word_beam: float = 7e-29  # wbeam (pocketsphinx default)
-    top_gaussians: int = 4  # topn: Gaussians scored per codebook and frame
+    # topn: Gaussians scored per codebook and frame (pocketsphinx's default is 4; 8 measured
+    # better on the valid split's audio for a quarter more time: docs/speech.md)
+    top_gaussians: int = 8
     # triangular noise of +-128 16-bit steps (RMS 52: -56 dBFS) for a recording quieter than
     # that in its quietest moments (0: none): see ``raise_noise_floor``
     noise_lsb: float = 128.0
@@ -112,6 +114,9 @@ class Transcript:
     audio_seconds: float  # the recording's length
     decode_seconds: float  # CPU time of the decoding thread
     warp: float = 1.0  # the frequency warp whose hypothesis was kept
+    # what the other warps heard, where it differs from ``text``: distinct, best-scoring
+    # first (none with one warp, or where every warp heard the same)
+    alternatives: tuple[str, ...] = ()
 
     @property
     def real_time_factor(self) -> float:
@@ -167,7 +172,10 @@ class Recognizer:
         """Decode the whole recording as one utterance, once per frequency warp, and keep
         the hypothesis of the highest score (the acoustic and language model's joint log
         likelihood): a maximum-likelihood choice of the speaker's vocal tract length, made
-        for each recording, so it needs no enrolment and no speaker's identity."""
+        for each recording, so it needs no enrolment and no speaker's identity. What the
+        other warps heard, where it differs, is kept as the transcript's ``alternatives``:
+        readings of the same sound that a listener may check the answer against
+        (``mmintent.speech.listen.hearing_doubt``)."""
         if audio.sample_rate != SAMPLE_RATE:
             raise ValueError(f"the recogniser takes {SAMPLE_RATE} Hz audio, got "
                              f"{audio.sample_rate} Hz")
@@ -175,8 +183,8 @@ class Recognizer:
             started = time.thread_time()
             pcm = raise_noise_floor(front_end(audio.pcm, self.settings),
                                     self.settings.noise_lsb)
-            best, warp = None, 1.0
-            for decoder, candidate in zip(self._decoders, self.settings.warps):
+            heard = []  # (score, warp order, text, warp)
+            for order, (decoder, warp) in enumerate(zip(self._decoders, self.settings.warps)):
                 # the feature extraction keeps state from the recording before (its noise
                 # estimate, its cepstral mean): reset, so that a recording's transcript never
                 # depends on what was decoded before it
@@ -185,9 +193,12 @@ class Recognizer:
                 decoder.process_raw(pcm, no_search=False, full_utt=True)
                 decoder.end_utt()
                 hypothesis = decoder.hyp()
-                if hypothesis is not None and (best is None or hypothesis.score > best.score):
-                    best, warp = hypothesis, candidate
+                if hypothesis is not None:
+                    heard.append((-hypothesis.score, order, " ".join(hypothesis.hypstr.split()),
+                                  warp))
             seconds = time.thread_time() - started
-        text = " ".join(best.hypstr.split()) if best is not None else ""
+        heard.sort()
+        text, warp = (heard[0][2], heard[0][3]) if heard else ("", 1.0)
+        alternatives = tuple(dict.fromkeys(t for _, _, t, _ in heard[1:] if t and t != text))
         return Transcript(text=text, audio_seconds=audio.seconds, decode_seconds=seconds,
-                          warp=warp)
+                          warp=warp, alternatives=alternatives)
