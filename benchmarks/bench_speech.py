@@ -122,38 +122,39 @@ def asking_again(classifier, by_id, clean, variants, domain) -> dict:
 
     print("\nasking again where another reading of the recording would do otherwise "
           "(hearing_doubt), the answers of the domain-LM transcripts")
+    outcome = {}  # row id -> (right, acted, asked again): each row answered once
+    for r in clean + variants:
+        text, alternatives = domain[r.id][0] or ".", domain[r.id][3]
+        for row_id in r.row_ids:
+            row = by_id.loc[row_id]
+            features = [float(v) for v in row["features"]]
+            answer = interpret(classifier, text, features=features).to_dict()
+            others = [interpret(classifier, t, features=features).to_dict()
+                      for t in alternatives]
+            outcome[r.id, row_id] = (answer["intent"]["name"] == row["intent"],
+                                     answer["decision"] == "act",
+                                     bool(hearing_doubt(answer, list(zip(alternatives,
+                                                                         others)))))
     report = {}
     for label, recs in (("clean", clean), ("variants", variants), ("all", clean + variants)):
-        counts = defaultdict(int)
-        for r in recs:
-            text, alternatives = domain[r.id][0] or ".", domain[r.id][3]
-            for row_id in r.row_ids:
-                row = by_id.loc[row_id]
-                features = [float(v) for v in row["features"]]
-                answer = interpret(classifier, text, features=features).to_dict()
-                others = [interpret(classifier, t, features=features).to_dict()
-                          for t in alternatives]
-                doubt = hearing_doubt(answer, list(zip(alternatives, others)))
-                right = answer["intent"]["name"] == row["intent"]
-                acted = answer["decision"] == "act"
-                counts["rows"] += 1
-                counts["wrong"] += not right
-                counts["acted_wrong_before"] += acted and not right
-                counts["acted_before"] += acted
-                counts["asked_again"] += bool(doubt)
-                counts["asked_again_wrong"] += bool(doubt) and not right
-                counts["acted_wrong"] += acted and not doubt and not right
-                counts["acted"] += acted and not doubt
-        if not counts["rows"]:
+        rows = [outcome[r.id, row_id] for r in recs for row_id in r.row_ids]
+        if not rows:
             continue
-        c = counts
+        c = {"rows": len(rows), "wrong": sum(not right for right, _, _ in rows),
+             "acted_before": sum(acted for _, acted, _ in rows),
+             "acted_wrong_before": sum(acted and not right for right, acted, _ in rows),
+             "asked_again": sum(asked for _, _, asked in rows),
+             "asked_again_wrong": sum(asked and not right for right, _, asked in rows),
+             "acted": sum(acted and not asked for _, acted, asked in rows),
+             "acted_wrong": sum(acted and not asked and not right
+                                for right, acted, asked in rows)}
         print(f"  {label:<9} {c['rows']} rows: asked again {c['asked_again']} "
               f"({c['asked_again'] / c['rows']:.1%}), of them wrong {c['asked_again_wrong']} "
               f"(of {c['wrong']} wrong); acted on and wrong {c['acted_wrong_before']} "
               f"({c['acted_wrong_before'] / c['rows']:.1%}) -> {c['acted_wrong']} "
               f"({c['acted_wrong'] / c['rows']:.1%}); acted on {c['acted_before']} -> "
               f"{c['acted']}")
-        report[label] = dict(counts)
+        report[label] = c
     return report
 
 

@@ -183,7 +183,7 @@ class Recognizer:
             started = time.thread_time()
             pcm = raise_noise_floor(front_end(audio.pcm, self.settings),
                                     self.settings.noise_lsb)
-            heard = []  # (score, warp order, text, warp)
+            heard = []  # (minus the score, warp order, text, warp): sorted, best first
             for order, (decoder, warp) in enumerate(zip(self._decoders, self.settings.warps)):
                 # the feature extraction keeps state from the recording before (its noise
                 # estimate, its cepstral mean): reset, so that a recording's transcript never
