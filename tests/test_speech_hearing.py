@@ -4,6 +4,7 @@ of real espeak-ng audio; and the rule as ``POST /parse/audio`` (a real server) a
 ``mmintent listen`` apply it to them."""
 
 import json
+from pathlib import Path
 
 import httpx
 import pytest
@@ -16,6 +17,7 @@ from mmintent.serving.predict import interpret
 from mmintent.speech.audio import wav_bytes
 from mmintent.speech.synthesis import Voice, add_noise, speak
 
+DOCS = Path(__file__).resolve().parents[1] / "docs"
 FEATURES = [0.3, 2.0, 2.0, 10.0]
 # commands of the synthetic dataset's kinds, said by two voices, clean and in noise: some of
 # them the recogniser's warps hear alike, some otherwise
@@ -55,6 +57,23 @@ def test_another_intent_asks_and_the_same_one_acts(model_dir):
     # an answer that does not act already asks, refuses or stops: nothing to add
     for decision in ("ask", "refuse", "stop"):
         assert hearing_doubt({**pick, "decision": decision}, [("x", put)]) == ""
+
+
+def test_in_a_room_another_object_of_the_same_intent_asks(model_dir):
+    """The same intent on another of the room's objects is another action."""
+    from mmintent.serving.scene import parse_scene
+    from mmintent.speech.listen import hearing_doubt
+
+    classifier = IntentClassifier.load(model_dir)
+    room = parse_scene(json.loads((DOCS / "examples" / "room.json").read_text()))
+    pillow, plate = (interpret(classifier, text, scene=room).to_dict()
+                     for text in ("pick up the pillow", "pick up the plate"))
+    assert pillow["decision"] == plate["decision"] == "act"
+    assert pillow["intent"]["name"] == plate["intent"]["name"]
+    assert pillow["actions"] != plate["actions"]  # Pillow_1 and Plate_1
+    assert 'sounded like "pick up the plate"' in hearing_doubt(pillow, [("pick up the plate",
+                                                                         plate)])
+    assert hearing_doubt(pillow, [("pick up the pillow", pillow)]) == ""
 
 
 @needs_speech
