@@ -183,8 +183,8 @@ class Recognizer:
             started = time.thread_time()
             pcm = raise_noise_floor(front_end(audio.pcm, self.settings),
                                     self.settings.noise_lsb)
-            heard = []  # (minus the score, warp order, text, warp): sorted, best first
-            for order, (decoder, warp) in enumerate(zip(self._decoders, self.settings.warps)):
+            heard = []  # (score, text, warp) of each warp's hypothesis
+            for decoder, warp in zip(self._decoders, self.settings.warps):
                 # the feature extraction keeps state from the recording before (its noise
                 # estimate, its cepstral mean): reset, so that a recording's transcript never
                 # depends on what was decoded before it
@@ -194,11 +194,10 @@ class Recognizer:
                 decoder.end_utt()
                 hypothesis = decoder.hyp()
                 if hypothesis is not None:
-                    heard.append((-hypothesis.score, order, " ".join(hypothesis.hypstr.split()),
-                                  warp))
+                    heard.append((hypothesis.score, " ".join(hypothesis.hypstr.split()), warp))
             seconds = time.thread_time() - started
-        heard.sort()
-        text, warp = (heard[0][2], heard[0][3]) if heard else ("", 1.0)
-        alternatives = tuple(dict.fromkeys(t for _, _, t, _ in heard[1:] if t and t != text))
+        heard.sort(key=lambda reading: -reading[0])  # best first; a tie keeps the warps' order
+        text, warp = (heard[0][1], heard[0][2]) if heard else ("", 1.0)
+        alternatives = tuple(dict.fromkeys(t for _, t, _ in heard[1:] if t and t != text))
         return Transcript(text=text, audio_seconds=audio.seconds, decode_seconds=seconds,
                           warp=warp, alternatives=alternatives)
