@@ -7,7 +7,9 @@ client keeps one HTTP/1.1 keep-alive connection and sends ``POST /parse`` reques
 Prints, per level, requests, errors (non-200 or an answer without a known intent), p50 / p99 /
 max latency, throughput, the server's CPU time a request (all of it, and of it the event
 loop's thread: HTTP, validation, JSON, scheduling; the rest is the model's thread), and its
-resident memory (VmRSS) before and after, so one can see that memory stays flat.
+resident memory (VmRSS) before and after, so one can see that memory stays flat. With
+``--workers N`` the server is ``serve --workers N``: CPU is summed over its processes, and
+memory is the sum of their proportional set sizes (PSS, a page the workers share counted once).
 
 The load generator is a minimal asyncio HTTP client (no httpx) so that, on a 2-core machine,
 as little CPU as possible is taken from the server being measured.
@@ -15,6 +17,7 @@ as little CPU as possible is taken from the server being measured.
     python benchmarks/bench_serve.py                      # trains a small MLP-M once
     python benchmarks/bench_serve.py --model /path/to/diet-m-model --requests 3000
     python benchmarks/bench_serve.py --model MODEL --rooms data/full   # real rooms
+    python benchmarks/bench_serve.py --model MODEL --rooms data/full --workers 2
 
 With ``--rooms DATA`` (a prepared dataset folder), the requests are test rows of DATA placed in
 their real ALFRED rooms (``rooms.parquet``: 19 to 82 objects each, the agent and the target
@@ -91,6 +94,33 @@ def rss_mib(pid: int) -> float:
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) / 1024.0
     raise RuntimeError(f"no VmRSS for process {pid}")
+
+
+def processes(pid: int) -> list[int]:
+    """``pid`` and its child processes (``serve --workers N``'s workers; Linux /proc)."""
+    children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    return [pid] + [int(child) for child in children]
+
+
+def memory_mib(pid: int) -> float:
+    """The server's memory in MiB: its VmRSS, or with workers the sum of its processes'
+    proportional set sizes (Pss: a page the forked workers share is counted once)."""
+    tree = processes(pid)
+    if len(tree) == 1:
+        return rss_mib(pid)
+    total = 0
+    for process in tree:
+        for line in Path(f"/proc/{process}/smaps_rollup").read_text().splitlines():
+            if line.startswith("Pss:"):
+                total += int(line.split()[1])
+    return total / 1024.0
+
+
+def tree_cpu_seconds(pid: int, main_threads: bool = False) -> float:
+    """CPU time of the server's processes so far, or of their main threads alone (each
+    worker's event loop)."""
+    return sum(cpu_seconds(process, process if main_threads else None)
+               for process in processes(pid))
 
 
 def cpu_seconds(pid: int, task: int | None = None) -> float:
@@ -217,6 +247,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rooms", type=Path, default=None, metavar="DATA",
                         help="send test rows of this prepared dataset in their real rooms "
                              "instead of the built-in two-object scenes")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="the server's worker processes (serve --workers, default 1)")
     parser.add_argument("--log", type=Path, default=Path("runs/bench-serve/server.log"),
                         help="where the server's output goes")
     args = parser.parse_args(argv)
@@ -229,7 +261,7 @@ def main(argv: list[str] | None = None) -> int:
     with args.log.open("w") as log:
         server = subprocess.Popen(
             [sys.executable, "-m", "mmintent", "serve", "--model", str(model_dir),
-             "--host", HOST, "--port", str(port)], stdout=log, stderr=subprocess.STDOUT)
+             "--host", HOST, "--port", str(port), "--workers", str(args.workers)], stdout=log, stderr=subprocess.STDOUT)
     try:
         wait_healthy(port, server)
         from mmintent.core.intents import INTENTS, OUT_OF_SCOPE
@@ -237,35 +269,38 @@ def main(argv: list[str] | None = None) -> int:
 
         bodies = room_bodies(args.rooms) if args.rooms else request_bodies()
         intents = set(INTENTS) | {FALLBACK_INTENT, OUT_OF_SCOPE, STOP_INTENT}
+        memory = "RSS" if args.workers == 1 else "PSS"
         print(f"model: {config['model']} from {model_dir}; server pid {server.pid} on "
-              f"{HOST}:{port}; {os.cpu_count()} CPUs; load average "
-              f"{os.getloadavg()[0]:.2f}")
-        rss_start = rss_mib(server.pid)
+              f"{HOST}:{port}, {args.workers} worker process(es); {os.cpu_count()} CPUs; "
+              f"load average {os.getloadavg()[0]:.2f}")
+        rss_start = memory_mib(server.pid)
         # warm up at the highest concurrency, so that the batch shapes (and the caches that
         # come with them) of every level have been seen before memory is compared
         warm = asyncio.run(run_level(port, max(levels), args.warmup, 60.0, bodies, intents))
-        rss_warm = rss_mib(server.pid)
-        print(f"server RSS: {rss_start:.1f} MiB at start, {rss_warm:.1f} MiB after "
+        rss_warm = memory_mib(server.pid)
+        print(f"server {memory}: {rss_start:.1f} MiB at start, {rss_warm:.1f} MiB after "
               f"{warm['requests']} warm-up requests ({warm['errors']} errors)")
-        # CPU ms/req: the whole server's; of it, loop: its main thread's (uvicorn's event loop:
-        # HTTP, validation, JSON, scheduling), the rest being the model's thread
+        # CPU ms/req: the whole server's; of it, loop: its main threads' (uvicorn's event
+        # loops: HTTP, validation, JSON, scheduling), the rest being the model threads'.
+        # Memory: RSS of one process; with workers, the sum of their PSS (shared pages once).
         print(f"{'clients':>7} {'requests':>8} {'errors':>6} {'p50 ms':>7} {'p99 ms':>7} "
-              f"{'max ms':>7} {'req/s':>7} {'CPU ms/req':>10} {'loop':>5} {'RSS before':>10} "
-              f"{'RSS after':>9}")
+              f"{'max ms':>7} {'req/s':>7} {'CPU ms/req':>10} {'loop':>5} "
+              f"{memory + ' before':>10} {memory + ' after':>9}")
         for clients in levels:
-            before, cpu_before = rss_mib(server.pid), cpu_seconds(server.pid)
-            loop_before = cpu_seconds(server.pid, server.pid)
+            before, cpu_before = memory_mib(server.pid), tree_cpu_seconds(server.pid)
+            loop_before = tree_cpu_seconds(server.pid, main_threads=True)
             result = asyncio.run(run_level(port, clients, args.requests, args.seconds,
                                            bodies, intents))
-            after = rss_mib(server.pid)
-            cpu_ms = 1000.0 * (cpu_seconds(server.pid) - cpu_before) / result["requests"]
-            loop_ms = 1000.0 * (cpu_seconds(server.pid, server.pid) - loop_before) \
-                / result["requests"]
+            after = memory_mib(server.pid)
+            cpu_ms = 1000.0 * (tree_cpu_seconds(server.pid) - cpu_before) / result["requests"]
+            loop_ms = 1000.0 * (tree_cpu_seconds(server.pid, main_threads=True)
+                                - loop_before) / result["requests"]
             print(f"{clients:>7d} {result['requests']:>8d} {result['errors']:>6d} "
                   f"{result['p50_ms']:>7.2f} {result['p99_ms']:>7.2f} {result['max_ms']:>7.2f} "
                   f"{result['throughput']:>7.0f} {cpu_ms:>10.2f} {loop_ms:>5.2f} "
                   f"{before:>9.1f}M {after:>8.1f}M", flush=True)
-        print(f"server RSS: {rss_warm:.1f} MiB after warm-up, {rss_mib(server.pid):.1f} MiB at "
+        print(f"server {memory}: {rss_warm:.1f} MiB after warm-up, "
+              f"{memory_mib(server.pid):.1f} MiB at "
               f"the end (load average now {os.getloadavg()[0]:.2f})")
     finally:
         server.terminate()

@@ -186,6 +186,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "else the bundled domain language model)")
     serve.add_argument("--max-audio-seconds", type=float, default=60.0, metavar="S",
                        help="longest recording accepted by /parse/audio (default 60)")
+    serve.add_argument("--workers", type=int, default=1, metavar="N",
+                       help="worker processes sharing the port, for N cores (default 1; "
+                            "each worker has the limits above)")
 
     build_lm = add("build-lm", commands.run_build_lm,
                    "Build the domain language model for speech from a train split.")

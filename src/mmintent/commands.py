@@ -211,12 +211,12 @@ def run_info(args: argparse.Namespace) -> int:
 def run_serve(args: argparse.Namespace) -> int:
     from mmintent.serving.server import serve
 
-    serve(model_dir=args.model, host=args.host, port=args.port,
-          max_text_chars=args.max_text_chars, max_batch=args.max_batch,
-          max_objects=args.max_objects, language_model=args.lm,
-          max_audio_seconds=args.max_audio_seconds,
-          max_batch_items_in_flight=args.max_batch_items_in_flight)
-    return 0
+    return serve(model_dir=args.model, host=args.host, port=args.port,
+                 max_text_chars=args.max_text_chars, max_batch=args.max_batch,
+                 max_objects=args.max_objects, language_model=args.lm,
+                 max_audio_seconds=args.max_audio_seconds,
+                 max_batch_items_in_flight=args.max_batch_items_in_flight,
+                 workers=args.workers)
 
 
 def run_build_lm(args: argparse.Namespace) -> int:

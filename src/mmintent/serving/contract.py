@@ -86,6 +86,8 @@ class ErrorResponse(BaseModel):
 class HealthResponse(BaseModel):
     status: str = Field(examples=["ok"])
     model: str = Field(examples=["diet-m"])
+    pid: int = Field(description="the process that answered: with serve --workers N, one of "
+                                 "N workers, each with counts of its own")
     uptime_s: float
     answered: int = Field(description="commands answered since start-up")
     model_calls: int = Field(description="model calls they took (concurrent requests share "

@@ -29,6 +29,7 @@ the request models are built per app (their limits are settings).
 
 import gc
 import logging
+import os
 import socket
 import time
 from contextlib import asynccontextmanager
@@ -202,7 +203,7 @@ def create_app(
     async def health(request: Request) -> Any:
         """Liveness: the model is loaded and the service answers."""
         state = request.app.state
-        return {"status": "ok", "model": state.classifier.name,
+        return {"status": "ok", "model": state.classifier.name, "pid": os.getpid(),
                 "uptime_s": round(time.monotonic() - state.started, 3),
                 "answered": state.batcher.items, "model_calls": state.batcher.calls,
                 "batch_items_in_flight": state.batcher.bulk_items_in_flight}
@@ -356,7 +357,8 @@ def serve(
     language_model: str | Path | None = None,
     max_audio_seconds: float = DEFAULT_MAX_AUDIO_SECONDS,
     max_batch_items_in_flight: int = DEFAULT_MAX_BATCH_ITEMS_IN_FLIGHT,
-) -> None:
+    workers: int = 1,
+) -> int:
     """``mmintent serve``: load the model (default: the bundled one; a missing or damaged
     model directory raises
     ModelError before anything listens), then serve it with uvicorn until interrupted.
@@ -370,13 +372,19 @@ def serve(
     ``language_model`` is that of ``/parse/audio``: a folder from ``build-lm``, "general",
     or "none" (no speech); by default the model folder's ``speech-lm/``, and no speech when
     it has none. Without pocketsphinx installed, the service starts without speech unless
-    ``language_model`` asked for it."""
+    ``language_model`` asked for it.
+
+    ``workers`` above 1 forks that many copies of the loaded service onto one listening
+    socket (``mmintent.serving.workers``), for a machine with as many cores to spare; the
+    return value is the exit code."""
     import torch
     import uvicorn
 
     from mmintent.models.answer import single_blas_thread
+    from mmintent.serving.workers import Supervisor, check_workers, listening_sockets
 
     check_limits(max_text_chars, max_batch, max_objects, max_batch_items_in_flight)
+    check_workers(workers)
     if torch_threads < 1:
         raise MmintentError(f"torch_threads must be a positive integer, got {torch_threads!r}")
     torch.set_num_threads(torch_threads)
@@ -388,7 +396,12 @@ def serve(
     classifier = IntentClassifier.load(model_dir)
     classifier.load_batch_path()  # a missing spaCy package stops serve here, not per request
     recognizer, speech_note = load_recognizer(model_dir, language_model)
-    check_listen(host, port)
+    socks = []  # with workers, one listening socket each, bound before the fork
+    if workers == 1:
+        check_listen(host, port)
+    else:
+        socks = listening_sockets(host, port, workers)
+        port = socks[0].getsockname()[1]
     # 16-bit mono at 16 kHz, plus room for the WAV's header and metadata chunks
     max_audio_bytes = int(max_audio_seconds * 32_000) + 64 * 1024
     app = create_app(model_dir, max_text_chars=max_text_chars, max_batch=max_batch,
@@ -399,7 +412,15 @@ def serve(
                      max_batch_items_in_flight=max_batch_items_in_flight)
     speech = (f"speech with the {recognizer.name} language model" if recognizer is not None
               else "no speech: see /parse/audio")
+    processes = f"; {workers} worker processes" if socks else ""
     print(f"mmintent: serving the {classifier.name} model of {model_dir} on "
-          f"http://{host}:{port} ({speech}; API docs at /docs)", flush=True)
-    uvicorn.run(app, host=host, port=port, log_level="info", access_log=False)
+          f"http://{host}:{port} ({speech}{processes}; API docs at /docs)", flush=True)
+    if not socks:
+        uvicorn.run(app, host=host, port=port, log_level="info", access_log=False)
+        return 0
+    try:
+        return Supervisor(app, socks).run()
+    finally:
+        for sock in socks:
+            sock.close()
 
