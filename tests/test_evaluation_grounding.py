@@ -51,8 +51,28 @@ def test_cli_evaluate_with_rooms(built, tmp_path_factory, capsys):
     printed = capsys.readouterr().out
     assert "in real rooms" in printed and "end to end" in printed
     figures = json.loads((eval_dir / "grounding.json").read_text())
-    assert 0 <= figures["end_to_end"]["plan_accuracy"] <= figures["end_to_end"][
-        "intent_accuracy"] <= 1
+    end = figures["end_to_end"]
+    assert 0 <= end["plan_accuracy"] <= end["intent_accuracy"] <= 1
+    assert end["plan_accuracy"] + end["plan_ask"] + end["plan_wrong"] == pytest.approx(1.0)
+    # every object a plan acts on is one the words name (or the held one): the words' bound
+    assert end["plan_accuracy"] <= end["words_name_plan"] <= 1
+    assert "the words name every object of the plan in" in printed
+
+
+@pytest.mark.parametrize("intent, holding, named, expected", [
+    ("PickUpObject", False, {"Mug"}, True),
+    ("PickUpObject", False, {"Cup", "SinkBasin"}, False),  # the mug is never named
+    ("GoToLocation", False, {"CounterTop"}, True),  # going to the mug by its origin
+    ("GoToLocation", False, {"SinkBasin"}, False),  # "walk to the sink" for the counter
+    ("PutObject", True, {"Cabinet"}, True),  # the held mug needs no name
+    ("PutObject", False, {"Cabinet"}, False),
+    ("GoToLocation+PutObject", True, {"Cabinet"}, True),
+    ("GoToLocation+PutObject", True, {"CounterTop"}, False),  # a counter is no cabinet
+])
+def test_words_name_plan(intent, holding, named, expected):
+    from mmintent.evaluation.grounding import words_name_plan
+
+    assert words_name_plan(intent, holding, named, "Mug", "Cabinet", "CounterTop") is expected
 
 
 def test_rows_and_rooms_must_fit(built, tmp_path):

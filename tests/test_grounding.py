@@ -42,6 +42,19 @@ def test_entities_take_roles_from_the_words_before_them():
                                      "confidence_entity", "extractor"}
 
 
+def test_a_towel_is_the_hand_towel_where_there_is_one_and_the_cloth_where_not():
+    """'towel' names the cloth only loosely (the names table's ``loosely``): the nearer cloth
+    is not taken when the room holds a hand towel."""
+    bathroom = room(("Cloth_1", "Cloth", 0.3, 0.5, 0.5),
+                    ("HandTowel_1", "HandTowel", 2.0, 1.0, 1.2))
+    grounding = ground("take the towel", bathroom)
+    assert grounding.target.id == "HandTowel_1"
+    assert find_entities("take the towel", bathroom)[0].object_type == "HandTowel"
+    only_cloth = room(("Cloth_1", "Cloth", 0.3, 0.5, 0.5), ("Mug_1", "Mug", 1.0, 1.0, 0.9))
+    assert ground("take the towel", only_cloth).target.id == "Cloth_1"
+    assert ground("take the rag", bathroom).target.id == "Cloth_1"
+
+
 def test_one_object_of_the_type():
     grounding = ground("open the sink", KITCHEN)
     assert grounding.target.id == "SinkBasin_1" and grounding.decision == "act"

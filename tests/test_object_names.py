@@ -70,6 +70,19 @@ def test_ambiguous_name_keeps_every_type_and_types_narrow_it():
     assert narrowed.types == ("SideTable",)
 
 
+def test_a_loose_name_counts_only_where_the_room_holds_none_of_its_own_types():
+    """'towel' names a hand towel or a towel in its own sense and the cloth loosely."""
+    (mention,) = default_names().find("grab the towel")
+    assert set(mention.types) == {"Cloth", "HandTowel", "Towel"}
+    assert mention.loose == ("Cloth",)
+    assert mention.in_room({"Cloth", "HandTowel", "Mug"}) == ("HandTowel",)
+    assert mention.in_room({"Cloth", "Mug"}) == ("Cloth",)
+    assert mention.in_room({"Mug"}) == mention.types  # none in the room: every type it names
+    assert mention.in_room(set()) == mention.types
+    (rag,) = default_names().find("grab the rag")  # a name of the cloth's own
+    assert rag.in_room({"Cloth", "HandTowel"}) == ("Cloth",)
+
+
 def test_a_name_is_a_unit():
     """Looking for the soap bar does not find 'soap' inside 'soap bottle'."""
     names = default_names()
@@ -98,6 +111,11 @@ def test_normalise():
     ({"types": {"Bin": {"names": ["..."]}}}, "no letters or digits"),
     ({"types": {"Bin": {}}}, "needs a 'names' list"),
     ({"kinds": {}}, "'types' object"),
+    ({"types": {"Bin": {"names": ["bin"], "loosely": ["can"]}}}, "not one of its 'names'"),
+    ({"types": {"Bin": {"names": ["bin"], "loosely": "bin"}}}, "must be a list of strings"),
+    ({"types": {"Bin": {"names": ["bin"], "loosely": ["bin"]}}}, "names no other type"),
+    ({"types": {"Bin": {"names": ["bin"], "loosely": ["bin"]},
+                "Box": {"names": ["bin"], "loosely": ["bin"]}}}, "loosely every type"),
 ])
 def test_bad_table_names_the_file_and_entry(tmp_path, raw, fault):
     path = tmp_path / "names.json"

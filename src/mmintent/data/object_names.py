@@ -6,6 +6,12 @@ instructions; see ``docs/object-names.md``) lists, for each object type, its eve
 ("table": ``DiningTable``, ``SideTable``, ``CoffeeTable``, ``Desk``); which one a person means
 is for the scene to decide, not the table.
 
+A type may list some of its names as ``loosely`` its: "towel" names a hand towel and, loosely,
+the ALFRED cloth; "box" a box and, loosely, a tissue box. ``Mention.in_room`` takes a loose
+type only where the room holds none of the types the name names in its own sense, so that
+"the towel" is the hand towel where there are both, and the cloth where it is the only
+towel-like thing.
+
 ``ObjectNames.find`` reads a text as tokens (the models' tokens: runs of letters and digits,
 each punctuation mark on its own) and takes, left to right, the longest run of tokens that is a
 name, returning its character span. A multi-word name also matches hyphenated and closed up
@@ -65,15 +71,26 @@ class Mention:
     types: tuple[str, ...]  # every type the name names, in table order
     token_start: int  # index of the first token
     token_end: int  # index after the last token
+    loose: tuple[str, ...] = ()  # those of ``types`` the name names only loosely
+
+    def in_room(self, room_types: Iterable[str]) -> tuple[str, ...]:
+        """The types this mention names in a room holding objects of ``room_types``: its own
+        types the room holds, else its loose ones the room holds, else every type it names
+        (a room without any, or no room)."""
+        present = frozenset(room_types)
+        own = tuple(t for t in self.types if t in present and t not in self.loose)
+        return own or tuple(t for t in self.loose if t in present) or self.types
 
 
 class ObjectNames:
     """The names table: object type -> its names, and name -> the types it names."""
 
-    def __init__(self, names: Mapping[str, Iterable[str]], source: str = "object names"):
+    def __init__(self, names: Mapping[str, Iterable[str]], source: str = "object names",
+                 loosely: Mapping[str, Iterable[str]] | None = None):
         self.source = source
         self.names_: dict[str, tuple[str, ...]] = {}
         self._types_of: dict[str, list[str]] = {}
+        self._loose_types_of: dict[str, list[str]] = {}
         for object_type, type_names in names.items():
             where = f"{source}: type {object_type!r}"
             if not isinstance(object_type, str) or not _TYPE_NAME.match(object_type):
@@ -95,6 +112,24 @@ class ObjectNames:
             if not cleaned:
                 raise DataError(f"{where}: no names")
             self.names_[object_type] = tuple(cleaned)
+        for object_type, loose_names in (loosely or {}).items():
+            where = f"{source}: type {object_type!r}"
+            if isinstance(loose_names, str) or not isinstance(loose_names, Iterable):
+                raise DataError(f"{where}: 'loosely' must be a list of strings")
+            for name in loose_names:
+                key = normalise(name) if isinstance(name, str) else None
+                if key is None or key not in self.names_.get(object_type, ()):
+                    raise DataError(f"{where}: 'loosely' name {name!r} is not one of its "
+                                    "'names'")
+                if len(self._types_of[key]) < 2:
+                    raise DataError(f"{where}: 'loosely' name {name!r} names no other type: "
+                                    "it would be loose beside nothing")
+                self._loose_types_of.setdefault(key, []).append(object_type)
+        for key, loose in self._loose_types_of.items():
+            if set(loose) == set(self._types_of[key]):
+                raise DataError(f"{source}: name {key!r} is loosely every type it names "
+                                f"({', '.join(loose)}): it must name one of them in its own "
+                                "sense")
         self._patterns = self._build_patterns()
         # the longest pattern that starts with each word: ``find`` passes over the other words
         self._longest_from: dict[str, int] = {}
@@ -115,12 +150,14 @@ class ObjectNames:
     def _from_json(cls, raw: object, source: str) -> ObjectNames:
         if not isinstance(raw, dict) or not isinstance(raw.get("types"), dict):
             raise DataError(f"{source}: expected an object with a 'types' object")
-        names = {}
+        names, loosely = {}, {}
         for object_type, entry in raw["types"].items():
             if not isinstance(entry, dict) or "names" not in entry:
                 raise DataError(f"{source}: type {object_type!r} needs a 'names' list")
             names[object_type] = entry["names"]
-        return cls(names, source)
+            if "loosely" in entry:
+                loosely[object_type] = entry["loosely"]
+        return cls(names, source, loosely)
 
     @property
     def types(self) -> tuple[str, ...]:
@@ -155,7 +192,8 @@ class ObjectNames:
                 continue
             start, end = tokens[i][1], tokens[i + length - 1][2]
             found.append(Mention(start, end, text[start:end], name,
-                                 tuple(self._types_of[name]), i, i + length))
+                                 tuple(self._types_of[name]), i, i + length,
+                                 tuple(self._loose_types_of.get(name, ()))))
             i += length
         if types is None:
             return found
@@ -164,7 +202,8 @@ class ObjectNames:
         for mention in found:
             named = tuple(t for t in mention.types if t in wanted)
             if named:
-                narrowed.append(replace(mention, types=named))
+                narrowed.append(replace(mention, types=named,
+                                        loose=tuple(t for t in mention.loose if t in named)))
         return narrowed
 
     def _build_patterns(self) -> dict[tuple[str, ...], str]:

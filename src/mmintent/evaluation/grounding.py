@@ -12,7 +12,13 @@ truth the dataset carries (the ``entities`` column; ``target_id``, ``receptacle_
   holds several (the words' cues against the nearest-object baseline); ``ask`` answers are
   counted apart from wrong ones.
 - With a model, the end-to-end plan: the predicted intent right and every action's argument
-  of the right type.
+  of the right type; answers that ask (the model's doubt, or the grounding's about an object
+  the plan acts on) are counted apart from plans acted on and wrong.
+- The words' bound: the share of rows whose words name every object the true plan needs, in
+  a type that plan accepts (``words_name_plan``). A row whose words name none of them ("walk
+  to the sink" where the plan's object is the cabinet below it) cannot be planned right by
+  any reading of its words, so this share bounds the plan accuracy of every grounding that
+  goes by the words.
 """
 
 from __future__ import annotations
@@ -31,7 +37,8 @@ from mmintent.core.errors import DataError
 from mmintent.data.rooms import RealRoom, read_rooms, room_scene
 from mmintent.evaluation.entities import SpanCounts, entity_spans
 from mmintent.serving.grounding import find_entities, ground, grounded_features, typed_entities
-from mmintent.core.intents import PICK_UP, PUT
+from mmintent.core.intents import PICK_UP, PUT, intent_actions
+from mmintent.data.object_names import default_names
 from mmintent.serving.plans import TARGET_ROLE, object_role, room_decision
 from mmintent.serving.scene import parse_scene
 
@@ -71,6 +78,8 @@ def evaluate_grounding(rows: pd.DataFrame, rooms: Mapping[str, RealRoom],
     spans = {role: SpanCounts() for role in ROLES}
     counts = {role: GroundingCounts() for role in ("target", "receptacle")}
     texts, features, plan_truth = [], [], []
+    nameable = 0
+    names = default_names()
     for k, row in enumerate(rows.itertuples(index=False)):
         room = rooms[row.trial_id]
         scene = parse_scene(room_scene(room, (row.agent_x, row.agent_z), row.agent_heading,
@@ -117,6 +126,9 @@ def evaluate_grounding(rows: pd.DataFrame, rooms: Mapping[str, RealRoom],
             origin_type = room.get(origin).type if isinstance(origin, str) else None
             plan_truth.append((row.intent, results["cues"], scene,
                                (row.target_type, row.receptacle_type, origin_type)))
+            named_types = {t for mention in names.find(row.text) for t in mention.types}
+            nameable += words_name_plan(row.intent, bool(row.holding), named_types,
+                                        row.target_type, row.receptacle_type, origin_type)
     report: dict[str, Any] = {
         "rows": len(rows),
         "entities": {role: spans[role].scores() for role in ROLES},
@@ -126,17 +138,50 @@ def evaluate_grounding(rows: pd.DataFrame, rooms: Mapping[str, RealRoom],
     }
     if classifier is not None and texts:
         predictions = classifier.predict_batch(texts, np.asarray(features, dtype=np.float64))
-        right = intent_right = 0
+        right = intent_right = asked = 0
         for prediction, (intent, grounding, scene, types) in zip(predictions, plan_truth):
             ok_intent = prediction.intent == intent
             intent_right += ok_intent
-            if not ok_intent or getattr(prediction, "decision", "act") != "act":
+            if getattr(prediction, "decision", "act") != "act":
+                asked += 1
                 continue
             plan, decision, _ = room_decision(prediction.intent, scene, grounding)
-            right += decision == "act" and plan_arguments_right(plan, scene, *types)
-        report["end_to_end"] = {"rows": len(texts), "intent_accuracy": intent_right / len(texts),
-                                "plan_accuracy": right / len(texts)}
+            if decision != "act":
+                asked += 1
+                continue
+            right += ok_intent and plan_arguments_right(plan, scene, *types)
+        n = len(texts)
+        report["end_to_end"] = {"rows": n, "intent_accuracy": intent_right / n,
+                                "plan_accuracy": right / n, "plan_ask": asked / n,
+                                "plan_wrong": (n - right - asked) / n,
+                                "words_name_plan": nameable / n}
     return report
+
+
+def words_name_plan(intent: str, holding: bool, named_types: set[str], target_type: str,
+                    receptacle_type: str, origin_type: str | None) -> bool:
+    """Whether words naming ``named_types`` name every object the true plan of ``intent``
+    acts on, in a type ``plan_arguments_right`` accepts for it: the target's type for picking
+    it up and for putting it (unless it is held from the start), the receptacle's for putting
+    and for going to it, the target's or its origin's for going to the target."""
+    steps = intent_actions(intent)
+    carrying = holding
+    for index, step in enumerate(steps):
+        if step == PICK_UP:
+            needed = {target_type}
+            carrying = True
+        elif step == PUT:
+            if not holding and target_type not in named_types:
+                return False
+            needed = {receptacle_type}
+            carrying = False
+        elif object_role(list(steps), index, carrying) == TARGET_ROLE:
+            needed = {target_type, origin_type}
+        else:
+            needed = {receptacle_type}
+        if not needed & named_types:
+            return False
+    return True
 
 
 def plan_arguments_right(plan: Any, scene: Any, target_type: str, receptacle_type: str,
@@ -221,8 +266,11 @@ def grounding_summary(figures: dict[str, Any]) -> str:
         lines.append(f"  grounding {role:<11s}" + "; ".join(parts))
     if "end_to_end" in figures:
         end = figures["end_to_end"]
-        lines.append(f"  end to end: intent {end['intent_accuracy']:.3f}, plan "
-                     f"{end['plan_accuracy']:.3f}")
+        lines.append(f"  end to end: intent {end['intent_accuracy']:.3f}; plan right "
+                     f"{end['plan_accuracy']:.3f}, ask {end['plan_ask']:.3f}, wrong "
+                     f"{end['plan_wrong']:.3f}; the words name every object of the plan in "
+                     f"{end['words_name_plan']:.3f} of the rows (the bound of any reading of "
+                     "the words)")
     if "names_table" in figures:
         lines.append(grounding_summary(figures["names_table"]))
     return "\n".join(lines)

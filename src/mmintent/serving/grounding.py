@@ -133,7 +133,7 @@ def find_entities(text: str, scene: Scene | None = None,
     last_target_end = -1  # token index after the last target mention
     placed_target = False  # a placing word came before the last target mention, in its sentence
     for mention in names.find(text):
-        types = tuple(t for t in mention.types if t in room_types) or mention.types
+        types = mention.in_room(room_types)
         before_tokens = tokens[max(0, mention.token_start - _WINDOW):mention.token_start]
         before = " ".join(before_tokens)
         since_target = tokens[last_target_end:mention.token_start] if last_target_end >= 0 else []
@@ -177,8 +177,7 @@ def typed_entities(text: str, tagged: Sequence[Any], scene: Scene | None = None,
     entities = []
     for found in tagged:
         inside = [m for m in mentions if m.start < found.end and m.end > found.start]
-        types = inside[-1].types if inside else ()
-        types = tuple(t for t in types if t in room_types) or types
+        types = inside[-1].in_room(room_types) if inside else ()
         entities.append(Entity(found.entity, found.start, found.end, found.value,
                                types[0] if types else None, types,
                                round(float(found.confidence), 4), MODEL_EXTRACTOR))
@@ -302,7 +301,7 @@ def _named_place(text: str, spans: list[tuple[str, int, int]], scene: Scene,
     room_types = {o.type for o in scene.objects}
     mentions = []
     for mention in default_names().find(text):
-        types = tuple(t for t in mention.types if t in room_types)
+        types = tuple(t for t in mention.in_room(room_types) if t in room_types)
         if types and not (target is not None and target.type in types):
             mentions.append(Entity(PLACE_ROLE, mention.start, mention.end, mention.value,
                                    types[0], types))
