@@ -171,6 +171,46 @@ def ensemble_logits(members: Sequence[dict[str, np.ndarray]], batch: DetectorInp
     return mean_logits([logits(params, batch) for params in members])
 
 
+class StackedMembers:
+    """The members of an ensemble side by side, so that ``logits`` runs them all at once: the
+    members' tables as the column blocks of one table (one gather, one weighting, one sum of
+    each text's rows for all of them), their length and bias vectors joined the same way,
+    and their dense and output layers as stacks of the members' own matrices, each
+    multiplied as ``logits`` multiplies it (the same products, in a 3-d ``matmul`` that
+    calls BLAS once a member). Every member's logits are those of ``logits`` bit for bit:
+    the gather, the weighting and the sums are per element, in the same order; the four
+    calls a member of ``ensemble_logits`` were two thirds of the detector's time."""
+
+    def __init__(self, members: Sequence[dict[str, np.ndarray]]) -> None:
+        self.count = len(members)
+        self.width = members[0][TABLE].shape[1]
+        self.table = np.concatenate([params[TABLE] for params in members], axis=1)  # (R, kH)
+        self.length = np.concatenate([params["length"] for params in members])  # (kH,)
+        self.bias = np.concatenate([params["bias"] for params in members])  # (kH,)
+        # (k, H, D) and (k, 1, H) contiguous, their last two axes swapped as ``logits``
+        # swaps each member's: the very layout BLAS was given per member
+        self.dense = (np.stack([params["dense.weight"] for params in members])
+                      .transpose(0, 2, 1) if "dense.weight" in members[0] else None)
+        self.out = np.stack([params["out.weight"] for params in members]).transpose(0, 2, 1)
+        self.out_bias = np.stack([params["out.bias"] for params in members])  # (k, 1)
+
+    def logits(self, batch: DetectorInput) -> np.ndarray:
+        """(k, B) float32: each member's ``logits`` of ``batch``."""
+        count = len(batch.offsets)
+        hidden = np.zeros((count, self.table.shape[1]), dtype=np.float32)  # (B, kH)
+        if len(batch.ids):
+            sizes = np.diff(np.append(batch.offsets, len(batch.ids)))
+            rows = self.table[batch.ids] * batch.weights[:, None]  # (I, kH)
+            filled = sizes > 0
+            hidden[filled] = np.add.reduceat(rows, batch.offsets[filled], axis=0)
+        blocks = hidden.reshape(count, self.count, self.width).transpose(1, 0, 2)  # (k, B, H)
+        if self.dense is not None and batch.dense is not None:
+            blocks += batch.dense @ self.dense  # (B, D) @ (k, D, H), a member at a time
+        hidden += batch.log_length[:, None] * self.length + self.bias
+        np.maximum(hidden, 0, out=hidden)
+        return (blocks @ self.out)[:, :, 0] + self.out_bias  # (k, B)
+
+
 def mean_logits(values: Sequence[np.ndarray]) -> np.ndarray:
     """The ensemble's logits from its members' ((B,) each): their float32 mean, or the one
     member's own, exactly."""
@@ -195,6 +235,7 @@ class OutOfScopeDetector:
         self.dense_dim = dense_dim
         # each member network's parameters, float32 (see ``logits``)
         self.members = list(params) if isinstance(params, list) else [params]
+        self._stacked: tuple[list[np.ndarray], StackedMembers] | None = None
 
     @property
     def params(self) -> dict[str, np.ndarray]:
@@ -237,8 +278,20 @@ class OutOfScopeDetector:
         if self.dense_dim and (dense is None or dense.shape != (len(texts), self.dense_dim)):
             raise ModelError(f"the out-of-scope detector reads {self.dense_dim}-d dense vectors "
                              "per text, which the classifier did not give")
-        values = ensemble_logits(self.members, self.inputs(texts, dense)).astype(np.float64)
-        return 1.0 / (1.0 + np.exp(-values))
+        values = mean_logits(self.stacked().logits(self.inputs(texts, dense)))
+        return 1.0 / (1.0 + np.exp(-values.astype(np.float64)))
+
+    def stacked(self) -> StackedMembers:
+        """The members side by side (``StackedMembers``), built at the first score and again
+        whenever ``members`` is another list or holds other parameters (as training sets
+        them)."""
+        arrays = [array for params in self.members for array in params.values()]
+        kept = self._stacked
+        if kept is None or len(kept[0]) != len(arrays) or any(
+                a is not b for a, b in zip(kept[0], arrays)):
+            kept = (arrays, StackedMembers(self.members))
+            self._stacked = kept
+        return kept[1]
 
     # -- the files -----------------------------------------------------------------------------
     def save(self, folder: Path) -> None:
