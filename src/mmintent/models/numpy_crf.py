@@ -9,52 +9,66 @@ import numpy as np
 
 def decode(emissions: np.ndarray, transitions: np.ndarray) -> tuple[list[int], list[float]]:
     """emissions (T, K), transitions (K, K) -> the best path (T tag ids) and each token's
-    marginal probability of its tag on it; ([], []) for no tokens."""
+    marginal probability of its tag on it; ([], []) for no tokens.
+
+    A sequence is a few dozen steps of K (13) tags, so the time is the NumPy calls a step, not
+    the arithmetic. Viterbi's loop keeps only each step's best scores (T, K), written into
+    their rows; the back pointers, the argmax of the very sums the loop took the max of, come
+    after it in one call over every step, so ties go to the same (first) tag. The reductions
+    are the ufuncs' own ``reduce`` (what ``ndarray.max`` and ``ndarray.sum`` call, without
+    their Python wrappers); the sums, maxima and products are those of the plain
+    expressions."""
     length = len(emissions)
     if length == 0:
         return [], []
     emissions = emissions.astype(np.float64)  # once: float64 + float32 is a slow casting loop
-    score = emissions[0]
-    trans = transitions.astype(np.float64)
-    back = np.empty((length, emissions.shape[1]), dtype=np.int64)
+    trans = np.asarray(transitions, dtype=np.float64)
+    best = np.empty_like(emissions)  # (T, K): the best path's score ending in each tag
+    best[0] = emissions[0]
     total = np.empty_like(trans)
+    maximum = np.maximum.reduce
     for t in range(1, length):
-        np.add(score[:, None], trans, out=total)  # (K, K): from tag i to tag j
-        back[t] = total.argmax(axis=0)
-        score = total.max(axis=0)
-        score += emissions[t]
-    tag = int(score.argmax())
+        np.add(best[t - 1][:, None], trans, out=total)  # (K, K): from tag i to tag j
+        maximum(total, axis=0, out=best[t])
+        best[t] += emissions[t]
+    # (T - 1, K): the best tag before each tag at steps 1 .. T - 1
+    back = (best[:-1, :, None] + trans).argmax(axis=1)
+    tag = int(best[-1].argmax())
     path = [tag]
-    for t in range(length - 1, 0, -1):
+    for t in range(length - 2, -1, -1):
         tag = int(back[t, tag])
         path.append(tag)
     path.reverse()
     marginals = _marginals(emissions, trans)
-    return path, [float(marginals[t, path[t]]) for t in range(length)]
+    return path, marginals[np.arange(length), path].tolist()
 
 
 def _marginals(emissions: np.ndarray, transitions: np.ndarray) -> np.ndarray:
     """(T, K) p(tag at t | emissions) by forward-backward: in probability space, each step
-    rescaled to sum 1 (two small products a step, no logarithms); in log space where that
-    underflows (emissions hundreds apart), with the same result."""
+    rescaled to sum 1 (two small products a step, no logarithms), each step's result written
+    into its row of alpha or beta; in log space where that underflows (emissions hundreds
+    apart), with the same result."""
     length, num_tags = emissions.shape
     steps = np.exp(transitions - transitions.max())  # (K, K)
     scaled = np.exp(emissions - emissions.max(axis=1, keepdims=True))  # (T, K), max 1 a row
     alpha = np.empty((length, num_tags))
     beta = np.empty((length, num_tags))
+    alphas, betas, rows = list(alpha), list(beta), list(scaled)  # row views, made once
+    weighted = np.empty(num_tags)
+    add, divide = np.add.reduce, np.divide
     with np.errstate(divide="ignore", invalid="ignore", under="ignore"):
-        forward = scaled[0] / scaled[0].sum()
-        alpha[0] = forward
+        divide(rows[0], add(rows[0]), out=alphas[0])
         for t in range(1, length):
-            forward = (forward @ steps) * scaled[t]
-            forward /= forward.sum()
-            alpha[t] = forward
-        backward = np.full(num_tags, 1.0 / num_tags)
-        beta[-1] = backward
+            forward = alphas[t]
+            np.matmul(alphas[t - 1], steps, out=forward)
+            forward *= rows[t]
+            divide(forward, add(forward), out=forward)
+        betas[-1].fill(1.0 / num_tags)
         for t in range(length - 2, -1, -1):
-            backward = steps @ (scaled[t + 1] * backward)
-            backward /= backward.sum()
-            beta[t] = backward
+            backward = betas[t]
+            np.multiply(rows[t + 1], betas[t + 1], out=weighted)
+            np.matmul(steps, weighted, out=backward)
+            divide(backward, add(backward), out=backward)
         product = alpha * beta
         total = product.sum(axis=1, keepdims=True)
     if not (np.isfinite(product).all() and (total > 0).all()):
