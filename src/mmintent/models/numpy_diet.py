@@ -291,13 +291,17 @@ def gelu(x: np.ndarray) -> np.ndarray:
     """The exact GELU, x * Phi(x) (torch's default, not its tanh approximation), as
     x * (1 - erfc(x / sqrt 2) / 2) in float64 with ``erfc`` to float32's precision; the
     result float32. x >= 0: Phi(x) = 1 - tail / 2; x < 0: Phi(x) = tail / 2 (no cancellation
-    for x << 0), chosen by arithmetic that is exact (0 + h, 1 + -h) rather than by a masked
-    operation, many times slower in NumPy; in place on float64 arrays, all float64."""
+    for x << 0), chosen by arithmetic that is exact rather than by a masked operation, many
+    times slower in NumPy: the tail times -1/2 or +1/2 (0.5 - [x >= 0], exact), plus
+    [x >= 0]. Every pass is on float64 arrays (a ufunc that casts float32 or bool operands as
+    it goes is twice as slow as a cast and a plain pass), in place where a temporary would
+    only be thrown away."""
     x64 = x.astype(np.float64)
-    phi = erfc(np.abs(x64) * (1.0 / math.sqrt(2.0)))  # erfc(|x| / sqrt 2)
-    phi *= 0.5
+    z = x64 * (1.0 / math.sqrt(2.0))
+    np.abs(z, out=z)  # |x| / sqrt 2, as |x / sqrt 2| is (the sign is exact)
+    phi = _erfc_consuming(z)  # erfc(|x| / sqrt 2), z's memory reused
     positive = (x64 >= 0).astype(np.float64)  # 1 where x >= 0, else 0
-    phi *= 1.0 - 2.0 * positive  # -tail / 2 where x >= 0, tail / 2 elsewhere
+    phi *= 0.5 - positive  # -tail / 2 where x >= 0, tail / 2 elsewhere
     phi += positive
     phi *= x64
     return phi.astype(np.float32)
@@ -310,8 +314,13 @@ _ERFC = (-0.82215223, 1.48851587, -1.13520398, 0.27886807, -0.18628806, 0.096784
 def erfc(z: np.ndarray) -> np.ndarray:
     """erfc(z) for z >= 0 with a relative error below 1.2e-7 (float32's precision): the
     Chebyshev fit of Numerical Recipes (``erfcc``), ten coefficients and one exp, evaluated
-    in place."""
-    z = np.asarray(z, dtype=np.float64)
+    in place (z itself is left as it was)."""
+    return _erfc_consuming(np.array(z, dtype=np.float64))
+
+
+def _erfc_consuming(z: np.ndarray) -> np.ndarray:
+    """``erfc`` of a float64 array z that it may overwrite (its memory holds z * z, then the
+    result): one array fewer to allocate than a copy would take."""
     t = z * 0.5
     t += 1.0
     np.divide(1.0, t, out=t)
@@ -320,7 +329,8 @@ def erfc(z: np.ndarray) -> np.ndarray:
         poly += c
         poly *= t
     poly += _ERFC[-1]
-    poly -= z * z
-    np.exp(poly, out=poly)
-    poly *= t
-    return poly
+    np.multiply(z, z, out=z)
+    np.subtract(poly, z, out=z)
+    np.exp(z, out=z)
+    z *= t
+    return z
