@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import re
+from collections import OrderedDict
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, replace
 from functools import lru_cache
@@ -29,6 +30,7 @@ TABLE_FILE = "object_names.json"
 # The models' tokens (``features.tokenize``): letters/digits runs, each punctuation mark alone.
 _TOKEN = re.compile(r"[^\W_]+|[^\w\s]|_")
 _TYPE_NAME = re.compile(r"^[A-Z][A-Za-z]*$")  # ALFRED's type format: ``GarbageCan``, ``CD``
+FOUND_CACHE = 4096  # texts whose mentions ``find`` keeps (a room's answer asks two or three times)
 
 
 # ALFRED's (AI2-THOR's) object types a hand can pick up, and among them the receptacles.
@@ -101,6 +103,9 @@ class ObjectNames:
         for pattern in self._patterns:
             self._longest_from[pattern[0]] = max(self._longest_from.get(pattern[0], 0),
                                                  len(pattern))
+        # text -> its mentions (all types), the most recently asked last: the grounding, the
+        # entities' types and the detector's structure tokens all look for the same text's
+        self._found: OrderedDict[str, tuple[Mention, ...]] = OrderedDict()
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> ObjectNames:
@@ -139,7 +144,28 @@ class ObjectNames:
         """The mentions in ``text``, left to right: at each token the longest name of the
         table that starts there, not overlapping. With ``types``, only the mentions that name
         one of those types, each mention's ``types`` narrowed to them. A name is a unit: in
-        "the soap bottle" a search for ``SoapBar`` finds nothing, not "soap"."""
+        "the soap bottle" a search for ``SoapBar`` finds nothing, not "soap". The mentions of
+        the last FOUND_CACHE texts are kept (they are frozen; each call gets its own list)."""
+        cached = self._found.get(text)
+        if cached is None:
+            cached = tuple(self._mentions(text))
+            self._found[text] = cached
+            if len(self._found) > FOUND_CACHE:
+                self._found.popitem(last=False)
+        else:
+            self._found.move_to_end(text)
+        if types is None:
+            return list(cached)
+        wanted = frozenset(types)
+        narrowed = []
+        for mention in cached:
+            named = tuple(t for t in mention.types if t in wanted)
+            if named:
+                narrowed.append(replace(mention, types=named))
+        return narrowed
+
+    def _mentions(self, text: str) -> list[Mention]:
+        """Every mention in ``text``, left to right (``find`` without ``types``)."""
         tokens = token_spans(text)
         words = [token for token, _, _ in tokens]
         found: list[Mention] = []
@@ -157,15 +183,7 @@ class ObjectNames:
             found.append(Mention(start, end, text[start:end], name,
                                  tuple(self._types_of[name]), i, i + length))
             i += length
-        if types is None:
-            return found
-        wanted = frozenset(types)
-        narrowed = []
-        for mention in found:
-            named = tuple(t for t in mention.types if t in wanted)
-            if named:
-                narrowed.append(replace(mention, types=named))
-        return narrowed
+        return found
 
     def _build_patterns(self) -> dict[tuple[str, ...], str]:
         """Token sequences that match each name: the name's own tokens, and for a name of
