@@ -30,7 +30,7 @@ from mmintent.core.scene_features import SCENE_DIM, features_text
 _TOKEN = re.compile(r"[^\W_]+|[^\w\s]|_")
 _PUNCTUATION = re.compile(r"^(?:[^\w\s]|_)$")
 TEXT_CACHE_BYTES = 32 * 2**20  # featurised texts kept, by the bytes of their arrays
-WORD_CACHE_WORDS = 20_000  # featurised words kept (an entry, two lists, takes 1-2 kB)
+WORD_CACHE_WORDS = 20_000  # featurised words kept (an entry, two small arrays, about 0.5 kB)
 _DENSE_BATCH = 256  # texts per spaCy tok2vec call
 SCALE_BOUND = 1e6  # scene statistics: |mean| at most this, std within [1/this, this]
 
@@ -110,7 +110,7 @@ class TextFeaturizer:
         self.char_ngrams_: list[str] | None = None
         self._word_index: dict[str, int] = {}
         self._gram_index: dict[str, int] = {}
-        self._word_cache: OrderedDict[str, tuple[list[int], list[float]]] = OrderedDict()
+        self._word_cache: OrderedDict[str, tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self._text_cache: OrderedDict[str, TextFeatures] = OrderedDict()
         self._text_cache_bytes = 0
         self._nlp: Any = None
@@ -206,7 +206,9 @@ class TextFeaturizer:
             raise ModelError("the text featurizer is not fitted: call fit(train_texts) first")
 
     # -- featurisation -----------------------------------------------------------------------
-    def _word_features(self, word: str) -> tuple[list[int], list[float]]:
+    def _word_features(self, word: str) -> tuple[np.ndarray, np.ndarray]:
+        """The sparse entries of one token: its ids (int64) and counts (float32), cached as
+        arrays, so that a text's entries are a concatenation of its words'."""
         cached = self._word_cache.get(word)
         if cached is not None:
             self._word_cache.move_to_end(word)
@@ -223,10 +225,11 @@ class TextFeaturizer:
             if gram_id is not None:
                 ids.append(gram_id)
                 counts.append(float(count))
-        self._word_cache[word] = (ids, counts)
+        entry = (np.asarray(ids, dtype=np.int64), np.asarray(counts, dtype=np.float32))
+        self._word_cache[word] = entry
         if len(self._word_cache) > WORD_CACHE_WORDS:
             self._word_cache.popitem(last=False)
-        return ids, counts
+        return entry
 
     def transform(self, text: str) -> TextFeatures:
         """The features of one text (cached per text)."""
@@ -261,16 +264,14 @@ class TextFeaturizer:
             self._text_cache_bytes -= old.nbytes + len(old_text)
 
     def _sparse_features(self, tokens: list[str], dense: np.ndarray | None) -> TextFeatures:
-        ids: list[int] = []
-        counts: list[float] = []
-        offsets = [0]
-        for token in tokens:
-            token_ids, token_counts = self._word_features(token)
-            ids.extend(token_ids)
-            counts.extend(token_counts)
-            offsets.append(len(ids))
-        return TextFeatures(np.asarray(ids, dtype=np.int64), np.asarray(counts, dtype=np.float32),
-                            np.asarray(offsets, dtype=np.int64), dense)
+        if not tokens:
+            return TextFeatures(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.float32),
+                                np.zeros(1, dtype=np.int64), dense)
+        entries = [self._word_features(token) for token in tokens]
+        offsets = np.zeros(len(entries) + 1, dtype=np.int64)
+        np.cumsum([len(ids) for ids, _ in entries], out=offsets[1:])
+        return TextFeatures(np.concatenate([ids for ids, _ in entries]),
+                            np.concatenate([counts for _, counts in entries]), offsets, dense)
 
     def load_dense(self) -> None:
         """Load the spaCy pipeline of the dense vectors now, if the settings use them (it
