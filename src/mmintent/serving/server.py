@@ -30,7 +30,6 @@ the request models are built per app (their limits are settings).
 import gc
 import logging
 import os
-import socket
 import time
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -322,21 +321,11 @@ def check_limits(max_text_chars: int, max_batch: int,
 
 
 def check_listen(host: str, port: int) -> None:
-    """Fail fast, with a clear message, when ``host:port`` cannot be listened on."""
-    if not 0 <= port <= 65535:
-        raise MmintentError(f"--port must be in 0..65535, got {port}")
-    try:
-        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
-    except socket.gaierror as error:
-        raise MmintentError(f"--host {host!r} cannot be resolved: {error.strerror}") from None
-    family, kind, proto, _, address = infos[0]
-    with socket.socket(family, kind, proto) as probe:
-        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            probe.bind(address)
-        except OSError as error:
-            raise MmintentError(
-                f"cannot listen on {host}:{port}: {error.strerror or error}") from None
+    """Fail fast, with a clear message, when ``host:port`` cannot be listened on: a probe
+    socket is bound there and closed again (``mmintent.serving.workers.listening_socket``)."""
+    from mmintent.serving.workers import listening_socket
+
+    listening_socket(host, port).close()
 
 
 def bundled_or(model_dir: str | Path | None) -> Path:

@@ -66,8 +66,9 @@ def listening_sockets(host: str, port: int, count: int) -> list[socket.socket]:
 
 
 def listening_socket(host: str, port: int, reuse_port: bool = False) -> socket.socket:
-    """A TCP socket bound to ``host:port`` and listening, to be shared by the workers; a
-    MmintentError naming the address where it cannot be."""
+    """A TCP socket bound to ``host:port`` and listening (a worker's, or ``serve``'s probe of
+    the address before it loads anything); a MmintentError naming the address where it
+    cannot be."""
     if not 0 <= port <= 65535:
         raise MmintentError(f"--port must be in 0..65535, got {port}")
     try:
