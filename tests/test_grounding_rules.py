@@ -74,6 +74,30 @@ def test_the_rules_name_a_receptacle_the_head_did_not():
     assert [e.extractor for e in only if e.entity == "receptacle"] == ["DIETClassifier"]
 
 
+def tagged(text, role, words, confidence=0.9):
+    start = text.index(words)
+    return TaggedEntity(role, start, start + len(words), words, confidence)
+
+
+@pytest.mark.parametrize("text, words, name", [
+    ("pick up the dog statue", "dog statue", "statue"),  # the head took a word too many
+    ("pick up the coffee mug", "mug", "coffee mug"),  # one too few
+    ("trash the paper box", "paper box", "box"),  # two names: the last, the head noun
+    ("grab the thingamajig", "thingamajig", "thingamajig"),  # no name: the head's own span
+])
+def test_a_mention_is_the_name_it_tagged(text, words, name):
+    (entity,) = typed_entities(text, [tagged(text, "target", words, 0.87)])
+    start = text.index(name)
+    assert (entity.start, entity.end, entity.value) == (start, start + len(name), name)
+    assert entity.confidence_entity == 0.87 and entity.extractor == "DIETClassifier"
+
+
+def test_two_tagged_pieces_of_one_name_are_one_mention():
+    text = "pick up the coffee mug"
+    found = typed_entities(text, [tagged(text, "target", "coffee"), tagged(text, "target", "mug")])
+    assert [(e.entity, e.value) for e in found] == [("target", "coffee mug")]
+
+
 def test_doubt_about_an_object_the_plan_never_touches_is_no_reason_to_ask():
     text = "pick up the sponge by the sink"
     entities = [mention(text, "target", "sponge", ["DishSponge"]),

@@ -57,7 +57,7 @@ def span_scores(predicted: Sequence[set], gold: Sequence[set]) -> dict[str, Any]
 def entity_figures(classifier: Any, data_file: Path) -> dict[str, Any] | None:
     """The figures of the module docstring for ``classifier`` on ``data_file``; None where the
     model has no entity head or the file has no ``entities`` column."""
-    from mmintent.serving.grounding import find_entities
+    from mmintent.serving.grounding import find_entities, typed_entities
 
     if getattr(classifier, "tag_set", None) is None:
         return None
@@ -69,7 +69,9 @@ def entity_figures(classifier: Any, data_file: Path) -> dict[str, Any] | None:
     texts = list(frame["text"])
     gold = [entity_spans(e) for e in frame["entities"]]
     found = classifier.extract_entities(texts)
-    model = [{(e.entity, e.start, e.end) for e in entities} for entities in found]
+    # the spans the answers give: the head's, each on the name it tagged (typed_entities)
+    model = [{(e.entity, e.start, e.end) for e in typed_entities(text, entities)}
+             for text, entities in zip(texts, found)]
     rules = [{(e.entity, e.start, e.end) for e in find_entities(text)} for text in texts]
     return {"texts": len(texts), "extractor": "DIETClassifier",
             **span_scores(model, gold), "names_table": span_scores(rules, gold)}

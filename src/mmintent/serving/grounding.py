@@ -167,7 +167,12 @@ def typed_entities(text: str, tagged: Sequence[Any], scene: Scene | None = None,
                    names: ObjectNames | None = None) -> list[Entity]:
     """The entity head's mentions (``TaggedEntity``: role, span, confidence) with the types
     their words name: those of the names table's last mention inside the span (the head noun
-    of "the pen from the desk"), narrowed to the types the room holds where it holds some."""
+    of "the pen from the desk"), narrowed to the types the room holds where it holds some.
+
+    Each mention's span is that name's, as the dataset's labels are (a label is a mention of
+    the names table): "statue" of the head's "dog statue", "coffee mug" of its "mug", "box"
+    of its "paper box". A span that overlaps no name ("the thingamajig") stays the head's.
+    The confidence stays the head's, that of the words it tagged."""
     if not tagged:
         return []
     names = names or default_names()
@@ -175,10 +180,15 @@ def typed_entities(text: str, tagged: Sequence[Any], scene: Scene | None = None,
         else set()
     mentions = names.find(text)
     entities = []
+    seen: set[tuple[str, int, int]] = set()
     for found in tagged:
         inside = [m for m in mentions if m.start < found.end and m.end > found.start]
         types = inside[-1].in_room(room_types) if inside else ()
-        entities.append(Entity(found.entity, found.start, found.end, found.value,
+        name = inside[-1] if inside else found
+        if (found.entity, name.start, name.end) in seen:
+            continue  # two tagged pieces of one name ("coffee" and "mug"): one mention
+        seen.add((found.entity, name.start, name.end))
+        entities.append(Entity(found.entity, name.start, name.end, name.value,
                                types[0] if types else None, types,
                                round(float(found.confidence), 4), MODEL_EXTRACTOR))
     # A role the head named nowhere: the rules' mentions of that role that overlap none of
