@@ -55,6 +55,14 @@ def test_a_towel_is_the_hand_towel_where_there_is_one_and_the_cloth_where_not():
     assert ground("take the rag", bathroom).target.id == "Cloth_1"
 
 
+def test_a_place_after_the_target_with_no_cue_word_is_where_it_lies():
+    assert roles("pick up the mug from the left side of the sink", KITCHEN) == [
+        ("target", "mug", "Mug"), ("origin", "sink", "SinkBasin")]
+    # after a word of moving on, the place is where the mug goes
+    assert roles("pick up the mug and walk over toward the sink", KITCHEN)[-1] == (
+        "receptacle", "sink", "SinkBasin")
+
+
 def test_one_object_of_the_type():
     grounding = ground("open the sink", KITCHEN)
     assert grounding.target.id == "SinkBasin_1" and grounding.decision == "act"

@@ -148,8 +148,9 @@ def find_entities(text: str, scene: Scene | None = None,
                     and not describes_target else "origin")
         elif not target_types:
             role = "target"
-        else:
-            role = "receptacle" if picked or placing else "origin"
+        else:  # no cue word: where the words go next, unless the place describes the target
+            role = ("receptacle" if (picked or placing) and not describes_target
+                    else "origin")
         if role == "target":
             target_types = target_types or types
             last_target_end = mention.token_end
