@@ -152,11 +152,15 @@ def test_workers_that_die_at_start_stop_the_service(tmp_path):
     assert any("3 workers in a row exited within" in m for m in result["messages"]), result
 
 
-@pytest.mark.parametrize("workers", ["0", "-2"])
-def test_workers_must_be_positive(tmp_path_factory, workers):
+@pytest.mark.parametrize("workers, words", [
+    ("0", "--workers must be a positive integer, got 0"),
+    ("-2", "--workers must be a positive integer, got -2"),
+    ("65", "--workers must be at most 64"),
+])
+def test_workers_must_be_a_sensible_count(tmp_path_factory, workers, words):
     model_dir = service_model_dir(tmp_path_factory)
     done = subprocess.run([sys.executable, "-m", "mmintent", "serve", "--model", str(model_dir),
                            "--workers", workers], capture_output=True, text=True, timeout=120)
     assert done.returncode == 2
-    assert f"--workers must be a positive integer, got {workers}" in done.stderr
+    assert words in done.stderr
     assert "Traceback" not in done.stderr

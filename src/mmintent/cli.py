@@ -187,7 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--max-audio-seconds", type=float, default=60.0, metavar="S",
                        help="longest recording accepted by /parse/audio (default 60)")
     serve.add_argument("--workers", type=int, default=1, metavar="N",
-                       help="worker processes sharing the port, for N cores (default 1; "
+                       help="worker processes sharing the port, for N cores (1 to 64, default 1; "
                             "each worker has the limits above)")
 
     build_lm = add("build-lm", commands.run_build_lm,

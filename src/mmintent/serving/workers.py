@@ -40,6 +40,7 @@ from typing import Any, Callable
 
 from mmintent.core.errors import MmintentError
 
+MAX_WORKERS = 64
 QUICK_EXIT_S = 10.0
 MAX_QUICK_EXITS = 3
 STOP_TIMEOUT_S = 30.0
@@ -48,9 +49,12 @@ _PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 def check_workers(workers: Any) -> int:
-    """``workers`` as a positive int, or a MmintentError saying what is expected."""
+    """``workers`` as an int in 1..MAX_WORKERS, or a MmintentError saying what is expected."""
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise MmintentError(f"--workers must be a positive integer, got {workers!r}")
+    if workers > MAX_WORKERS:
+        raise MmintentError(f"--workers must be at most {MAX_WORKERS} (each worker is a process "
+                            f"with the model's working memory), got {workers}")
     if workers > 1 and not hasattr(os, "fork"):
         raise MmintentError(f"--workers {workers} needs a system with fork(); "
                             "this one has none: serve with --workers 1")
