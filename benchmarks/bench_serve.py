@@ -261,7 +261,8 @@ def main(argv: list[str] | None = None) -> int:
     with args.log.open("w") as log:
         server = subprocess.Popen(
             [sys.executable, "-m", "mmintent", "serve", "--model", str(model_dir),
-             "--host", HOST, "--port", str(port), "--workers", str(args.workers)], stdout=log, stderr=subprocess.STDOUT)
+             "--host", HOST, "--port", str(port), "--workers", str(args.workers)],
+            stdout=log, stderr=subprocess.STDOUT)
     try:
         wait_healthy(port, server)
         from mmintent.core.intents import INTENTS, OUT_OF_SCOPE

@@ -117,7 +117,8 @@ def _worker(app: Any, sock: socket.socket, parent: int) -> None:
 
         config = uvicorn.Config(app, log_level="info", access_log=False)
         uvicorn.Server(config).run(sockets=[sock])
-    except BaseException as error:  # noqa: BLE001 - a worker must never return into the parent's code
+    # a worker must never return into the parent's code, whatever it raised
+    except BaseException as error:  # noqa: BLE001
         print(f"mmintent: worker {os.getpid()} failed: {type(error).__name__}: {error}",
               file=sys.stderr, flush=True)
         code = 1
