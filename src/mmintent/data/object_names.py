@@ -7,7 +7,7 @@ instructions; see ``docs/object-names.md``) lists, for each object type, its eve
 is for the scene to decide, not the table.
 
 A type may list some of its names as ``loosely`` its: "towel" names a hand towel and, loosely,
-the ALFRED cloth; "box" a box and, loosely, a tissue box. ``Mention.in_room`` takes a loose
+the ALFRED cloth; "pan" a pan and, loosely, a pot. ``Mention.in_room`` takes a loose
 type only where the room holds none of the types the name names in its own sense, so that
 "the towel" is the hand towel where there are both, and the cloth where it is the only
 towel-like thing.
