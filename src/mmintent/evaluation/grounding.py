@@ -164,7 +164,7 @@ def words_name_plan(intent: str, holding: bool, named_types: set[str], target_ty
     acts on, in a type ``plan_arguments_right`` accepts for it: the target's type for picking
     it up and for putting it (unless it is held from the start), the receptacle's for putting
     and for going to it, the target's or its origin's for going to the target."""
-    steps = intent_actions(intent)
+    steps = list(intent_actions(intent))
     carrying = holding
     for index, step in enumerate(steps):
         if step == PICK_UP:
@@ -175,7 +175,7 @@ def words_name_plan(intent: str, holding: bool, named_types: set[str], target_ty
                 return False
             needed = {receptacle_type}
             carrying = False
-        elif object_role(list(steps), index, carrying) == TARGET_ROLE:
+        elif object_role(steps, index, carrying) == TARGET_ROLE:
             needed = {target_type, origin_type}
         else:
             needed = {receptacle_type}

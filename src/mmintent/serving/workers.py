@@ -142,6 +142,7 @@ class Supervisor:
         self.started: dict[int, tuple[int, float]] = {}  # pid -> (its socket, its start)
         self.stopping = False
         self.quick_exits = 0
+        self.parent = os.getpid()  # the supervising process, whose death stops the workers
 
     def _fork(self, index: int) -> None:
         pid = os.fork()
@@ -165,7 +166,6 @@ class Supervisor:
     def run(self) -> int:
         """Start the workers, replace those that die, and return the exit code once stopped:
         0 after SIGTERM or SIGINT, 1 when workers keep dying at start."""
-        self.parent = os.getpid()
         gc.collect()
         gc.freeze()  # the load's objects stay shared: no collection in a worker copies them
         previous = {number: signal.signal(number, self._stop)
