@@ -215,3 +215,45 @@ def test_every_object_on_its_origin_counts_not_only_the_one_nearest_its_middle()
     grounding = ground(text, scene, entities)
     assert grounding.target.id == "Mug_1"
     assert grounding.rules["target"].startswith("the one by the CounterTop")
+
+
+BEDROOM = (("Pen_1", "Pen", 0.5, 0.5), ("SideTable_1", "SideTable", 2.0, 1.0),
+           ("Desk_1", "Desk", 3.0, 0.0), ("Bed_1", "Bed", 2.0, 2.5))
+
+
+def test_while_holding_the_place_the_words_go_to_is_the_receptacle():
+    scene = room(*BEDROOM, holding="Pen_1")
+    text = "turn around and walk to the desk"  # the head took the desk for the pen's origin
+    found = typed_entities(text, [tagged(text, "origin", "desk")], scene)
+    assert [(e.entity, e.value, e.extractor) for e in found] == [
+        ("receptacle", "desk", "DIETClassifier")]
+    # a place the held object came from stays its origin
+    text = "take the pen from the desk to the bed"
+    found = typed_entities(text, [tagged(text, "origin", "desk")], scene)
+    assert ("origin", "desk") in [(e.entity, e.value) for e in found]
+    # nothing tagged while holding: the rules' receptacle
+    text = "take a step to the right to face the desk"
+    assert [(e.entity, e.value, e.extractor) for e in typed_entities(text, [], scene)] == [
+        ("receptacle", "desk", "NamesTable")]
+
+
+def test_with_nothing_held_the_place_a_route_goes_to_is_the_origin():
+    scene = room(*BEDROOM)
+    # the head tagged nothing: the route's place (no landmark) is where the target lies
+    text = "turn left and face the night stand by the bed"
+    assert [(e.entity, e.value) for e in typed_entities(text, [], scene)] == [
+        ("origin", "night stand")]
+    # a receptacle the words go to before anything is taken or named
+    text = "walk to the desk"
+    found = typed_entities(text, [tagged(text, "receptacle", "desk")], scene)
+    assert [(e.entity, e.value) for e in found] == [("origin", "desk")]
+    # after the pen is picked up, the desk is where it goes
+    text = "pick up the pen and walk to the desk"
+    found = typed_entities(text, [tagged(text, "target", "pen"),
+                                  tagged(text, "receptacle", "desk")], scene)
+    assert [(e.entity, e.value) for e in found] == [("target", "pen"), ("receptacle", "desk")]
+    # without a room nothing is known of what is held: the head's roles stand
+    text = "walk to the desk"
+    assert [e.entity for e in typed_entities(text, [tagged(text, "receptacle", "desk")])] == [
+        "receptacle"]
+    assert typed_entities(text, []) == []

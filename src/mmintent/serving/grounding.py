@@ -74,6 +74,7 @@ SIDE_BY_SIDE_M = 0.3
 _WINDOW = 3  # words before a mention that decide its role
 SENTENCE_STOPS = (".", "!", "?", ";")  # tokens that end a sentence
 CUE_WINDOW = 3  # words on each side of a mention whose position cues apply to it
+_FROM_CUES = ("from", "off", "out of")  # where a held object came from, not where it goes
 _ORIGIN_CUES = ("from", "off", "out of", "by", "near", "next to", "beside", "besides",
                 "behind", "left of", "right of", "in front of", "under")
 # Words that relate a place to a landmark ("the cabinet below the microwave").
@@ -173,12 +174,29 @@ def typed_entities(text: str, tagged: Sequence[Any], scene: Scene | None = None,
     Each mention's span is that name's, as the dataset's labels are (a label is a mention of
     the names table): "statue" of the head's "dog statue", "coffee mug" of its "mug", "box"
     of its "paper box". A span that overlaps no name ("the thingamajig") stays the head's.
-    The confidence stays the head's, that of the words it tagged."""
+    The confidence stays the head's, that of the words it tagged.
+
+    While the agent holds an object, a place the words name is where it goes: where the head
+    tags no receptacle, its origins (a place not after "from", "off" or "out of") are the
+    receptacle, and where it tags nothing at all, the rules' receptacles are taken ("take a
+    step to the right to face the sink"). Without a held object, a command the head tags
+    nothing in is a route, and the place it goes to (``placed_receptacle``: the last sentence's
+    last mention that is no landmark) is where the target lies, the origin ("turn left to
+    face the small night stand"); there and in any command, a receptacle
+    that the words go to before they name a target or any word of picking up or placing is
+    the origin ("walk to the night stand by the bed": the place where the target lies)."""
+    room = scene is not None and scene.is_room
+    held = scene.held if room else None
     if not tagged:
-        return []
+        if held is not None:
+            return [e for e in find_entities(text, scene, names) if e.entity == "receptacle"]
+        mentions = find_entities(text, scene, names) if room else []
+        if not mentions:
+            return []
+        place, _ = placed_receptacle(token_spans(text), mentions)
+        return [replace(place, entity="origin")]
     names = names or default_names()
-    room_types = {o.type for o in scene.objects} if scene is not None and scene.is_room \
-        else set()
+    room_types = {o.type for o in scene.objects} if room else set()
     mentions = names.find(text)
     entities = []
     seen: set[tuple[str, int, int]] = set()
@@ -196,12 +214,29 @@ def typed_entities(text: str, tagged: Sequence[Any], scene: Scene | None = None,
     # the head's, with the rules' extractor name ("move the pen from the night stand to the
     # desk" where the head saw no receptacle)
     absent = {"target", "receptacle"} - {e.entity for e in entities}
-    if not absent:
-        return entities
-    taken = [(e.start, e.end) for e in entities]
-    extra = [e for e in find_entities(text, scene, names) if e.entity in absent
-             and not any(e.start < end and e.end > start for start, end in taken)]
-    return sorted(entities + extra, key=lambda e: e.start)
+    if absent:
+        taken = [(e.start, e.end) for e in entities]
+        extra = [e for e in find_entities(text, scene, names) if e.entity in absent
+                 and not any(e.start < end and e.end > start for start, end in taken)]
+        entities = sorted(entities + extra, key=lambda e: e.start)
+    if held is not None and not any(e.entity == "receptacle" for e in entities):
+        entities = [replace(e, entity="receptacle") if e.entity == "origin"
+                    and not _ends_with_cue(text[:e.start].lower(), _FROM_CUES) else e
+                    for e in entities]
+    elif held is None and room:
+        entities = [replace(e, entity="origin") if e.entity == "receptacle"
+                    and _goes_to_target(text, e, entities) else e for e in entities]
+    return entities
+
+
+def _goes_to_target(text: str, place: Entity, entities: Sequence[Entity]) -> bool:
+    """Whether the words go to ``place`` before anything is taken: no target named before
+    it and no word of picking up or placing ("turn around and walk to the bed", with nothing
+    held, goes to where the target lies)."""
+    if any(e.entity == "target" and e.start < place.start for e in entities):
+        return False
+    before = {token for token, _, _ in token_spans(text[:place.start].lower())}
+    return not (_PICKING | _PLACING) & before
 
 
 def _ends_with_cue(before: str, cues: Sequence[str]) -> bool:
