@@ -9,7 +9,8 @@ import math
 import pytest
 
 from mmintent.models.bilou import TaggedEntity
-from mmintent.serving.grounding import Entity, ground, grounded_features, typed_entities
+from mmintent.serving.grounding import (Entity, find_entities, ground, grounded_features,
+                                        typed_entities)
 from mmintent.serving.plans import room_decision
 from mmintent.serving.scene import parse_scene
 
@@ -257,3 +258,20 @@ def test_with_nothing_held_the_place_a_route_goes_to_is_the_origin():
     assert [e.entity for e in typed_entities(text, [tagged(text, "receptacle", "desk")])] == [
         "receptacle"]
     assert typed_entities(text, []) == []
+
+
+@pytest.mark.parametrize("text, is_name", [
+    ("turn around and stand in front of the toilet", False),
+    ("go to stand by the sink", False),
+    ("Stand the goblet in the sink", False),
+    ("put the keys on the night stand", True),
+    ("put the keys on the black stand", True),
+])
+def test_stand_said_as_a_verb_is_no_object(text, is_name):
+    scene = room(("KeyChain_1", "KeyChain", 0.5, 0.5), ("SideTable_1", "SideTable", 2.0, 1.0),
+                 ("Toilet_1", "Toilet", 3.0, 0.0), ("SinkBasin_1", "SinkBasin", 1.0, 2.0))
+    word = "stand" if "stand" in text else "Stand"
+    found = typed_entities(text, [tagged(text, "receptacle", word)], scene)
+    rules = find_entities(text, scene)
+    assert (word in [e.value.split()[-1] for e in found]) == is_name
+    assert (word in [e.value.split()[-1] for e in rules]) == is_name

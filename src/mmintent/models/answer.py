@@ -4,7 +4,10 @@ A new process answers its first command in a fraction of the time it takes to im
 (about 1.2 s) and spaCy (about 1 s more). For DIET and DIET-M, the classifier's ``predict``
 runs ``NumpyDIET`` (``mmintent.models.numpy_diet``) on features whose dense token vectors come
 from ``NumpyTok2Vec`` (``mmintent.models.tok2vec``), both computed as the torch model and the
-spaCy pipeline compute them, and the out-of-scope detector is NumPy too. Everything else --
+spaCy pipeline compute them, and the out-of-scope detector is NumPy too; where ONNX Runtime is
+installed, the encoder's and tok2vec's layers run as compiled graphs of the same weights
+(``mmintent.models.compiled``; ``MMINTENT_ANSWER_PATH=numpy`` keeps them in NumPy). Everything
+else --
 ``predict_batch``, ``scores``, training, evaluation, calibration, the paper's reproduction --
 keeps the torch model and spaCy, so its numbers are those of before; the two paths agree on
 every intent and to 1e-5 on every confidence (tests on real model folders).
@@ -24,11 +27,14 @@ from typing import Any
 
 import numpy as np
 
+from mmintent.models import compiled
 from mmintent.models.features import TextFeaturizer
 from mmintent.models.numpy_diet import NumpyDIET
 
 DIET_MODULE = "mmintent.models.diet:DIET"
-SWITCH = "MMINTENT_ANSWER_PATH"  # "torch": predict with the torch model and spaCy
+# "torch": predict with the torch model and spaCy; "numpy": the answer path's encoder layers in
+# NumPy, not compiled (``mmintent.models.compiled``)
+SWITCH = "MMINTENT_ANSWER_PATH"
 
 
 @dataclass
@@ -84,13 +90,19 @@ def answer_path(module_path: str, model_config: dict[str, Any], featurizer: Text
                 state: dict[str, np.ndarray]) -> AnswerPath | None:
     """The answer path of a model (its registry ``module_path``, settings and dense state
     dict), or None where it has none."""
-    if module_path != DIET_MODULE or os.environ.get(SWITCH, "").strip().lower() == "torch":
+    switch = os.environ.get(SWITCH, "").strip().lower()
+    if module_path != DIET_MODULE or switch == "torch":
         return None
-    if not featurizer.config.dense:
-        return AnswerPath(NumpyDIET(model_config, state), featurizer.with_tok2vec(None))
-    from mmintent.models.tok2vec import load
+    model = NumpyDIET(model_config, state)
+    tok2vec = None
+    if featurizer.config.dense:
+        from mmintent.models.tok2vec import load
 
-    tok2vec = load(featurizer.config.spacy_model)
-    if tok2vec is None or tok2vec.width != featurizer.dense_dim:
-        return None
-    return AnswerPath(NumpyDIET(model_config, state), featurizer.with_tok2vec(tok2vec))
+        tok2vec = load(featurizer.config.spacy_model)
+        if tok2vec is None or tok2vec.width != featurizer.dense_dim:
+            return None
+    if switch != "numpy" and compiled.available():
+        model.compiled = compiled.Compiled(compiled.encoder_graph(model))
+        if tok2vec is not None:
+            tok2vec.compiled = compiled.Compiled(compiled.tok2vec_graph(tok2vec))
+    return AnswerPath(model, featurizer.with_tok2vec(tok2vec))

@@ -102,6 +102,9 @@ class NumpyDIET:
         if self.entity_layers:
             self.entity_norm = (f32["entity_norm.weight"], f32["entity_norm.bias"])
         self._positions = np.zeros((0, self.size), dtype=np.float32)
+        # the encoder as a compiled graph (``mmintent.models.compiled``), set by the answer
+        # path where ONNX Runtime is installed; None: the layers below, in NumPy
+        self.compiled: Any = None
         self._last: tuple[Any, np.ndarray] | None = None  # (features, their encoding)
         self._last_decoded: tuple[np.ndarray, Any] | None = None  # (tokens, their CRF path)
 
@@ -114,10 +117,15 @@ class NumpyDIET:
 
     def encode(self, features: Any) -> np.ndarray:
         """The text's representation (C,): the encoder's output at its sentence token."""
+        if self.compiled is not None:
+            return self._run_compiled(features)[0][0]
         return _layer_norm(self.encode_all(features, every=False)[-1], *self.norm_out)
 
     def encode_tokens(self, features: Any) -> tuple[np.ndarray, np.ndarray]:
         """The text's representation (C,) and the entity head's input at its tokens (T, C)."""
+        if self.compiled is not None and self.entity_head is not None:
+            sentence, tokens = self._run_compiled(features)
+            return sentence[0], tokens
         x = self.encode_all(features, every=True)  # (T + 1, C)
         sentence = _layer_norm(x[-1], *self.norm_out)
         if not self.entity_layers:
@@ -126,9 +134,24 @@ class NumpyDIET:
             x = self._layer(layer, x, last=False)
         return sentence, _layer_norm(x[:-1], *self.entity_norm)
 
+    def _run_compiled(self, features: Any) -> list[np.ndarray]:
+        sequence = self.sequence(features)
+        return self.compiled.run(sequence=sequence, positions=self.positions(len(sequence)))
+
     def encode_all(self, features: Any, every: bool) -> np.ndarray:
         """The shared encoder's output before its LayerNorm (T + 1, C) at every token and the
         sentence token (last), or with ``every`` False at the sentence token only, (1, C)."""
+        sequence = self.sequence(features)
+        weight, bias = self.projection
+        x = (sequence @ weight + bias) * np.float32(math.sqrt(self.size))
+        x = x + self.positions(len(sequence))
+        for i, layer in enumerate(self.layers):
+            x = self._layer(layer, x, last=not every and i == len(self.layers) - 1)
+        return x if every or not self.layers else x[-1:]
+
+    def sequence(self, features: Any) -> np.ndarray:
+        """The encoder's input rows (T + 1, F): each token's sparse layer output and dense
+        vector, then the sentence row (the sentence layer, the dense vectors' mean)."""
         ids, counts, offsets = features.ids, features.counts, features.offsets
         length = len(offsets) - 1
         width = self.token_table.shape[1]
@@ -145,13 +168,7 @@ class NumpyDIET:
             mean = dense.sum(axis=0, dtype=np.float32) / np.float32(max(length, 1))
             tokens = np.concatenate([tokens, dense], axis=1)
             sentence = np.concatenate([sentence, mean])
-        sequence = np.concatenate([tokens, sentence[None, :]])  # (L, F), L = T + 1
-        weight, bias = self.projection
-        x = (sequence @ weight + bias) * np.float32(math.sqrt(self.size))
-        x = x + self.positions(length + 1)
-        for i, layer in enumerate(self.layers):
-            x = self._layer(layer, x, last=not every and i == len(self.layers) - 1)
-        return x if every or not self.layers else x[-1:]
+        return np.concatenate([tokens, sentence[None, :]])  # (L, F), L = T + 1
 
     def _layer(self, layer: dict, x: np.ndarray, last: bool) -> np.ndarray:
         """One pre-norm encoder layer on x (L, C); with ``last`` only the sentence token's

@@ -32,6 +32,7 @@ import importlib.util
 import json
 from collections import OrderedDict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -127,6 +128,9 @@ class NumpyTok2Vec:
         self._embed = _maxout(embed)
         self._layers = [_maxout(layer) for layer in layers]
         self._cache: OrderedDict[str, np.ndarray] = OrderedDict()
+        # the window layers as a compiled graph (``mmintent.models.compiled``), set by the
+        # answer path where ONNX Runtime is installed; None: ``_maxout_norm`` in NumPy
+        self.compiled: Any = None
 
     # -- per word --------------------------------------------------------------------------
     def string_id(self, text: str) -> int:
@@ -170,6 +174,8 @@ class NumpyTok2Vec:
             return np.zeros((0, self.width), dtype=np.float32)
         pad = np.zeros((self.pad, self.width), dtype=np.float32)
         x = np.concatenate([pad, np.stack([self.word_vector(w) for w in words]), pad])
+        if self.compiled is not None:
+            return self.compiled.run(words=x)[0][self.pad:len(x) - self.pad]
         for layer in self._layers:
             window = np.zeros((len(x), 3, self.width), dtype=np.float32)
             window[1:, 0] = x[:-1]

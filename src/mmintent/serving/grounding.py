@@ -74,6 +74,9 @@ SIDE_BY_SIDE_M = 0.3
 _WINDOW = 3  # words before a mention that decide its role
 SENTENCE_STOPS = (".", "!", "?", ";")  # tokens that end a sentence
 CUE_WINDOW = 3  # words on each side of a mention whose position cues apply to it
+# names that are also verbs, and the words before them that make them the verb
+_VERB_NAMES = frozenset({"stand"})
+_VERB_BEFORE = frozenset({"to", "and", "then", "go", "you", "please", ","})
 _FROM_CUES = ("from", "off", "out of")  # where a held object came from, not where it goes
 _ORIGIN_CUES = ("from", "off", "out of", "by", "near", "next to", "beside", "besides",
                 "behind", "left of", "right of", "in front of", "under")
@@ -134,6 +137,8 @@ def find_entities(text: str, scene: Scene | None = None,
     last_target_end = -1  # token index after the last target mention
     placed_target = False  # a placing word came before the last target mention, in its sentence
     for mention in names.find(text):
+        if _said_as_verb(mention, tokens):
+            continue
         types = mention.in_room(room_types)
         before_tokens = tokens[max(0, mention.token_start - _WINDOW):mention.token_start]
         before = " ".join(before_tokens)
@@ -198,10 +203,13 @@ def typed_entities(text: str, tagged: Sequence[Any], scene: Scene | None = None,
     names = names or default_names()
     room_types = {o.type for o in scene.objects} if room else set()
     mentions = names.find(text)
+    words = [t for t, _, _ in token_spans(text)]
     entities = []
     seen: set[tuple[str, int, int]] = set()
     for found in tagged:
         inside = [m for m in mentions if m.start < found.end and m.end > found.start]
+        if inside and _said_as_verb(inside[-1], words):
+            continue  # "turn around and stand in front of the toilet"
         types = inside[-1].in_room(room_types) if inside else ()
         name = inside[-1] if inside else found
         if (found.entity, name.start, name.end) in seen:
@@ -237,6 +245,16 @@ def _goes_to_target(text: str, place: Entity, entities: Sequence[Entity]) -> boo
         return False
     before = {token for token, _, _ in token_spans(text[:place.start].lower())}
     return not (_PICKING | _PLACING) & before
+
+
+def _said_as_verb(mention: Any, tokens: Sequence[str]) -> bool:
+    """Whether a mention of a name that is also a verb is the verb: "stand" after "to", "and",
+    "then" or at a sentence's start ("go to stand in front of the sink", "stand the goblet in
+    the sink"), not "the night stand" or "the black stand"."""
+    if mention.value.lower() not in _VERB_NAMES:
+        return False
+    before = tokens[mention.token_start - 1].lower() if mention.token_start > 0 else "."
+    return before in _VERB_BEFORE or before in SENTENCE_STOPS
 
 
 def _ends_with_cue(before: str, cues: Sequence[str]) -> bool:
