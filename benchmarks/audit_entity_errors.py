@@ -23,7 +23,8 @@ F1 against the words. The model and split must be those the sample was drawn wit
 script checks that each judged mention is still the head's).
 
     python benchmarks/audit_entity_errors.py --data data/full --sample audit.jsonl
-    python benchmarks/audit_entity_errors.py --data data/full --verdicts docs/audits/entity-fp-valid.jsonl
+    python benchmarks/audit_entity_errors.py --data data/full \
+        --verdicts docs/audits/entity-fp-valid.jsonl
 """
 
 from __future__ import annotations

@@ -171,6 +171,7 @@ def test_serve_without_model_serves_the_bundled_model():
         assert answer["intent"]["name"] == "RotateAgent+PickUpObject"
         version = httpx.get(f"{base}/version", timeout=30).json()
         assert version["model"]["name"] == "diet-m" and version["model"]["directory"] == "diet-m"
+        assert version["model"]["answer_path"] == "onnxruntime"
     finally:
         process.terminate()
         log = process.communicate(timeout=30)[0]

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from mmintent.bundled import BUNDLED_DIR
+from mmintent.models import compiled as compiled_module
 from mmintent.models.answer import SWITCH
 from mmintent.models.classifier import IntentClassifier
 from mmintent.serving.predict import interpret
@@ -111,3 +112,15 @@ def test_a_forked_process_runs_its_own_session_with_the_same_numbers(both):
     got = queue.get(timeout=60)
     child.join(timeout=60)
     assert child.exitcode == 0 and got == parent
+
+
+def test_the_written_graphs_are_valid_onnx(both):
+    import onnx
+
+    compiled, _ = both
+    for model in (compiled_module.encoder_graph(compiled.answer.model),
+                  compiled_module.tok2vec_graph(compiled.answer.featurizer._tok2vec)):
+        proto = onnx.load_from_string(model)
+        onnx.checker.check_model(proto, full_check=True)  # shapes inferred and consistent too
+        assert proto.opset_import[0].version == compiled_module.OPSET
+        assert {n.op_type for n in proto.graph.node} >= {"MatMul", "LayerNormalization"}

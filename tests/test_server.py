@@ -73,6 +73,7 @@ def test_health_version_docs(client, model_dir):
     assert version["model"]["name"] == "mlp-m" and version["model"]["uses_scene"] is True
     assert version["model"]["directory"] == Path(model_dir).name
     assert version["model"]["config"]["model"] == "mlp-m"
+    assert version["model"]["answer_path"] == "torch"  # the MLPs have no NumPy answer path
     assert client.get("/docs").status_code == 200
     paths = client.get("/openapi.json").json()["paths"]
     assert {"/parse", "/parse/batch", "/health", "/version"} <= set(paths)

@@ -6,11 +6,11 @@ runs ``NumpyDIET`` (``mmintent.models.numpy_diet``) on features whose dense toke
 from ``NumpyTok2Vec`` (``mmintent.models.tok2vec``), both computed as the torch model and the
 spaCy pipeline compute them, and the out-of-scope detector is NumPy too; where ONNX Runtime is
 installed, the encoder's and tok2vec's layers run as compiled graphs of the same weights
-(``mmintent.models.compiled``; ``MMINTENT_ANSWER_PATH=numpy`` keeps them in NumPy). Everything
-else --
-``predict_batch``, ``scores``, training, evaluation, calibration, the paper's reproduction --
-keeps the torch model and spaCy, so its numbers are those of before; the two paths agree on
-every intent and to 1e-5 on every confidence (tests on real model folders).
+(``mmintent.models.compiled``; ``MMINTENT_ANSWER_PATH=numpy`` keeps them in NumPy).
+Everything else -- ``predict_batch``, ``scores``, training, evaluation, calibration, the
+paper's reproduction -- keeps the torch model and spaCy, so its numbers are those of before;
+the two paths agree on every intent and to 1e-5 on every confidence (tests on real model
+folders).
 
 There is no answer path (``answer_path`` gives None, and ``predict`` uses torch) for the MLPs
 and the majority baseline, and where the installed spaCy package is not the architecture
@@ -44,6 +44,11 @@ class AnswerPath:
     model: NumpyDIET
     featurizer: TextFeaturizer
     _blas: list[Any] | None = field(default=None, repr=False)
+
+    @property
+    def runtime(self) -> str:
+        """What runs the encoder: ``onnxruntime`` (``mmintent.models.compiled``) or ``numpy``."""
+        return "onnxruntime" if self.model.compiled is not None else "numpy"
 
     @contextmanager
     def one_thread(self) -> Iterator[None]:

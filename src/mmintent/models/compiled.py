@@ -25,39 +25,94 @@ of the bundled DIET-M the sentence representation within 6e-7, the entity tags' 
 tags and decision equal and the numbers within 1e-5).
 
 A session is made in the process that first runs it (a worker of ``serve --workers`` forked
-from the parent makes its own). Without ``onnxruntime`` and ``onnx`` installed, or with
+from the parent makes its own). The graphs are written in ONNX's file format by this module
+(``Graph``), without the ``onnx`` package. Without ``onnxruntime`` installed, or with
 ``MMINTENT_ANSWER_PATH=numpy``, the NumPy layers run (``mmintent.models.answer``).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
+import struct
 import threading
 from typing import Any
 
 import numpy as np
 
 OPSET = 18  # LayerNormalization (17), ReduceMax with its axes as an input (18)
+IR_VERSION = 8  # the ONNX file format of opset 18
 _INT64_MAX = np.iinfo(np.int64).max
+_FLOAT, _INT64 = 1, 7  # TensorProto.DataType
+_ATTRIBUTE_FLOAT, _ATTRIBUTE_INT, _ATTRIBUTE_INTS = 1, 2, 7  # AttributeProto.AttributeType
 
 
 def available() -> bool:
-    """Whether ONNX Runtime and the ONNX graph builder are installed."""
-    try:
-        import onnx  # noqa: F401
-        import onnxruntime  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    """Whether ONNX Runtime is installed."""
+    return importlib.util.find_spec("onnxruntime") is not None
+
+
+# -- the ONNX file format (protocol buffers, onnx.proto), as much of it as the graphs use -----
+# Written here rather than with the ``onnx`` package, whose import alone takes 0.6 s: a model
+# is a few nested messages of strings, integers, floats and raw tensor bytes.
+
+def _varint(value: int) -> bytes:
+    value &= (1 << 64) - 1  # negative int64 as two's complement, as protobuf writes them
+    out = bytearray()
+    while True:
+        low = value & 0x7F
+        value >>= 7
+        if value:
+            out.append(low | 0x80)
+        else:
+            out.append(low)
+            return bytes(out)
+
+
+def _field(number: int, value: bytes | str | int | float) -> bytes:
+    """One field: an int (varint), a float (32-bit) or bytes and strings (length-delimited)."""
+    if isinstance(value, float):
+        return _varint(number << 3 | 5) + struct.pack("<f", value)
+    if isinstance(value, int):
+        return _varint(number << 3) + _varint(value)
+    data = value.encode("utf-8") if isinstance(value, str) else value
+    return _varint(number << 3 | 2) + _varint(len(data)) + data
+
+
+def _tensor(name: str, value: np.ndarray) -> bytes:
+    """TensorProto: dims 1, data_type 2, name 8, raw_data 9 (little-endian)."""
+    kind = {np.dtype(np.float32): _FLOAT, np.dtype(np.int64): _INT64}[value.dtype]
+    raw = np.ascontiguousarray(value, dtype=value.dtype.newbyteorder("<")).tobytes()
+    return (b"".join(_field(1, int(d)) for d in value.shape) + _field(2, kind)
+            + _field(8, name) + _field(9, raw))
+
+
+def _attribute(name: str, value: int | float | list[int]) -> bytes:
+    """AttributeProto: name 1, f 2, i 3, ints 8, type 20."""
+    if isinstance(value, float):
+        return _field(1, name) + _field(2, value) + _field(20, _ATTRIBUTE_FLOAT)
+    if isinstance(value, int):
+        return _field(1, name) + _field(3, value) + _field(20, _ATTRIBUTE_INT)
+    return (_field(1, name) + b"".join(_field(8, int(v)) for v in value)
+            + _field(20, _ATTRIBUTE_INTS))
+
+
+def _value_info(name: str, shape: list[int | str]) -> bytes:
+    """ValueInfoProto of a float tensor: name 1, type 2 (TypeProto.tensor_type 1: elem_type 1,
+    shape 2 of dims 1, each dim_value 1 or dim_param 2)."""
+    dims = b"".join(_field(1, _field(1, d) if isinstance(d, int) else _field(2, d))
+                    for d in shape)
+    tensor_type = _field(1, _FLOAT) + _field(2, dims)
+    return _field(1, name) + _field(2, _field(1, tensor_type))
 
 
 class Graph:
     """One ONNX graph under construction: ``op`` adds a node, ``const`` a weight."""
 
     def __init__(self) -> None:
-        self.nodes: list[Any] = []
-        self.weights: list[Any] = []
+        self.nodes: list[bytes] = []
+        self.weights: list[bytes] = []
         self._count = 0
 
     def _name(self, kind: str) -> str:
@@ -65,10 +120,8 @@ class Graph:
         return f"{kind}_{self._count}"
 
     def const(self, value: Any) -> str:
-        from onnx import numpy_helper
-
         name = self._name("w")
-        self.weights.append(numpy_helper.from_array(np.asarray(value), name))
+        self.weights.append(_tensor(name, np.asarray(value)))
         return name
 
     def ints(self, *values: int) -> str:
@@ -77,14 +130,18 @@ class Graph:
     def scalar(self, value: float) -> str:
         return self.const(np.float32(value))
 
-    def op(self, kind: str, inputs: list[str], outputs: int = 1, **attributes: Any
-           ) -> Any:
-        """The node's output name (a list of them with ``outputs`` > 1)."""
-        from onnx import helper
-
+    def op(self, kind: str, inputs: list[str], outputs: int = 1, **attributes: Any) -> Any:
+        """The node's output name (a list of them with ``outputs`` > 1). NodeProto: input 1,
+        output 2, name 3, op_type 4, attribute 5."""
         names = [self._name(kind.lower()) for _ in range(outputs)]
-        self.nodes.append(helper.make_node(kind, inputs, names, **attributes))
+        self._node(kind, inputs, names, **attributes)
         return names[0] if outputs == 1 else names
+
+    def _node(self, kind: str, inputs: list[str], outputs: list[str], **attributes: Any) -> None:
+        self.nodes.append(b"".join(_field(1, i) for i in inputs)
+                          + b"".join(_field(2, o) for o in outputs)
+                          + _field(3, outputs[0]) + _field(4, kind)
+                          + b"".join(_field(5, _attribute(k, v)) for k, v in attributes.items()))
 
     def linear(self, x: str, weight_bias: tuple[np.ndarray, np.ndarray]) -> str:
         weight, bias = weight_bias
@@ -101,23 +158,18 @@ class Graph:
 
     def model(self, inputs: list[tuple[str, list[Any]]], outputs: list[tuple[str, str, list[Any]]]
               ) -> bytes:
-        """The serialised model: ``inputs`` (name, shape), ``outputs`` (name, the node output
-        it is, shape), every tensor float32."""
-        import onnx
-        from onnx import TensorProto, helper
-
-        nodes = self.nodes + [helper.make_node("Identity", [source], [name])
-                              for name, source, _ in outputs]
-        graph = helper.make_graph(
-            nodes, "mmintent",
-            [helper.make_tensor_value_info(name, TensorProto.FLOAT, shape)
-             for name, shape in inputs],
-            [helper.make_tensor_value_info(name, TensorProto.FLOAT, shape)
-             for name, _, shape in outputs],
-            self.weights)
-        model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)])
-        onnx.checker.check_model(model)
-        return model.SerializeToString()
+        """The serialised ModelProto (ir_version 1, producer_name 2, graph 7, opset_import 8):
+        ``inputs`` (name, shape), ``outputs`` (name, the node output it is, shape), every
+        tensor float32. GraphProto: node 1, name 2, initializer 5, input 11, output 12."""
+        for name, source, _ in outputs:
+            self._node("Identity", [source], [name])
+        graph = (b"".join(_field(1, node) for node in self.nodes) + _field(2, "mmintent")
+                 + b"".join(_field(5, weight) for weight in self.weights)
+                 + b"".join(_field(11, _value_info(n, shape)) for n, shape in inputs)
+                 + b"".join(_field(12, _value_info(n, shape)) for n, _, shape in outputs))
+        opset = _field(1, "") + _field(2, OPSET)
+        return (_field(1, IR_VERSION) + _field(2, "mmintent") + _field(7, graph)
+                + _field(8, opset))
 
 
 def _encoder_layer(graph: Graph, x: str, layer: dict[str, Any], size: int, heads: int,
@@ -215,10 +267,15 @@ class Compiled:
                     options.inter_op_num_threads = 1
                     options.execution_mode = onnxruntime.ExecutionMode.ORT_SEQUENTIAL
                     options.log_severity_level = 3  # errors only
+                    # no memory patterns kept per input shape: a command's length is seldom
+                    # the last one's, and what they keep grows with the lengths seen
+                    options.enable_mem_pattern = False
                     self._session = onnxruntime.InferenceSession(
                         self.model, options, providers=["CPUExecutionProvider"])
                     self._pid = os.getpid()
         return self._session
 
     def run(self, **inputs: np.ndarray) -> list[np.ndarray]:
-        return self.session().run(None, inputs)
+        """The outputs, as arrays of their own (not views of the runtime's memory, which a
+        kept array would hold on to)."""
+        return [np.array(output, copy=True) for output in self.session().run(None, inputs)]

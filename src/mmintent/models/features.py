@@ -29,8 +29,8 @@ from mmintent.core.scene_features import SCENE_DIM, features_text
 
 _TOKEN = re.compile(r"[^\W_]+|[^\w\s]|_")
 _PUNCTUATION = re.compile(r"^(?:[^\w\s]|_)$")
-TEXT_CACHE_BYTES = 32 * 2**20  # featurised texts kept, by the bytes of their arrays
-WORD_CACHE_WORDS = 20_000  # featurised words kept (an entry, two small arrays, about 0.5 kB)
+TEXT_CACHE_BYTES = 16 * 2**20  # featurised texts kept, by the bytes of their arrays
+WORD_CACHE_WORDS = 10_000  # featurised words kept (an entry, two small arrays, about 0.5 kB)
 _DENSE_BATCH = 256  # texts per spaCy tok2vec call
 SCALE_BOUND = 1e6  # scene statistics: |mean| at most this, std within [1/this, this]
 

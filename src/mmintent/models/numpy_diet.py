@@ -12,7 +12,9 @@ A text's scores do not depend on the other texts of a batch (keys past a text's 
 are masked out), so one text alone gives what the torch model gives it in any batch, up to
 float32 rounding (a test holds every intent equal and the confidences within 1e-5 on real
 model folders). ``expected_shapes`` is the state dict the settings imply, checked on load
-without building the torch module.
+without building the torch module. Where the answer path sets ``compiled``, the encoder from
+the input rows (``sequence``) on runs as one ONNX Runtime graph of the same weights
+(``mmintent.models.compiled``).
 """
 
 from __future__ import annotations

@@ -42,7 +42,7 @@ SYMBOLS_FILE = Path(__file__).resolve().parent.parent / "resources" / "spacy_sym
 ATTRIBUTES = ("NORM", "PREFIX", "SUFFIX", "SHAPE", "SPACY", "IS_SPACE")
 SUPPORTED_SPACY = "3.8."  # the spaCy whose string ids and lexeme attributes this reproduces
 _MASK64 = (1 << 64) - 1
-WORD_CACHE = 20_000  # embedded words kept
+WORD_CACHE = 10_000  # embedded words kept
 LAYERNORM_EPS = 1e-8  # thinc's LayerNorm adds this to the variance
 
 
@@ -175,7 +175,7 @@ class NumpyTok2Vec:
         pad = np.zeros((self.pad, self.width), dtype=np.float32)
         x = np.concatenate([pad, np.stack([self.word_vector(w) for w in words]), pad])
         if self.compiled is not None:
-            return self.compiled.run(words=x)[0][self.pad:len(x) - self.pad]
+            return self.compiled.run(words=x)[0][self.pad:len(x) - self.pad].copy()
         for layer in self._layers:
             window = np.zeros((len(x), 3, self.width), dtype=np.float32)
             window[1:, 0] = x[:-1]

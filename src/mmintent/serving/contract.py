@@ -101,6 +101,9 @@ class ModelInfo(BaseModel):
     uses_scene: bool
     directory: str
     config: dict[str, Any] = Field(description="the model's scalar settings")
+    answer_path: str = Field(
+        description="what answers /parse: onnxruntime (the NumPy answer path with its encoder "
+                    "compiled), numpy, or torch (mmintent.models.answer)")
 
 
 class VersionResponse(BaseModel):

@@ -181,15 +181,19 @@ def typed_entities(text: str, tagged: Sequence[Any], scene: Scene | None = None,
     of its "paper box". A span that overlaps no name ("the thingamajig") stays the head's.
     The confidence stays the head's, that of the words it tagged.
 
-    While the agent holds an object, a place the words name is where it goes: where the head
-    tags no receptacle, its origins (a place not after "from", "off" or "out of") are the
-    receptacle, and where it tags nothing at all, the rules' receptacles are taken ("take a
-    step to the right to face the sink"). Without a held object, a command the head tags
-    nothing in is a route, and the place it goes to (``placed_receptacle``: the last sentence's
-    last mention that is no landmark) is where the target lies, the origin ("turn left to
-    face the small night stand"); there and in any command, a receptacle
-    that the words go to before they name a target or any word of picking up or placing is
-    the origin ("walk to the night stand by the bed": the place where the target lies)."""
+    In a room, what the robot holds decides what the words alone cannot:
+
+    - holding an object, a place the words name is where it goes: where the head tags no
+      receptacle, its origins (a place not after "from", "off" or "out of") are the
+      receptacle; where it tags nothing at all, the rules' receptacles are taken ("take a step
+      to the right to face the sink");
+    - holding nothing, a command the head tags nothing in is a route, and the place it goes to
+      (``placed_receptacle``: the last sentence's last mention that is no landmark) is where
+      the target lies, the origin ("turn left to face the small night stand"); and a
+      receptacle the words go to before they name a target or any word of picking up or
+      placing is the origin too ("walk to the night stand by the bed").
+
+    A name said as a verb ("turn around and stand in front of the toilet") is no mention."""
     room = scene is not None and scene.is_room
     held = scene.held if room else None
     if not tagged:

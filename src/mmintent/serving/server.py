@@ -215,7 +215,9 @@ def create_app(
             "package": "mmintent",
             "version": __version__,
             "model": {"name": model.name, "uses_scene": bool(model.uses_scene),
-                      "directory": model_dir.name, "config": _config_summary(model.config)},
+                      "directory": model_dir.name, "config": _config_summary(model.config),
+                      "answer_path": model.answer.runtime if model.answer is not None
+                      else "torch"},
             "speech": (request.app.state.recognizer.describe()
                        if request.app.state.recognizer is not None else None),
         }
