@@ -53,13 +53,16 @@ PICKUPABLE = frozenset((
 MOVABLE_RECEPTACLES = frozenset(("Bowl", "Box", "Cup", "Mug", "Pan", "Plate", "Pot"))
 
 
-def token_spans(text: str) -> list[tuple[str, int, int]]:
-    """The tokens of ``text`` as (lower-cased token, start, end) character spans.
+@lru_cache(maxsize=64)
+def token_spans(text: str) -> tuple[tuple[str, int, int], ...]:
+    """The tokens of ``text`` as (lower-cased token, start, end) character spans, kept for the
+    last texts (one room's answer reads them four times: its entities, their roles, the
+    grounding and the plan).
 
     >>> token_spans("Put the Mug down.")
-    [('put', 0, 3), ('the', 4, 7), ('mug', 8, 11), ('down', 12, 16), ('.', 16, 17)]
+    (('put', 0, 3), ('the', 4, 7), ('mug', 8, 11), ('down', 12, 16), ('.', 16, 17))
     """
-    return [(m.group().lower(), m.start(), m.end()) for m in _TOKEN.finditer(text)]
+    return tuple((m.group().lower(), m.start(), m.end()) for m in _TOKEN.finditer(text))
 
 
 @dataclass(frozen=True)

@@ -247,7 +247,7 @@ def _goes_to_target(text: str, place: Entity, entities: Sequence[Entity]) -> boo
     held, goes to where the target lies)."""
     if any(e.entity == "target" and e.start < place.start for e in entities):
         return False
-    before = {token for token, _, _ in token_spans(text[:place.start].lower())}
+    before = {token for token, _, end in token_spans(text) if end <= place.start}
     return not (_PICKING | _PLACING) & before
 
 
