@@ -250,12 +250,6 @@ class Compiled:
         self._pid = -1
         self._lock = threading.Lock()
 
-    def __getstate__(self) -> dict[str, Any]:
-        return {"model": self.model}
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__init__(state["model"])
-
     def session(self) -> Any:
         if self._session is None or self._pid != os.getpid():
             with self._lock:

@@ -175,7 +175,7 @@ class NumpyTok2Vec:
         pad = np.zeros((self.pad, self.width), dtype=np.float32)
         x = np.concatenate([pad, np.stack([self.word_vector(w) for w in words]), pad])
         if self.compiled is not None:
-            return self.compiled.run(words=x)[0][self.pad:len(x) - self.pad].copy()
+            return self.compiled.run(words=x)[0][self.pad:len(x) - self.pad]
         for layer in self._layers:
             window = np.zeros((len(x), 3, self.width), dtype=np.float32)
             window[1:, 0] = x[:-1]
