@@ -275,3 +275,70 @@ def test_stand_said_as_a_verb_is_no_object(text, is_name):
     rules = find_entities(text, scene)
     assert (word in [e.value.split()[-1] for e in found]) == is_name
     assert (word in [e.value.split()[-1] for e in rules]) == is_name
+
+
+@pytest.mark.parametrize("text, place, role", [
+    ("bring me the pen from the desk", "desk", "origin"),
+    ("i need the pen off the night stand", "night stand", "origin"),
+    ("take the pen out of the small desk", "desk", "origin"),
+    # a "from" phrase ends where another place's begins
+    ("move the pen from the night stand to the desk", "desk", "receptacle"),
+    # stepping away from where it goes is no taking from it
+    ("put the pen down and step away from the desk", "desk", "receptacle"),
+    ("put the pen down and move back slightly from the desk", "desk", "receptacle"),
+])
+def test_a_place_the_target_is_taken_from_is_its_origin(text, place, role):
+    scene = room(*BEDROOM)
+    found = typed_entities(text, [tagged(text, "target", "pen"),
+                                  tagged(text, "receptacle", place)], scene)
+    assert (role, place) in [(e.entity, e.value) for e in found]
+    # the words alone say so: without a room too
+    found = typed_entities(text, [tagged(text, "target", "pen"),
+                                  tagged(text, "receptacle", place)])
+    assert (role, place) in [(e.entity, e.value) for e in found]
+
+
+def test_the_person_who_speaks_is_where_bring_me_goes():
+    person = ("Person_1", "Person", -1.0, 0.5)
+    scene = room(*BEDROOM, person)
+    full = "GoToLocation+PickUpObject+GoToLocation+PutObject"
+    for text in ("bring me the pen", "hand the pen to me", "could you get me the pen please",
+                 "bring the pen over here"):
+        found = typed_entities(text, [tagged(text, "target", "pen")], scene)
+        assert [(e.entity, e.object_type) for e in found if e.entity == "receptacle"] == [
+            ("receptacle", "Person")], text
+        plan, decision, _ = room_decision(full, scene, ground(text, scene, found))
+        assert decision == "act" and [a.text() for a in plan.actions][-1] == (
+            "PutObject(Pen_1, Person_1)"), text
+        # the rules alone say so too
+        assert ("receptacle", "Person") in [(e.entity, e.object_type)
+                                            for e in find_entities(text, scene)]
+    # a place the head took for the receptacle is where the pen lies
+    text = "give me the pen on the desk"
+    found = typed_entities(text, [tagged(text, "target", "pen"),
+                                  tagged(text, "receptacle", "desk")], scene)
+    assert [(e.entity, e.value) for e in found] == [
+        ("receptacle", "me"), ("target", "pen"), ("origin", "desk")]
+    # a place to put it down comes before the speaker
+    text = "fetch the pen for me and put it on the desk"
+    found = typed_entities(text, [tagged(text, "target", "pen"),
+                                  tagged(text, "receptacle", "desk")], scene)
+    assert [(e.entity, e.value) for e in found] == [("target", "pen"), ("receptacle", "desk")]
+    # nobody to bring it to, or two people: ask, never a guess
+    text = "bring me the pen"
+    alone = room(*BEDROOM)
+    found = typed_entities(text, [tagged(text, "target", "pen")], alone)
+    _, decision, reason = room_decision(full, alone, ground(text, alone, found))
+    assert decision == "ask" and reason == "no Person in the scene: where should it go?"
+    two = room(*BEDROOM, person, ("Person_2", "Person", 3.0, 3.0))
+    grounding = ground(text, two, typed_entities(text, [tagged(text, "target", "pen")], two))
+    _, decision, reason = room_decision(full, two, grounding)
+    assert decision == "ask" and "which one is 'me' (Person_1, Person_2)" in reason
+    assert grounding.candidates["receptacle"] == ["Person_1", "Person_2"]
+    # while holding, "give it to me" hands over the held object
+    held = room(*BEDROOM, person, holding="Pen_1")
+    text = "give it to me"
+    plan, decision, _ = room_decision("GoToLocation+PutObject", held,
+                                      ground(text, held, typed_entities(text, [], held)))
+    assert decision == "act" and [a.text() for a in plan.actions] == [
+        "GoToLocation(Person_1)", "PutObject(Pen_1, Person_1)"]

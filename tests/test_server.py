@@ -493,6 +493,22 @@ def test_parse_a_real_alfred_room(client):
     assert missing["decision"] == "ask" and "no Apple in the scene" in missing["reason"]
 
 
+def test_bring_me_goes_to_the_person_the_robot_sees(client):
+    room = json.loads(ROOM_FILE.read_text())
+    person = {"id": "Person_1", "type": "Person", "x": -1.6, "z": 0.9}
+    text = "bring me the remote from the couch"
+    items = [{"text": text, "scene": {**room, "objects": room["objects"] + [person]}},
+             {"text": text, "scene": room}]
+    seen, alone = client.post("/parse/batch", json={"items": items}).json()["results"]
+    assert seen["grounding"]["receptacle"] == {"id": "Person_1", "type": "Person"}
+    assert seen["grounding"]["origin"]["type"] == "Sofa"
+    assert ("receptacle", "me", "Person") in [
+        (e["entity"], e["value"], e["object_type"]) for e in seen["entities"]]
+    assert alone["grounding"]["receptacle"] is None
+    if "PutObject" in alone["intent"]["name"]:
+        assert alone["decision"] == "ask" and "no Person in the scene" in alone["reason"]
+
+
 def test_batch_mixes_rooms_and_two_object_scenes(client):
     room = json.loads(ROOM_FILE.read_text())
     items = [{"text": KEYS, "scene": room}, {"text": "pick up the book", "scene": ANGLED},

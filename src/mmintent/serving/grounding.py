@@ -53,6 +53,7 @@ Two steps, both documented rules:
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -78,6 +79,21 @@ CUE_WINDOW = 3  # words on each side of a mention whose position cues apply to i
 _VERB_NAMES = frozenset({"stand"})
 _VERB_BEFORE = frozenset({"to", "and", "then", "go", "you", "please", ","})
 _FROM_CUES = ("from", "off", "out of")  # where a held object came from, not where it goes
+PERSON_TYPE = "Person"  # the type of a person the robot sees; "me" is the one who speaks
+# "bring me the remote", "hand the keys to me", "fetch my glasses for me", "bring it over here":
+# the target goes to the person who speaks
+_TO_SPEAKER = re.compile(
+    r"\b(?:bring|give|hand|pass|get|fetch|grab|toss|throw|carry|take)\s+(me)\b"
+    r"|\b(?:to|for)\s+(me)\b"
+    r"|\b(?:bring|carry|hand|pass|give)\b(?:\s+[\w']+){1,5}?\s+((?:over\s+)?here)\b")
+# words of putting down: a place after one is where the target goes, even to a speaker
+# ("fetch the cup for me and put it on the table")
+_PUTTING = frozenset({"put", "place", "set", "drop", "leave", "hang", "lay", "stick", "insert",
+                      "store", "stash", "deposit", "putting", "placing"})
+_AWAY = frozenset({"away", "back"})  # "step away from the sink": no place a target lies on
+# words that end a "from" phrase and begin another place's ("from the table to the couch")
+_PLACE_WORDS = frozenset({"to", "on", "in", "into", "onto", "at", "toward", "towards", "and",
+                          "then", "inside", "onto"})
 _ORIGIN_CUES = ("from", "off", "out of", "by", "near", "next to", "beside", "besides",
                 "behind", "left of", "right of", "in front of", "under")
 # Words that relate a place to a landmark ("the cabinet below the microwave").
@@ -167,7 +183,7 @@ def find_entities(text: str, scene: Scene | None = None,
             placed_target = bool(_PLACING & set(sentence))
             picked = picked or bool(_PICKING & set(tokens[:mention.token_start]))
         entities.append(Entity(role, mention.start, mention.end, mention.value, types[0], types))
-    return entities
+    return to_speaker(text, entities)
 
 
 def typed_entities(text: str, tagged: Sequence[Any], scene: Scene | None = None,
@@ -222,6 +238,10 @@ def typed_entities(text: str, tagged: Sequence[Any], scene: Scene | None = None,
         entities.append(Entity(found.entity, name.start, name.end, name.value,
                                types[0] if types else None, types,
                                round(float(found.confidence), 4), MODEL_EXTRACTOR))
+    # a place the target is taken from is where it lies, whatever the head saw: "bring me
+    # the remote from the couch", "i need the keys off the side table"
+    entities = [replace(e, entity="origin") if e.entity == "receptacle"
+                and _taken_from(text[:e.start].lower()) else e for e in entities]
     # A role the head named nowhere: the rules' mentions of that role that overlap none of
     # the head's, with the rules' extractor name ("move the pen from the night stand to the
     # desk" where the head saw no receptacle)
@@ -231,14 +251,40 @@ def typed_entities(text: str, tagged: Sequence[Any], scene: Scene | None = None,
         extra = [e for e in find_entities(text, scene, names) if e.entity in absent
                  and not any(e.start < end and e.end > start for start, end in taken)]
         entities = sorted(entities + extra, key=lambda e: e.start)
+    entities = to_speaker(text, entities)
     if held is not None and not any(e.entity == "receptacle" for e in entities):
         entities = [replace(e, entity="receptacle") if e.entity == "origin"
                     and not _ends_with_cue(text[:e.start].lower(), _FROM_CUES) else e
                     for e in entities]
     elif held is None and room:
         entities = [replace(e, entity="origin") if e.entity == "receptacle"
+                    and e.object_types != (PERSON_TYPE,)
                     and _goes_to_target(text, e, entities) else e for e in entities]
     return entities
+
+
+def to_speaker(text: str, entities: list[Entity]) -> list[Entity]:
+    """``entities`` with the person who speaks as the receptacle where the words send the
+    target to them ("bring me the remote", "hand the keys to me", "bring it over here"): the
+    receptacle is then the mention "me" (or "here") of type ``PERSON_TYPE``, and a place
+    named as the receptacle is where the target lies, its origin ("give me the book on the
+    table"), unless a word of putting down comes before it ("fetch the cup for me and put it
+    on the table": the table, and no speaker)."""
+    match = _TO_SPEAKER.search(text.lower())
+    if match is None or any(e.object_types == (PERSON_TYPE,) for e in entities):
+        return entities
+    tokens = token_spans(text)
+
+    def put_before(entity: Entity) -> bool:
+        return bool(_PUTTING & {t.lower() for t, _, end in tokens if end <= entity.start})
+
+    if any(e.entity == "receptacle" and put_before(e) for e in entities):
+        return entities
+    group = next(i for i in range(1, 4) if match.group(i) is not None)
+    start, end = match.span(group)
+    speaker = Entity("receptacle", start, end, text[start:end], PERSON_TYPE, (PERSON_TYPE,))
+    moved = [replace(e, entity="origin") if e.entity == "receptacle" else e for e in entities]
+    return sorted(moved + [speaker], key=lambda e: e.start)
 
 
 def _goes_to_target(text: str, place: Entity, entities: Sequence[Entity]) -> bool:
@@ -259,6 +305,24 @@ def _said_as_verb(mention: Any, tokens: Sequence[str]) -> bool:
         return False
     before = tokens[mention.token_start - 1].lower() if mention.token_start > 0 else "."
     return before in _VERB_BEFORE or before in SENTENCE_STOPS
+
+
+def _taken_from(before: str) -> bool:
+    """Whether the words just before a mention say the target is taken from it: "from the",
+    "off my", "out of the small", not "from the table to" (the couch of "from the table to
+    the couch") nor "away from" or "back from" (the robot steps away from where it puts)."""
+    words = before.replace(",", " ").split()
+    for cue in _FROM_CUES:
+        parts = cue.split()
+        for skip in range(0, 3):
+            end = len(words) - skip
+            begin = end - len(parts)
+            if begin < 0 or words[begin:end] != parts:
+                continue
+            if _AWAY & set(words[max(0, begin - 2):begin]):  # "away slightly from"
+                return False
+            return not any(w in _PLACE_WORDS for w in words[end:])
+    return False
 
 
 def _ends_with_cue(before: str, cues: Sequence[str]) -> bool:
@@ -487,13 +551,23 @@ def _choose(role: str, entity: Entity, scene: Scene, words: set[str], origin_typ
         reasons[role] = f"which object is {entity.value!r}?"
         candidates[role] = []
         return None
+    if not pool and entity.object_types == (PERSON_TYPE,):
+        reasons[role] = f"no {PERSON_TYPE} in the scene: where should it go?"
+        candidates[role] = []
+        return None
     if not pool:
         reasons[role] = f"no {_named_types(entity)} in the scene"
         candidates[role] = []
         return None
     if len(pool) == 1:
-        rules[role] = f"the only {pool[0].type}"
+        rules[role] = (f"the person who speaks ({pool[0].id})" if pool[0].type == PERSON_TYPE
+                       else f"the only {pool[0].type}")
         return pool[0]
+    if entity.object_types == (PERSON_TYPE,):  # no rule tells which of them spoke
+        reasons[role] = (f"{len(pool)} people are in the scene: which one is "
+                         f"{entity.value!r} ({', '.join(o.id for o in pool)})?")
+        candidates[role] = [o.id for o in pool]
+        return min(pool, key=lambda o: (math.dist(o.position, agent), o.id))
     chosen, rule = pool, ""
     origins = [o for o in scene.objects if o.type in origin_types and o.type not in
                entity.object_types]
