@@ -303,7 +303,7 @@ def test_the_person_who_speaks_is_where_bring_me_goes():
     scene = room(*BEDROOM, person)
     full = "GoToLocation+PickUpObject+GoToLocation+PutObject"
     for text in ("bring me the pen", "hand the pen to me", "could you get me the pen please",
-                 "bring the pen over here"):
+                 "bring the pen over here", "i need the pen", "can i have the pen"):
         found = typed_entities(text, [tagged(text, "target", "pen")], scene)
         assert [(e.entity, e.object_type) for e in found if e.entity == "receptacle"] == [
             ("receptacle", "Person")], text
@@ -313,6 +313,11 @@ def test_the_person_who_speaks_is_where_bring_me_goes():
         # the rules alone say so too
         assert ("receptacle", "Person") in [(e.entity, e.object_type)
                                             for e in find_entities(text, scene)]
+    # an opening is no asking for the object
+    text = "i need you to put the pen on the desk"
+    found = typed_entities(text, [tagged(text, "target", "pen"),
+                                  tagged(text, "receptacle", "desk")], scene)
+    assert [(e.entity, e.value) for e in found] == [("target", "pen"), ("receptacle", "desk")]
     # a place the head took for the receptacle is where the pen lies
     text = "give me the pen on the desk"
     found = typed_entities(text, [tagged(text, "target", "pen"),

@@ -85,7 +85,11 @@ PERSON_TYPE = "Person"  # the type of a person the robot sees; "me" is the one w
 _TO_SPEAKER = re.compile(
     r"\b(?:bring|give|hand|pass|get|fetch|grab|toss|throw|carry|take)\s+(me)\b"
     r"|\b(?:to|for)\s+(me)\b"
-    r"|\b(?:bring|carry|hand|pass|give)\b(?:\s+[\w']+){1,5}?\s+((?:over\s+)?here)\b")
+    r"|\b(?:bring|carry|hand|pass|give)\b(?:\s+[\w']+){1,5}?\s+((?:over\s+)?here)\b"
+    # "i need the book", "can i have my keys": the lexicon's ways of asking for an object
+    # (data/resources/spoken_forms.json), not "i need you to put the mug in the sink"
+    r"|\b(?:can|could|may)\s+(i)\s+have\b"
+    r"|\b(i)\s*(?:need|want|would like|'d like)\b(?!\s+(?:you|to)\b)")
 # words of putting down: a place after one is where the target goes, even to a speaker
 # ("fetch the cup for me and put it on the table")
 _PUTTING = frozenset({"put", "place", "set", "drop", "leave", "hang", "lay", "stick", "insert",
@@ -280,7 +284,7 @@ def to_speaker(text: str, entities: list[Entity]) -> list[Entity]:
 
     if any(e.entity == "receptacle" and put_before(e) for e in entities):
         return entities
-    group = next(i for i in range(1, 4) if match.group(i) is not None)
+    group = next(i for i in range(1, 6) if match.group(i) is not None)
     start, end = match.span(group)
     speaker = Entity("receptacle", start, end, text[start:end], PERSON_TYPE, (PERSON_TYPE,))
     moved = [replace(e, entity="origin") if e.entity == "receptacle" else e for e in entities]
