@@ -80,6 +80,12 @@ def test_scores_follow_the_grounding_and_the_plan():
     assert score(command, asked)["plan"] is False and score(command, asked)["target"] is True
     picked_only = {**answer, "actions": [{"text": "PickUpObject(Pen_1)"}]}
     assert score(command, picked_only)["plan"] is False
+    # arriving at the person with the pen in hand hands it over; arriving without it does not
+    carried = {**answer, "actions": [{"text": "PickUpObject(Pen_1)"},
+                                     {"text": "GoToLocation(Person_1)"}]}
+    assert score(command, carried)["plan"] is True
+    assert score(command, {**answer, "actions": [{"text": "GoToLocation(Person_1)"}]})[
+        "plan"] is False
     none = RoomCommand(None, "Pen", None, "Desk", "pick up the pen from the desk")
     assert score(none, answer)["receptacle"] is False and score(none, answer)["origin"] is False
 

@@ -23,7 +23,9 @@ Each answer comes from ``mmintent.serving.predict.interpret``, the path of the s
 - ``origin`` (commands that name one): the grounded origin's type;
 - ``act``: the answer acts (rather than asks or refuses);
 - ``plan``: it acts, and its last step puts the target on the receptacle
-  (``PutObject(target, receptacle)``) where the command names one, else picks the target up.
+  (``PutObject(target, receptacle)``) where the command names one, else picks the target up;
+  for the person, arriving with the target in hand (``GoToLocation(Person_1)`` after picking
+  it up, or while holding it) hands it over too.
 """
 
 from __future__ import annotations
@@ -171,16 +173,21 @@ def score(command: RoomCommand, answer: dict[str, Any]) -> dict[str, bool | None
     receptacle = grounding.get("receptacle")
     steps = [a["text"] for a in answer["actions"]]
     if command.receptacle is not None:
-        last = (f"PutObject({target['id']}, {receptacle['id']})"
-                if target and receptacle else None)
+        last = {f"PutObject({target['id']}, {receptacle['id']})"} if target and receptacle \
+            else set()
+        if receptacle and receptacle["type"] == PERSON_TYPE and target and (
+                command.holding is not None or f"PickUpObject({target['id']})" in steps):
+            # the person takes it from the robot's hands: arriving with it hands it over, as
+            # the lexicon's "bring it over there" is a carry (G2) without a put
+            last.add(f"GoToLocation({receptacle['id']})")
     else:
-        last = f"PickUpObject({target['id']})" if target else None
+        last = {f"PickUpObject({target['id']})"} if target else set()
     return {
         "target": type_of("target") == command.target,
         "receptacle": type_of("receptacle") == command.receptacle,
         "origin": None if command.origin is None else type_of("origin") == command.origin,
         "act": acts,
-        "plan": acts and last is not None and bool(steps) and steps[-1] == last
+        "plan": acts and bool(steps) and steps[-1] in last
         and type_of("target") == command.target
         and type_of("receptacle") == command.receptacle,
     }
