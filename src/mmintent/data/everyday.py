@@ -53,37 +53,49 @@ class EverydayCommand:
     text: str  # what is said
 
 
-def read_commands(path: Path | None = None, set_name: str = "test") -> list[EverydayCommand]:
-    """The commands of ``path`` (default: the packaged set ``set_name`` of ``EVERYDAY_SETS``);
-    DataError naming the line at fault for a malformed file."""
+def read_tsv(path: Path | None, packaged: str, header: tuple[str, ...]
+             ) -> tuple[str, list[tuple[int, list[str]]]]:
+    """The rows of a tab-separated file: ``path``, or the packaged ``resources/packaged``;
+    its name for messages and (line number, stripped fields) of each row after the header,
+    comments and blank lines skipped. DataError naming the file and the line: unreadable, no
+    ``header`` first, a row without one non-empty field a column."""
     if path is None:
-        if set_name not in EVERYDAY_SETS:
-            raise DataError(f"unknown everyday set {set_name!r}: expected one of "
-                            f"{', '.join(EVERYDAY_SETS)} or a commands file (.tsv)")
-        file_name = EVERYDAY_SETS[set_name]
-        source = resources.files("mmintent.data") / "resources" / file_name
-        name, content = f"mmintent/data/resources/{file_name}", source.read_text("utf-8")
+        source = resources.files("mmintent.data") / "resources" / packaged
+        name, content = f"mmintent/data/resources/{packaged}", source.read_text("utf-8")
     else:
         name = str(path)
         try:
             content = Path(path).read_text("utf-8")
         except OSError as error:
             raise DataError(f"{path}: cannot read the commands ({error})") from None
-    commands, header_seen, seen = [], False, set()
+    rows, header_seen = [], False
     for number, line in enumerate(content.splitlines(), 1):
         if not line.strip() or line.startswith("#"):
             continue
         fields = line.split("\t")
         if not header_seen:
-            if tuple(fields) != _HEADER:
+            if tuple(f.strip() for f in fields) != header:
                 raise DataError(f"{name}: line {number}: expected the header "
-                                f"{' / '.join(_HEADER)} (tab-separated)")
+                                f"{' / '.join(header)} (tab-separated)")
             header_seen = True
             continue
-        if len(fields) != len(_HEADER) or not all(f.strip() for f in fields):
-            raise DataError(f"{name}: line {number}: expected 4 non-empty tab-separated fields "
-                            f"({', '.join(_HEADER)}), got {line!r}")
-        command = EverydayCommand(*(f.strip() for f in fields))
+        if len(fields) != len(header) or not all(f.strip() for f in fields):
+            raise DataError(f"{name}: line {number}: expected {len(header)} non-empty "
+                            f"tab-separated fields ({', '.join(header)}), got {line!r}")
+        rows.append((number, [f.strip() for f in fields]))
+    return name, rows
+
+
+def read_commands(path: Path | None = None, set_name: str = "test") -> list[EverydayCommand]:
+    """The commands of ``path`` (default: the packaged set ``set_name`` of ``EVERYDAY_SETS``);
+    DataError naming the line at fault for a malformed file."""
+    if path is None and set_name not in EVERYDAY_SETS:
+        raise DataError(f"unknown everyday set {set_name!r}: expected one of "
+                        f"{', '.join(EVERYDAY_SETS)} or a commands file (.tsv)")
+    name, rows = read_tsv(path, EVERYDAY_SETS.get(set_name, COMMANDS_FILE), _HEADER)
+    commands, seen = [], set()
+    for number, fields in rows:
+        command = EverydayCommand(*fields)
         if command.command not in geometry.COMMANDS:
             raise DataError(f"{name}: line {number}: command type {command.command!r} is not "
                             f"one of {', '.join(geometry.COMMANDS)}")

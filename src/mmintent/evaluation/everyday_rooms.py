@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +39,7 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from mmintent.core.errors import DataError
+from mmintent.data.everyday import read_tsv
 from mmintent.data.rooms import RealRoom, read_rooms
 from mmintent.serving.grounding import PERSON_TYPE
 
@@ -71,30 +71,9 @@ class RoomCommand:
 def read_commands(path: Path | None = None) -> list[RoomCommand]:
     """The commands of ``path`` (default: the packaged set); DataError naming the line at
     fault for a malformed file."""
-    if path is None:
-        name = f"mmintent/data/resources/{COMMANDS_FILE}"
-        content = (resources.files("mmintent.data") / "resources" / COMMANDS_FILE) \
-            .read_text("utf-8")
-    else:
-        name = str(path)
-        try:
-            content = Path(path).read_text("utf-8")
-        except OSError as error:
-            raise DataError(f"{path}: cannot read the commands ({error})") from None
-    commands, header_seen, seen = [], False, set()
-    for number, line in enumerate(content.splitlines(), 1):
-        if not line.strip() or line.startswith("#"):
-            continue
-        fields = [f.strip() for f in line.split("\t")]
-        if not header_seen:
-            if tuple(fields) != _HEADER:
-                raise DataError(f"{name}: line {number}: expected the header "
-                                f"{' / '.join(_HEADER)} (tab-separated)")
-            header_seen = True
-            continue
-        if len(fields) != len(_HEADER) or not all(fields):
-            raise DataError(f"{name}: line {number}: expected {len(_HEADER)} non-empty "
-                            f"tab-separated fields ({', '.join(_HEADER)}), got {line!r}")
+    name, rows = read_tsv(path, COMMANDS_FILE, _HEADER)
+    commands, seen = [], set()
+    for number, fields in rows:
         holding, target, receptacle, origin, text = (None if f == _NONE else f for f in fields)
         if target is None or text is None:
             raise DataError(f"{name}: line {number}: a command needs a target type and a text")
