@@ -14,7 +14,11 @@ Two steps, both documented rules:
    ``extractor: "NamesTable"``. A model with an entity head (DIET-M's defaults) finds them
    instead (``typed_entities``: its mentions and roles, ``extractor: "DIETClassifier"``);
    the names table then says which types a mention's words name, and where the head names
-   no target or no receptacle at all, the rules' mentions of that role are added.
+   no target or no receptacle at all, the rules' mentions of that role are added. Whoever
+   tagged it, a place right after "from", "off" or "out of" is the origin ("bring me the
+   remote from the couch"), and where the words send the target to the person who speaks
+   ("bring me", "hand it to me", "i need the book") the receptacle is that person: the
+   mention "me" of type ``PERSON_TYPE``, the room's ``Person`` object (``to_speaker``).
 2. **Objects** (``ground``):
    - the target: while the agent holds an object, the held object is the target unless the
      words name a target of another type ("it", "put it in the drawer", an unnamed target all
@@ -97,7 +101,7 @@ _PUTTING = frozenset({"put", "place", "set", "drop", "leave", "hang", "lay", "st
 _AWAY = frozenset({"away", "back"})  # "step away from the sink": no place a target lies on
 # words that end a "from" phrase and begin another place's ("from the table to the couch")
 _PLACE_WORDS = frozenset({"to", "on", "in", "into", "onto", "at", "toward", "towards", "and",
-                          "then", "inside", "onto"})
+                          "then", "inside"})
 _ORIGIN_CUES = ("from", "off", "out of", "by", "near", "next to", "beside", "besides",
                 "behind", "left of", "right of", "in front of", "under")
 # Words that relate a place to a landmark ("the cabinet below the microwave").
