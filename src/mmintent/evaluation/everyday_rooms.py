@@ -30,16 +30,15 @@ Each answer comes from ``mmintent.serving.predict.interpret``, the path of the s
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pyarrow.parquet as pq
 
 from mmintent.core.errors import DataError
 from mmintent.data.everyday import read_tsv
+from mmintent.data.perturbations import content_rng
 from mmintent.data.rooms import RealRoom, read_rooms
 from mmintent.serving.grounding import PERSON_TYPE
 
@@ -107,14 +106,9 @@ def split_rooms(rooms_path: Path, split: str = "test") -> list[RealRoom]:
     return [chosen[k] for k in sorted(chosen)]
 
 
-def _rng(seed: int, *parts: str) -> np.random.Generator:
-    digest = hashlib.sha256(":".join((_STREAM, str(seed)) + parts).encode()).digest()
-    return np.random.default_rng(int.from_bytes(digest[:8], "little"))
-
-
 def placed_scene(command: RoomCommand, room: RealRoom, seed: int) -> dict[str, Any]:
     """``room`` as a scene for ``command`` (the module's placement), in the room form."""
-    rng = _rng(seed, command.text, room.trial_id)
+    rng = content_rng(_STREAM, seed, command.text, room.trial_id)
     xs = [o.x for o in room.objects]
     zs = [o.z for o in room.objects]
 
@@ -161,15 +155,15 @@ def score(command: RoomCommand, answer: dict[str, Any]) -> dict[str, bool | None
             last.add(f"GoToLocation({receptacle['id']})")
     else:
         last = {f"PickUpObject({target['id']})"} if target else set()
-    return {
+    figures = {
         "target": type_of("target") == command.target,
         "receptacle": type_of("receptacle") == command.receptacle,
         "origin": None if command.origin is None else type_of("origin") == command.origin,
         "act": acts,
-        "plan": acts and bool(steps) and steps[-1] in last
-        and type_of("target") == command.target
-        and type_of("receptacle") == command.receptacle,
     }
+    figures["plan"] = (acts and bool(steps) and steps[-1] in last and figures["target"]
+                       and figures["receptacle"])
+    return figures
 
 
 def evaluate_everyday_rooms(classifier: Any, rooms_path: Path,
@@ -189,7 +183,7 @@ def evaluate_everyday_rooms(classifier: Any, rooms_path: Path,
         if not fitting:
             unplaced.append(command.text)
             continue
-        order = _rng(seed, command.text).permutation(len(fitting))
+        order = content_rng(_STREAM, seed, command.text).permutation(len(fitting))
         for index in order[:rooms_per_command]:
             room = fitting[int(index)]
             scene = parse_scene(placed_scene(command, room, seed), source=room.trial_id)

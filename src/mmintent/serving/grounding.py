@@ -266,7 +266,7 @@ def typed_entities(text: str, tagged: Sequence[Any], scene: Scene | None = None,
                     for e in entities]
     elif held is None and room:
         entities = [replace(e, entity="origin") if e.entity == "receptacle"
-                    and e.object_types != (PERSON_TYPE,)
+                    and not _is_person(e)
                     and _goes_to_target(text, e, entities) else e for e in entities]
     return entities
 
@@ -279,7 +279,7 @@ def to_speaker(text: str, entities: list[Entity]) -> list[Entity]:
     table"), unless a word of putting down comes before it ("fetch the cup for me and put it
     on the table": the table, and no speaker)."""
     match = _TO_SPEAKER.search(text.lower())
-    if match is None or any(e.object_types == (PERSON_TYPE,) for e in entities):
+    if match is None or any(_is_person(e) for e in entities):
         return entities
     tokens = token_spans(text)
 
@@ -293,6 +293,11 @@ def to_speaker(text: str, entities: list[Entity]) -> list[Entity]:
     speaker = Entity("receptacle", start, end, text[start:end], PERSON_TYPE, (PERSON_TYPE,))
     moved = [replace(e, entity="origin") if e.entity == "receptacle" else e for e in entities]
     return sorted(moved + [speaker], key=lambda e: e.start)
+
+
+def _is_person(entity: Entity) -> bool:
+    """Whether ``entity`` is the person who speaks ("me" of ``to_speaker``)."""
+    return entity.object_types == (PERSON_TYPE,)
 
 
 def _goes_to_target(text: str, place: Entity, entities: Sequence[Entity]) -> bool:
@@ -559,19 +564,16 @@ def _choose(role: str, entity: Entity, scene: Scene, words: set[str], origin_typ
         reasons[role] = f"which object is {entity.value!r}?"
         candidates[role] = []
         return None
-    if not pool and entity.object_types == (PERSON_TYPE,):
-        reasons[role] = f"no {PERSON_TYPE} in the scene: where should it go?"
-        candidates[role] = []
-        return None
     if not pool:
-        reasons[role] = f"no {_named_types(entity)} in the scene"
+        reasons[role] = (f"no {PERSON_TYPE} in the scene: where should it go?"
+                         if _is_person(entity) else f"no {_named_types(entity)} in the scene")
         candidates[role] = []
         return None
     if len(pool) == 1:
         rules[role] = (f"the person who speaks ({pool[0].id})" if pool[0].type == PERSON_TYPE
                        else f"the only {pool[0].type}")
         return pool[0]
-    if entity.object_types == (PERSON_TYPE,):  # no rule tells which of them spoke
+    if _is_person(entity):  # no rule tells which of them spoke
         reasons[role] = (f"{len(pool)} people are in the scene: which one is "
                          f"{entity.value!r} ({', '.join(o.id for o in pool)})?")
         candidates[role] = [o.id for o in pool]
