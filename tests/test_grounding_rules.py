@@ -192,6 +192,10 @@ def test_objects_side_by_side_are_no_tie_but_apart_or_stacked_they_are():
     grounding = ground(text, side_by_side, entities)
     assert grounding.decision == "act" and grounding.target.id == "SprayBottle_1"
     assert grounding.rules["target"] == "the nearest of 2 SprayBottle side by side"
+    in_reach = room(("Pillow_1", "Pillow", 1.0, 0.4), ("Pillow_2", "Pillow", 1.0, -0.4))
+    pillow = "pick up the pillow"
+    grounding = ground(pillow, in_reach, [mention(pillow, "target", "pillow", ["Pillow"])])
+    assert grounding.decision == "act"  # 0.8 m apart at one level: one place, both in reach
     apart = room(("SprayBottle_1", "SprayBottle", 1.0, 1.0),
                  ("SprayBottle_2", "SprayBottle", 1.0, -1.0))
     grounding = ground(text, apart, entities)

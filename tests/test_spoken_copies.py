@@ -1,6 +1,8 @@
 """The out-of-scope detector's spoken copies: in-scope texts as DIET-M's augmentation speaks
 them, out-of-scope texts in recogniser form, each copy with its share of the weight."""
 
+import re
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -8,7 +10,9 @@ import pytest
 from mmintent.core.errors import ModelError
 from mmintent.data.perturbations import recogniser_form
 from mmintent.scope.detector import DetectorConfig
-from mmintent.scope.spoken_copies import with_spoken_copies
+from mmintent.scope.spoken_copies import REQUEST_SHARE, with_spoken_copies
+from mmintent.training.augmentation import object_words
+from mmintent.training.spoken_forms import spoken_forms
 
 IN_SCOPE = ["Pick up the book on the table.", "Walk to the desk. Put the pen in the drawer."]
 OUT_OF_SCOPE = ["Heat the apple in the microwave.", "what time is it"]
@@ -47,3 +51,20 @@ def test_copies_are_seeded():
 def test_the_share_is_checked(share):
     with pytest.raises(ModelError, match="spoken_copies"):
         DetectorConfig(spoken_copies=share)
+
+
+def test_some_whole_task_copies_are_requests_for_the_target():
+    types = ["KeyChain", "RemoteControl", "Book", "CellPhone", "Pen"] * 8
+    texts = [f"Put the {t.lower()} number {i} on the table." for i, t in enumerate(types)]
+    train = pd.DataFrame({"text": texts, "command": ["H"] * len(texts), "target_type": types,
+                          "receptacle_type": ["SideTable"] * len(texts)})
+    out, labels, _ = with_spoken_copies(texts, np.zeros(len(texts)), np.ones(len(texts)),
+                                        train, 0.5, seed=0)
+    copies = out[len(texts):]
+    assert len(copies) == len(texts) and not labels.any()
+    forms = [r.replace("{t}", "(.+)") for r in spoken_forms().requests]
+    requests = [c for c in copies if any(re.fullmatch(f, c) for f in forms)]
+    assert 0.5 * REQUEST_SHARE * len(texts) <= len(requests) <= 2 * REQUEST_SHARE * len(texts)
+    assert any("give me" in c for c in requests)
+    said = [object_words(t) in c for t, c in zip(types, copies) if c in requests]
+    assert sum(said) >= len(said) / 2  # a request names its text's target (some words misheard)

@@ -79,6 +79,9 @@ def _write(content, name="forms.json"):
     (lambda c: c.update(opening_share=True), "opening_share: expected a number"),
     (lambda c: c["verb_alternatives"].append({"verbs": ["put"]}),
      r"verb_alternatives\[4\]: expected an object with the fields verbs and say"),
+    (lambda c: c.pop("requests"), r"missing field\(s\) requests"),
+    (lambda c: c["requests"].append("give me the {t} from the {r}"),
+     r"requests\[\d+\]: 'give me the \{t\} from the \{r\}' names r; expected \{t\}"),
 ])
 def test_a_bad_lexicon_names_the_field(change, message):
     content = copy.deepcopy(_packaged())

@@ -43,8 +43,9 @@ Two steps, both documented rules:
      belong to its place ("on top of the toilet"), and on the valid split they chose worse
      than the nearest (``docs/grounding.md``). Two candidates within ``TIE_MARGIN_M`` of
      each other in distance to the agent are a tie, and the decision is then ``ask``, unless
-     they stand side by side (within ``SIDE_BY_SIDE_M`` of each other: the same place to go
-     to, nothing words could tell apart).
+     they stand side by side (within ``SIDE_BY_SIDE_M`` of each other on the floor plan and at
+     one level, ``SAME_LEVEL_M``: one place to go to, both in reach from it, nothing words
+     could tell apart).
    - A step for an object the words do not name (a GoToLocation or RotateAgent) goes to the
      place they name instead: the origin, else the last place named (``Grounding.place``:
      "turn left and walk over to the wood desk").
@@ -72,10 +73,12 @@ PLACE_ROLE = "place"  # the role of a place the words send the robot to (no enti
 MODEL_EXTRACTOR = "DIETClassifier"  # the entity head of the model (Rasa's extractor name)
 ORIGIN_RADIUS_M = 1.5  # an object lies on or by an origin object at most this far (x, z)
 TIE_MARGIN_M = 0.1  # two candidates this close in distance to the agent are a tie
-# tied candidates this close to each other (in 3-D where their heights are known) stand side
-# by side, as two spray bottles on one counter: the same place to go to, and nothing the
-# words could tell apart, so no tie
-SIDE_BY_SIDE_M = 0.3
+# tied candidates at most this far apart on the floor plan, and at one level, stand side by
+# side, as two spray bottles on one counter or two pillows on one bed: one place to go to,
+# both within reach from it, and nothing the words could tell apart, so no tie
+SIDE_BY_SIDE_M = 1.0
+SAME_LEVEL_M = 0.3  # heights (where both are known) this close are one level: not a top and a
+# bottom drawer
 _WINDOW = 3  # words before a mention that decide its role
 SENTENCE_STOPS = (".", "!", "?", ";")  # tokens that end a sentence
 CUE_WINDOW = 3  # words on each side of a mention whose position cues apply to it
@@ -607,7 +610,7 @@ def _choose(role: str, entity: Entity, scene: Scene, words: set[str], origin_typ
     ordered = sorted(chosen, key=lambda o: (math.dist(o.position, agent), o.id))
     nearest = math.dist(ordered[0].position, agent)
     tied = [o for o in ordered if math.dist(o.position, agent) - nearest < TIE_MARGIN_M]
-    if len(tied) > 1 and any(_apart(o, ordered[0]) > SIDE_BY_SIDE_M for o in tied):
+    if len(tied) > 1 and not all(_side_by_side(o, ordered[0]) for o in tied):
         reasons[role] = (f"{len(tied)} {ordered[0].type} objects are equally near: which one "
                          f"({', '.join(o.id for o in tied)})?")
         candidates[role] = [o.id for o in tied]
@@ -618,12 +621,13 @@ def _choose(role: str, entity: Entity, scene: Scene, words: set[str], origin_typ
     return ordered[0]
 
 
-def _apart(one: RoomObject, other: RoomObject) -> float:
-    """How far apart two objects are: in 3-D where both have a height (a top and a bottom
-    drawer are not side by side), else on the floor plan."""
-    if one.y is not None and other.y is not None:
-        return math.dist((*one.position, one.y), (*other.position, other.y))
-    return math.dist(one.position, other.position)
+def _side_by_side(one: RoomObject, other: RoomObject) -> bool:
+    """Whether two objects stand side by side: within ``SIDE_BY_SIDE_M`` of each other on the
+    floor plan and, where both heights are known, at one level (a top and a bottom drawer are
+    two places)."""
+    if math.dist(one.position, other.position) > SIDE_BY_SIDE_M:
+        return False
+    return one.y is None or other.y is None or abs(one.y - other.y) <= SAME_LEVEL_M
 
 
 def _word_cue(words: set[str], pool: list[RoomObject], scene: Scene

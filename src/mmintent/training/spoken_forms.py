@@ -28,7 +28,7 @@ SEGMENTS = ("G1", "P", "G2", "U", "H")
 PLACEHOLDERS = {"G1": {"p"}, "P": {"t"}, "G2": {"t", "r"}, "U": {"t", "r"}, "H": {"t", "r"}}
 _FIELDS = ("about", "short_forms", "common_share", "connectors", "first_step_openings", "openings",
            "closings", "opening_share", "closing_share", "target_determiners",
-           "unsaid_carry_share", "verb_alternatives")
+           "unsaid_carry_share", "verb_alternatives", "requests")
 _SPOKEN = re.compile(r"^[a-z0-9]+(?:'[a-z]+)?(?: [a-z0-9]+(?:'[a-z]+)?)*$")  # recogniser form
 
 
@@ -49,6 +49,10 @@ class SpokenForms:
     unsaid_carry_share: float
     # (regular expression of the verbs, alternatives), whole words
     verb_alternatives: tuple[tuple[str, tuple[str, ...]], ...]
+    # whole tasks said as a request for the target ("give me the {t}"): read by the
+    # out-of-scope detector's spoken copies only (mmintent.scope.spoken_copies), not by
+    # DIET-M's augmentation, whose training they leave as it is
+    requests: tuple[str, ...] = ()
 
     @property
     def short_forms(self) -> dict[str, tuple[str, ...]]:
@@ -148,7 +152,8 @@ def parse_spoken_forms(content: Any, name: str) -> SpokenForms:
         _share(content["opening_share"], "opening_share", name),
         _share(content["closing_share"], "closing_share", name),
         _phrases(content["target_determiners"], "target_determiners", name),
-        _share(content["unsaid_carry_share"], "unsaid_carry_share", name), tuple(verbs))
+        _share(content["unsaid_carry_share"], "unsaid_carry_share", name), tuple(verbs),
+        _phrases(content["requests"], "requests", name, placeholders={"t"}))
 
 
 def read_spoken_forms(path: Path) -> SpokenForms:
