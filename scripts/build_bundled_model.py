@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import platform
 import shutil
 import subprocess
 import sys
@@ -91,8 +92,10 @@ def build(args: argparse.Namespace) -> None:
         return
 
     started, model_dir = time.perf_counter(), args.work / "model"
+    trained_code = None  # the code a reused folder was trained with, where its bundle.json says
     if args.trained is not None:
         check_trained(args.trained, data_dir)
+        trained_code = _trained_code(args.trained)
         shutil.rmtree(model_dir, ignore_errors=True)
         shutil.copytree(args.trained, model_dir)
         _stage("train", started, f"reused {args.trained} (checked: default settings, seed "
@@ -120,7 +123,7 @@ def build(args: argparse.Namespace) -> None:
     shutil.rmtree(staging, ignore_errors=True)
     classifier.save(staging)
     info = bundle_record(classifier.config, json.loads((data_dir / "datacard.json").read_text()),
-                         report.metrics, args.alfred, code)
+                         report.metrics, args.alfred, code, trained_code)
     (staging / BUNDLE_FILE).write_text(json.dumps(info, indent=1) + "\n", encoding="utf-8")
     if args.out.exists():
         shutil.rmtree(args.out)
@@ -169,9 +172,28 @@ def check_trained(model_dir: Path, data_dir: Path) -> None:
                             f"those of {data_dir / 'train.parquet'}: trained on other data")
 
 
-def bundle_record(config: dict, card: dict, metrics: dict, alfred_dir: Path, code: str) -> dict:
-    """bundle.json: what the bundled model is, what it was trained on, how well it does."""
+def _trained_code(model_dir: Path) -> str | None:
+    """The code a reused folder's weights were trained with: its bundle.json's (a bundled
+    folder recalibrated), None for a folder without one."""
+    path = model_dir / BUNDLE_FILE
+    if not path.is_file():
+        return None
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as error:
+        raise MmintentError(f"{path}: not a readable bundle record ({error})") from None
+    training = record.get("training") if isinstance(record, dict) else None
+    code = training.get("code") if isinstance(training, dict) else None
+    return code if isinstance(code, str) else record.get("code")
+
+
+def bundle_record(config: dict, card: dict, metrics: dict, alfred_dir: Path, code: str,
+                  trained_code: str | None = None) -> dict:
+    """bundle.json: what the bundled model is, what it was trained on, how well it does;
+    ``code`` the code that wrote it (and calibrated the folder), ``trained_code`` that which
+    trained its weights where another did (``--trained``)."""
     training = config["training"]
+    trained = {"code": trained_code} if trained_code else {}
     return {
         "model": config["model"],
         "description": "DIET-M with the code's default settings, trained on the situated "
@@ -188,11 +210,32 @@ def bundle_record(config: dict, card: dict, metrics: dict, alfred_dir: Path, cod
             "sha256": card["files"],
         },
         "training": {"best_epoch": training["best_epoch"],
-                     "best_valid_accuracy": training["best_valid_accuracy"]},
+                     "best_valid_accuracy": training["best_valid_accuracy"], **trained},
         "test": {key: metrics[key] for key in TEST_METRICS},
         "code": code,
+        "environment": build_environment(),
         "rebuild": "python scripts/build_bundled_model.py --alfred ALFRED/json_2.1.0",
     }
+
+
+# the packages whose numerics decide the trained weights and the prepared files' bytes
+ENVIRONMENT_PACKAGES = ("torch", "numpy", "scipy", "spacy", "thinc", "pandas", "pyarrow",
+                        "onnxruntime", "safetensors")
+
+
+def build_environment() -> dict:
+    """The Python and the versions of ``ENVIRONMENT_PACKAGES`` this build ran with: the same
+    code and seed give the same bytes only with the same ones (training is deterministic, but
+    a library's other release may round otherwise)."""
+    from importlib import metadata
+
+    versions = {}
+    for name in ENVIRONMENT_PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return {"python": platform.python_version(), "packages": versions}
 
 
 def source_version() -> str:

@@ -240,3 +240,24 @@ def test_the_bundled_speech_lm_is_what_the_script_builds(tmp_path):
     assert done.returncode == 0, done.stderr
     for path in SPEECH_LM_DIR.iterdir():
         assert path.read_bytes() == (tmp_path / "speech-lm" / path.name).read_bytes(), REBUILD
+
+
+def test_a_recalibrated_bundle_records_the_code_that_trained_its_weights(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("build_bundled_model", SCRIPT)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    assert script._trained_code(tmp_path) is None  # a folder of mmintent train: no record
+    record = tmp_path / BUNDLE_FILE
+    record.write_text(json.dumps({"code": "0.1.0 (git aaaaaaa)", "training": {"best_epoch": 3}}))
+    assert script._trained_code(tmp_path) == "0.1.0 (git aaaaaaa)"  # trained by its own code
+    record.write_text(json.dumps({"code": "0.1.0 (git ccccccc)",
+                                  "training": {"code": "0.1.0 (git bbbbbbb)"}}))
+    assert script._trained_code(tmp_path) == "0.1.0 (git bbbbbbb)"  # recalibrated before
+    record.write_text("{not json")
+    with pytest.raises(Exception, match="not a readable bundle record"):
+        script._trained_code(tmp_path)
+    bundle = json.loads((BUNDLED_DIR / BUNDLE_FILE).read_text())
+    assert bundle["training"].get("code", bundle["code"]).startswith("0.")
+    assert bundle["environment"]["packages"]["torch"].startswith("2.")
