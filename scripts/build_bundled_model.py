@@ -182,7 +182,9 @@ def _trained_code(model_dir: Path) -> str | None:
         record = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as error:
         raise MmintentError(f"{path}: not a readable bundle record ({error})") from None
-    training = record.get("training") if isinstance(record, dict) else None
+    if not isinstance(record, dict):
+        raise MmintentError(f"{path}: not a bundle record (expected a JSON object)")
+    training = record.get("training")
     code = training.get("code") if isinstance(training, dict) else None
     return code if isinstance(code, str) else record.get("code")
 

@@ -54,7 +54,7 @@ def with_spoken_copies(texts: list[str], labels: np.ndarray, weights: np.ndarray
             return text_variant(texts[i], seed, _PARAPHRASE, _WORD_ERRORS, _SHORT)
         command, target, receptacle = objects[texts[i]]
         context = RowContext(command, object_words(target), object_words(receptacle))
-        if command == WHOLE_TASK and requests and \
+        if command == WHOLE_TASK and \
                 content_rng("detector-request", seed, texts[i]).random() < REQUEST_SHARE:
             rng = content_rng("detector-request-form", seed, texts[i])
             request = requests[int(rng.integers(len(requests)))].format(t=context.target)

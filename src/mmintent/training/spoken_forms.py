@@ -52,7 +52,7 @@ class SpokenForms:
     # whole tasks said as a request for the target ("give me the {t}"): read by the
     # out-of-scope detector's spoken copies only (mmintent.scope.spoken_copies), not by
     # DIET-M's augmentation, whose training they leave as it is
-    requests: tuple[str, ...] = ()
+    requests: tuple[str, ...]
 
     @property
     def short_forms(self) -> dict[str, tuple[str, ...]]:
