@@ -175,15 +175,14 @@ def check_trained(model_dir: Path, data_dir: Path) -> None:
 def _trained_code(model_dir: Path) -> str | None:
     """The code a reused folder's weights were trained with: its bundle.json's (a bundled
     folder recalibrated), None for a folder without one."""
-    path = model_dir / BUNDLE_FILE
-    if not path.is_file():
+    from mmintent.bundled.info import bundle_info
+
+    if not (model_dir / BUNDLE_FILE).is_file():
         return None
     try:
-        record = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as error:
-        raise MmintentError(f"{path}: not a readable bundle record ({error})") from None
-    if not isinstance(record, dict):
-        raise MmintentError(f"{path}: not a bundle record (expected a JSON object)")
+        record = bundle_info(model_dir)
+    except MmintentError as error:
+        raise MmintentError(f"not a readable bundle record ({error})") from None
     training = record.get("training")
     code = training.get("code") if isinstance(training, dict) else None
     return code if isinstance(code, str) else record.get("code")
